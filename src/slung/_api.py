@@ -1,0 +1,36 @@
+"""Convenience entry point: run a scenario given by name, file or object."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ._config import ConfigError, Scenario, load_scenario
+
+
+def resolve(spec: "str | Path | Scenario | None" = None, *, n: int | None = None,
+            duration: float | None = None) -> Scenario:
+    """A scenario from a built-in name, a TOML path or a :class:`Scenario` (default ``paper-smooth``)."""
+    from . import scenarios
+
+    if spec is None:
+        spec = "paper-smooth"
+    if isinstance(spec, Scenario):
+        sc = spec
+        if n is not None and n != sc.team.n:
+            raise ConfigError("--n: only applies to built-in scenarios")
+    elif str(spec).endswith(".toml") or Path(str(spec)).exists():
+        sc = load_scenario(spec)
+        if n is not None and n != sc.team.n:
+            raise ConfigError("--n: only applies to built-in scenarios (edit team in the file)")
+    else:
+        sc = scenarios.get(str(spec), n)
+    if duration is not None:
+        sc = sc.updated(**{"sim.duration": duration})
+    return sc
+
+
+def run(spec=None, *, n: int | None = None, duration: float | None = None, progress=None):
+    """Resolve and simulate a scenario; returns a :class:`slung.Result`."""
+    from ._simulate import simulate
+
+    return simulate(resolve(spec, n=n, duration=duration), progress=progress)

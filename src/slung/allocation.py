@@ -1,0 +1,60 @@
+"""Cable-force allocation: split the load's desired cable force among the agents.
+
+The load's virtual control only fixes the sum (`virtual:load`)
+    sum_i T_id alpha_id = -u_L,
+so any split is admissible. An allocation is a pure function
+
+    allocate(F, team) -> t      F: (3,) = -u_L (N),   t: (n, 3), t_i = T_id alpha_id (N)
+
+with ``sum(t, 0) == F``. It must be smooth in F: the controller differentiates it (forward
+mode) to get the desired cable directions' rates. A user allocation with this signature can
+be passed to the controller without touching the simulator.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+
+class Team(NamedTuple):
+    """What an allocation may know about the team."""
+
+    a: jax.Array  # (n, 3) nominal cable directions (unit, UAV towards load)
+    m_L: jax.Array  # () load mass, kg
+    g: jax.Array  # () gravity, m/s^2
+    weight: jax.Array  # () min-norm off-direction penalty (>= 1)
+
+
+def paper(F, team: Team):
+    """The paper's split (`eq:t1`..`eq:t3`), for any n.
+
+    Agents 1..n-1 hold the fixed force (m_L g / n) a_i, which for n = 3 is
+    -(m_L/3) R_(z,-+pi/4) R_(y,-pi/6) g e3 as printed; agent n takes the remainder
+    F - sum_{i<n} t_i.
+    """
+    n = team.a.shape[0]
+    fixed = (team.m_L * team.g / n) * team.a
+    is_last = (jnp.arange(n) == n - 1)[:, None]
+    rest = F - jnp.sum(jnp.where(is_last, 0.0, fixed), axis=0)
+    return jnp.where(is_last, rest, fixed)
+
+
+def min_norm(F, team: Team):
+    """Weighted minimum-norm split that keeps each cable near its nominal direction.
+
+    Minimises sum_i w |(I - a_i a_i') t_i|^2 + (a_i . t_i)^2 subject to sum_i t_i = F.
+    The optimum is t_i = W_i^-1 lambda with W_i^-1 = (I - a_i a_i')/w + a_i a_i' and
+    lambda = (sum_i W_i^-1)^-1 F: O(n) with one 3 x 3 solve. w = 1 gives the equal split
+    F/n, which minimises sum |t_i|^2; large w loads each cable along a_i.
+    """
+    a = team.a
+    aa = a[:, :, None] * a[:, None, :]
+    Winv = (jnp.eye(3) - aa) / team.weight + aa
+    lam = jnp.linalg.solve(jnp.sum(Winv, axis=0), F)
+    return Winv @ lam
+
+
+METHODS = {"paper": paper, "min-norm": min_norm}

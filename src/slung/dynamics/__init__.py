@@ -1,0 +1,26 @@
+"""Plant: rigid-body quadrotors, a point-mass load and pull-only cables."""
+
+from ._cables import apply_M, solve_active, solve_lcp
+from ._plant import (
+    Inputs,
+    Params,
+    State,
+    StepInfo,
+    at_length,
+    energy,
+    geometry,
+    impulse,
+    inputs,
+    momentum,
+    project,
+    rk4,
+    step,
+    tensions,
+    vector_field,
+)
+
+__all__ = [
+    "Inputs", "Params", "State", "StepInfo", "apply_M", "at_length", "energy", "geometry",
+    "impulse", "inputs", "momentum", "project", "rk4", "solve_active", "solve_lcp", "step",
+    "tensions", "vector_field",
+]

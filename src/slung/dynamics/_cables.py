@@ -1,0 +1,82 @@
+"""Pull-only cables: the tension, impulse and projection problems, all with one matrix.
+
+For the cables in a candidate set K, every unilateral cable problem here has the form
+    find z >= 0 with  w = M z - b >= 0  and  z . w = 0,            (LCP)
+    M = diag(1/m_i) + (1/m_L) A A',   A = [alpha_1; ...; alpha_n]  (n x 3),
+where z is a tension (N), an impulse (N s) or a mass-weighted position correction (kg m).
+M is diagonal plus rank 3, so a solve on an active set S costs O(|S|) by the Woodbury identity
+    M_SS^-1 = D^-1 - D^-1 A_S (m_L I_3 + A_S' D^-1 A_S)^-1 A_S' D^-1,   D^-1 = diag(m_i).
+M is symmetric positive definite, so the LCP has exactly one solution. It is found by block
+principal pivoting (Judice & Pires), which switches to Murty's single-pivot rule, finite for
+P-matrices, after a few block iterations.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+_BLOCK_ITERS = 8
+
+
+def apply_M(m, m_L, alpha, z):
+    """M z for M = diag(1/m) + alpha alpha' / m_L. m (n,), alpha (n, 3), z (n,) -> (n,)."""
+    return z / m + alpha @ (alpha.T @ z) / m_L
+
+
+def _solve3(C, y):
+    """Solve a 3 x 3 system by the adjugate: fuses into surrounding code, unlike a LAPACK call."""
+    a, b, c = C[0, 0], C[0, 1], C[0, 2]
+    d, e, f = C[1, 0], C[1, 1], C[1, 2]
+    g, h, i = C[2, 0], C[2, 1], C[2, 2]
+    A_, B_, C_ = e * i - f * h, -(d * i - f * g), d * h - e * g
+    D_, E_, F_ = -(b * i - c * h), a * i - c * g, -(a * h - b * g)
+    G_, H_, I_ = b * f - c * e, -(a * f - c * d), a * e - b * d
+    det = a * A_ + b * B_ + c * C_
+    adj = jnp.array([[A_, D_, G_], [B_, E_, H_], [C_, F_, I_]])
+    return adj @ y / det
+
+
+def solve_active(m, m_L, alpha, b, s):
+    """Solve M_SS z_S = b_S with z = 0 outside S (s is the 0/1 mask of S), in O(n)."""
+    ms = m * s
+    y = ms * b
+    C = m_L * jnp.eye(3) + (alpha * ms[:, None]).T @ alpha
+    c = _solve3(C, alpha.T @ y)
+    return y - ms * (alpha @ c)
+
+
+def solve_lcp(m, m_L, alpha, b, K, max_iter=None):
+    """Solve the cable LCP over the candidate set K (bool mask, shape (n,)).
+
+    Returns ``(z, converged)``; z is zero outside K.
+    """
+    n = b.shape[0]
+    Kf = K.astype(b.dtype)
+    tol = 1e-12 * (1.0 + jnp.max(jnp.abs(b * Kf)))
+    if max_iter is None:
+        max_iter = _BLOCK_ITERS + 2 * n + 2
+
+    def infeasible(s, z):
+        w = apply_M(m, m_L, alpha, z) - b
+        bad_in = (s > 0) & (z < -tol)
+        bad_out = (s == 0) & K & (w < -tol)
+        return bad_in | bad_out
+
+    def body(carry):
+        s, z, bad, it = carry
+        block = jnp.where(bad, 1.0 - s, s)
+        last = jnp.max(jnp.where(bad, jnp.arange(n), -1))
+        murty = jnp.where(jnp.arange(n) == last, 1.0 - s, s)
+        s = jnp.where(it < _BLOCK_ITERS, block, murty) * Kf
+        z = solve_active(m, m_L, alpha, b, s)
+        return s, z, infeasible(s, z), it + 1
+
+    def cond(carry):
+        _, _, bad, it = carry
+        return jnp.any(bad) & (it < max_iter)
+
+    s0 = Kf * (b > 0)
+    z0 = solve_active(m, m_L, alpha, b, s0)
+    s, z, bad, _ = jax.lax.while_loop(cond, body, (s0, z0, infeasible(s0, z0), 0))
+    return jnp.maximum(z, 0.0) * Kf, ~jnp.any(bad)

@@ -1,0 +1,279 @@
+"""The Newton-Euler plant of n quadrotors and a point-mass load on pull-only cables.
+
+    m_i xdd_i  = f_i R(q_i) e3 - m_i g e3 + T_i alpha_i + F_i      (`model:pos`, F_i external)
+    dq_i/dt    = 1/2 q_i (x) [0, Omega_i]                           (`model:att`)
+    J_i dOmega_i/dt + Omega_i x J_i Omega_i = tau_i                 (`model:ori`)
+    m_L xdd_L  = -m_L g e3 - sum_i T_i alpha_i + F_L                (`model:load`)
+    alpha_i    = (x_L - x_i) / |x_L - x_i|,  |x_L - x_i| <= L_i     (`model:restriction`, unilateral)
+
+A cable is taut while it is at its length and its tension, found from the acceleration-level
+constraint of all taut cables together (see ``_cables``), is positive; otherwise it is slack and
+carries nothing. When a slack cable reaches its length with positive extension rate, the step
+is cut at that instant (cubic Hermite event location), an inelastic impulse along the cables
+removes the extension rate while conserving total linear momentum, and the rest of the step is
+integrated. After every plant step the positions and velocities are projected back onto the
+cable constraints (mass-weighted, so the centre of mass does not move) and the quaternions
+are renormalised; the size of that correction is returned so drift can be reported.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .._quaternion import body_z, qdot
+from ._cables import solve_lcp
+
+Array = jax.Array
+E3 = jnp.array([0.0, 0.0, 1.0])
+
+# A cable counts as "at its length" within this relative tolerance.
+_AT_LENGTH = 1e-9
+_MAX_EVENTS = 4
+_BISECT = 40
+
+
+class State(NamedTuple):
+    """Plant state (SI). Batched runs add leading axes."""
+
+    x: Array  # (n, 3) UAV positions, m (world, z up)
+    v: Array  # (n, 3) UAV velocities, m/s
+    q: Array  # (n, 4) attitude quaternions [q0, q1, q2, q3], body to world
+    w: Array  # (n, 3) body rates Omega_i, rad/s (body frame)
+    x_L: Array  # (3,) load position, m
+    v_L: Array  # (3,) load velocity, m/s
+
+
+class Params(NamedTuple):
+    """Physical parameters."""
+
+    m: Array  # (n,) UAV masses, kg
+    J: Array  # (n, 3) inertia diagonals, kg m^2
+    L: Array  # (n,) cable lengths, m
+    m_L: Array  # () load mass, kg
+    g: Array  # () gravity, m/s^2
+
+
+class Inputs(NamedTuple):
+    """Actuator inputs and external forces, held constant over a plant step."""
+
+    f: Array  # (n,) thrust along body z, N
+    tau: Array  # (n, 3) body torques, N m
+    F: Array  # (n, 3) external forces on the UAVs (world), N
+    F_L: Array  # (3,) external force on the load (world), N
+
+
+class StepInfo(NamedTuple):
+    """What happened inside one call to :func:`step`."""
+
+    tension: Array  # (n,) cable tensions at the start of the step, N
+    impulse: Array  # (n,) cable impulses applied during the step, N s
+    events: Array  # () number of located taut events
+    correction: Array  # () largest position correction of the projection, m
+    lcp_ok: Array  # () bool, every cable LCP converged
+
+
+def inputs(f, tau, F=None, F_L=None) -> Inputs:
+    """Build :class:`Inputs` for one team, with zero external forces unless given."""
+    f = jnp.asarray(f, dtype=float)
+    n = f.shape[0]
+    F = jnp.zeros((n, 3)) if F is None else jnp.asarray(F, dtype=float)
+    F_L = jnp.zeros(3) if F_L is None else jnp.asarray(F_L, dtype=float)
+    return Inputs(f, jnp.asarray(tau, dtype=float), F, F_L)
+
+
+def geometry(s: State):
+    """Cable distances r (n,), unit directions alpha (n, 3), relative velocity (n, 3), extension rate (n,)."""
+    d = s.x_L - s.x
+    r = jnp.linalg.norm(d, axis=-1)
+    alpha = d / r[:, None]
+    dv = s.v_L - s.v
+    rdot = jnp.sum(alpha * dv, axis=-1)
+    return r, alpha, dv, rdot
+
+
+def at_length(s: State, p: Params):
+    r, *_ = geometry(s)
+    return r >= p.L * (1.0 - _AT_LENGTH)
+
+
+def free_accelerations(s: State, u: Inputs, p: Params):
+    """UAV and load accelerations without cable forces: (n, 3), (3,)."""
+    a0 = (u.f[:, None] * body_z(s.q) + u.F) / p.m[:, None] - p.g * E3
+    aL0 = u.F_L / p.m_L - p.g * E3
+    return a0, aL0
+
+
+def tensions(s: State, u: Inputs, p: Params, K):
+    """Cable tensions T (n,) for the candidate set K, and whether the LCP converged.
+
+    Row i of the acceleration constraint is  rdd_i = alpha_i.(a_L0 - a_i0) + (|dv|^2 - rdot^2)/r - (M T)_i,
+    and the LCP asks rdd <= 0, T >= 0, T . rdd = 0.
+    """
+    r, alpha, dv, rdot = geometry(s)
+    a0, aL0 = free_accelerations(s, u, p)
+    b = jnp.sum(alpha * (aL0 - a0), -1) + (jnp.sum(dv * dv, -1) - rdot**2) / r
+    return solve_lcp(p.m, p.m_L, alpha, b, K)
+
+
+def vector_field(s: State, u: Inputs, p: Params, K):
+    """Time derivative of the state with the taut-candidate set K held fixed."""
+    return _field(s, u, p, K)[0]
+
+
+def _field(s: State, u: Inputs, p: Params, K):
+    r, alpha, *_ = geometry(s)
+    T, ok = tensions(s, u, p, K)
+    a0, aL0 = free_accelerations(s, u, p)
+    a = a0 + (T / p.m)[:, None] * alpha
+    a_L = aL0 - (T @ alpha) / p.m_L
+    Jw = p.J * s.w
+    wdot = (u.tau - jnp.cross(s.w, Jw)) / p.J
+    return State(s.v, a, qdot(s.q, s.w), wdot, s.v_L, a_L), T, ok
+
+
+def _axpy(a, dx, x):
+    return jax.tree_util.tree_map(lambda xi, di: xi + a * di, x, dx)
+
+
+def rk4(s: State, u: Inputs, p: Params, K, h, *, with_tension: bool = False):
+    """One classical Runge-Kutta step of length h (s) with K fixed.
+
+    The four stages run in a ``fori_loop`` so the vector field (with its LCP) is compiled once.
+    With ``with_tension`` also returns the tensions at the start of the step and whether
+    every stage's LCP converged.
+    """
+    c = jnp.array([0.0, 0.5, 0.5, 1.0])
+    w = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0
+
+    def stage(j, carry):
+        k_prev, acc, T0, ok = carry
+        k, T, ok_j = _field(_axpy(c[j] * h, k_prev, s), u, p, K)
+        return k, _axpy(w[j] * h, k, acc), jnp.where(j == 0, T, T0), ok & ok_j
+
+    zero = jax.tree_util.tree_map(jnp.zeros_like, s)
+    _, out, T0, ok = jax.lax.fori_loop(0, 4, stage, (zero, s, jnp.zeros_like(p.L), jnp.array(True)))
+    return (out, T0, ok) if with_tension else out
+
+
+def impulse(s: State, p: Params, K):
+    """Inelastic cable impulses P (n,) on K that leave no cable extending; returns (state, P, ok).
+
+    Velocity jumps: v_i += P_i alpha_i / m_i, v_L -= sum P_i alpha_i / m_L, so the total
+    momentum sum m_i v_i + m_L v_L is unchanged.
+    """
+    _, alpha, _, rdot = geometry(s)
+    P, ok = solve_lcp(p.m, p.m_L, alpha, rdot, K)
+    v = s.v + (P / p.m)[:, None] * alpha
+    v_L = s.v_L - (P @ alpha) / p.m_L
+    return s._replace(v=v, v_L=v_L), P, ok
+
+
+def project(s: State, p: Params, iters: int = 1):
+    """Pull over-length cables back to L (mass-weighted), renormalise quaternions.
+
+    Returns the projected state and the largest position change (m).
+    """
+    K = jnp.ones(p.L.shape, bool)
+    x, x_L = s.x, s.x_L
+    for _ in range(iters):
+        d = x_L - x
+        r = jnp.linalg.norm(d, axis=-1)
+        alpha = d / r[:, None]
+        lam, _ = solve_lcp(p.m, p.m_L, alpha, r - p.L, K)
+        x = x + (lam / p.m)[:, None] * alpha
+        x_L = x_L - (lam @ alpha) / p.m_L
+    corr = jnp.maximum(jnp.max(jnp.abs(x - s.x)), jnp.max(jnp.abs(x_L - s.x_L)))
+    q = s.q / jnp.linalg.norm(s.q, axis=-1, keepdims=True)
+    return s._replace(x=x, x_L=x_L, q=q), corr
+
+
+def _hermite(x0, v0, x1, v1, th, h):
+    h00 = 2 * th**3 - 3 * th**2 + 1
+    h10 = th**3 - 2 * th**2 + th
+    h01 = -2 * th**3 + 3 * th**2
+    h11 = th**3 - th**2
+    return h00 * x0 + h10 * h * v0 + h01 * x1 + h11 * h * v1
+
+
+def _event_fraction(s0: State, s1: State, p: Params, slack, h):
+    """Earliest fraction th in (0, 1] of the step at which a slack cable reaches its length."""
+
+    def gap(th):
+        x = _hermite(s0.x, s0.v, s1.x, s1.v, th, h)
+        xL = _hermite(s0.x_L, s0.v_L, s1.x_L, s1.v_L, th, h)
+        r = jnp.linalg.norm(xL - x, axis=-1)
+        return jnp.max(jnp.where(slack, r - p.L, -jnp.inf))
+
+    def bis(_, ab):
+        a, b = ab
+        c = 0.5 * (a + b)
+        hit = gap(c) >= 0
+        return jnp.where(hit, a, c), jnp.where(hit, c, b)
+
+    _, th = jax.lax.fori_loop(0, _BISECT, bis, (0.0, 1.0))
+    return th
+
+
+def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
+    """Advance the plant by h seconds with the inputs held, resolving cable events exactly."""
+    n = p.L.shape[0]
+    K0 = at_length(s, p)
+    trial, T0, ok0 = rk4(s, u, p, K0, h, with_tension=True)
+    r1, *_ = geometry(trial)
+    any_hit = jnp.any(~K0 & (r1 > p.L))
+
+    def smooth():
+        s1, c = project(trial, p)
+        s1, P, ok = impulse(s1, p, K0)
+        return s1, P, jnp.array(0), c, ok
+
+    def events():
+        # Cut the step at the first taut event, apply the impulse, finish the step; a second
+        # event inside the same step is located the same way (up to _MAX_EVENTS per step).
+        def body(i, carry):
+            s_, h_left, P_acc, ev, corr, ok = carry
+            K = at_length(s_, p)
+            tr = rk4(s_, u, p, K, h_left)
+            r1, *_ = geometry(tr)
+            slack = ~K
+            hit = jnp.any(slack & (r1 > p.L)) & (h_left > 0)
+            th = jnp.where(hit, _event_fraction(s_, tr, p, slack, h_left), 1.0)
+            s_new = rk4(s_, u, p, K, th * h_left)
+            s_new, c = project(s_new, p)
+            r_new, *_ = geometry(s_new)
+            K_new = K | (hit & slack & (r_new >= p.L * (1.0 - 1e-6)))
+            s_new, P, ok_i = impulse(s_new, p, K_new)
+            live = h_left > 0
+            pick = lambda a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(live, x, y), a, b)
+            return (pick(s_new, s_), jnp.where(live, h_left * (1.0 - th), 0.0), P_acc + P * live,
+                    ev + hit, jnp.maximum(corr, c * live), ok & (ok_i | ~live))
+
+        init = (s, jnp.asarray(h, float), jnp.zeros(n), jnp.array(0), jnp.array(0.0), jnp.array(True))
+        s1, h_left, P, ev, corr, ok = jax.lax.fori_loop(0, _MAX_EVENTS, body, init)
+        # Anything left after _MAX_EVENTS events is integrated without locating further events.
+        K = at_length(s1, p)
+        s2 = rk4(s1, u, p, K, h_left)
+        s2, c = project(s2, p)
+        s2, P2, ok2 = impulse(s2, p, at_length(s2, p))
+        return s2, P + P2, ev, jnp.maximum(corr, c), ok & ok2
+
+    s1, P, ev, corr, ok = jax.lax.cond(any_hit, events, smooth)
+    return s1, StepInfo(T0, P, ev, corr, ok & ok0)
+
+
+def energy(s: State, p: Params, include_uav_potential: bool = True):
+    """Kinetic plus gravitational potential energy (J)."""
+    ke = 0.5 * jnp.sum(p.m * jnp.sum(s.v**2, -1)) + 0.5 * p.m_L * jnp.sum(s.v_L**2)
+    ke = ke + 0.5 * jnp.sum(p.J * s.w**2)
+    pe = p.m_L * p.g * s.x_L[2]
+    if include_uav_potential:
+        pe = pe + jnp.sum(p.m * p.g * s.x[:, 2])
+    return ke + pe
+
+
+def momentum(s: State, p: Params):
+    """Total linear momentum (kg m/s), shape (3,)."""
+    return jnp.sum(p.m[:, None] * s.v, 0) + p.m_L * s.v_L

@@ -1,0 +1,485 @@
+"""Figures of a simulated transport run: load, UAV states, cable tensions and control inputs.
+
+The input is a run log as a :class:`pandas.DataFrame` with one row per control step, in SI
+units. Agents and cables are numbered from 1; the number of agents ``n`` is read from the
+``uav{i}_x`` columns. The columns used are
+
+* ``t`` (s);
+* ``load_x load_y load_z`` (m), ``load_ref_x load_ref_y load_ref_z`` (m), the load position
+  x_L and its reference x_Ld;
+* for each UAV i: ``uav{i}_x/_y/_z`` (m), the position x_i; ``uav{i}_ref_x/_y/_z`` (m), the
+  desired position x_id; ``uav{i}_qw/_qx/_qy/_qz`` (-), the unit attitude quaternion, scalar
+  first; ``uav{i}_thrust`` (N), the thrust f_i; ``uav{i}_tau_x/_y/_z`` (N m), the torque tau_i;
+* for each cable i: ``cable{i}_tension`` and ``cable{i}_tension_ref`` (N), the tension T_i and
+  its desired value T_id; optionally ``cable{i}_fx/_fy/_fz`` and ``cable{i}_fref_x/_fref_y/
+  _fref_z`` (N, world frame), the vectors T_i alpha_i and T_id alpha_id. Without the vector
+  columns only the tension magnitudes are drawn.
+
+Velocity and body-rate columns may be present; they are not drawn.
+
+:func:`figures` returns the six figures of the paper's numerical section as
+:class:`matplotlib.figure.Figure` objects (no pyplot state, no window), and
+:func:`save_figures` writes them as PNG files. matplotlib is imported only when a figure is
+made. Long runs are thinned by a constant stride to at most ``max_points`` samples per line,
+and for large teams the per-UAV figures show a subset of the agents (the first six and the
+last); the trajectories figure always draws every path.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pandas as pd
+    from matplotlib.figure import Figure
+
+__all__ = ["FIGURE_FILES", "figures", "save_figures"]
+
+#: File name of each figure written by :func:`save_figures`, in the paper's order.
+FIGURE_FILES: dict[str, str] = {
+    "load_position": "01_load_position.png",
+    "uav_positions": "02_uav_positions.png",
+    "uav_quaternions": "03_uav_quaternions.png",
+    "tensions": "04_tensions.png",
+    "control_inputs": "05_control_inputs.png",
+    "trajectories": "06_trajectories.png",
+}
+
+_TITLES = {
+    "load_position": "Load position $x_L$ and transportation error $x_e = x_L - x_{Ld}$",
+    "uav_positions": "UAV positions $x_i$",
+    "uav_quaternions": r"UAV attitude quaternions $\bar q_i$",
+    "tensions": r"Cable tensions $T_i\alpha_i$",
+    "control_inputs": r"Control inputs $u_i$ (thrust $f_i$, torque $\tau_i$)",
+    "trajectories": "Trajectories of the transportation system",
+}
+
+_AXES = ("x", "y", "z")
+_UAV_RE = re.compile(r"^uav(\d+)_x$")
+_LOAD_COLORS = ("tab:blue", "tab:orange", "tab:green")
+_ACTUAL = "-"
+_DESIRED = "--"
+_OTHER_COLOR = "0.65"
+
+
+# --------------------------------------------------------------------------------------------
+# Data access
+# --------------------------------------------------------------------------------------------
+
+
+def _agent_ids(df: pd.DataFrame) -> list[int]:
+    """Sorted agent numbers i found as ``uav{i}_x`` columns."""
+    ids = sorted({int(m.group(1)) for c in df.columns if (m := _UAV_RE.match(str(c)))})
+    if not ids:
+        raise ValueError("no UAV columns found: expected 'uav1_x', 'uav2_x', ...")
+    return ids
+
+
+def _required_columns(ids: list[int]) -> list[str]:
+    cols = ["t"]
+    cols += [f"load_{a}" for a in _AXES] + [f"load_ref_{a}" for a in _AXES]
+    for i in ids:
+        cols += [f"uav{i}_{a}" for a in _AXES] + [f"uav{i}_ref_{a}" for a in _AXES]
+        cols += [f"uav{i}_q{c}" for c in "wxyz"]
+        cols += [f"uav{i}_thrust"] + [f"uav{i}_tau_{a}" for a in _AXES]
+        cols += [f"cable{i}_tension", f"cable{i}_tension_ref"]
+    return cols
+
+
+def _vector_columns(i: int) -> list[str]:
+    return [f"cable{i}_f{a}" for a in _AXES] + [f"cable{i}_fref_{a}" for a in _AXES]
+
+
+def _stride_index(n_rows: int, max_points: int) -> np.ndarray:
+    """Row positions kept when thinning ``n_rows`` rows to at most ``max_points`` (+ last)."""
+    if n_rows == 0:
+        return np.zeros(0, dtype=int)
+    stride = max(1, math.ceil(n_rows / max(1, max_points)))
+    idx = np.arange(0, n_rows, stride)
+    if idx[-1] != n_rows - 1:
+        idx = np.append(idx, n_rows - 1)
+    return idx
+
+
+def _shown_agents(ids: list[int], max_uavs: int) -> tuple[list[int], str]:
+    """Agents drawn in the per-UAV figures and a note saying which, empty if all."""
+    if len(ids) <= max_uavs:
+        return list(ids), ""
+    shown = ids[:6] + [ids[-1]]
+    note = f"showing UAVs {ids[0]}-{ids[5]} and {ids[-1]} of {len(ids)}"
+    return shown, note
+
+
+class _Run:
+    """A thinned, validated view of a run log with numpy accessors."""
+
+    def __init__(self, df: pd.DataFrame, max_points: int, max_uavs: int) -> None:
+        self.ids = _agent_ids(df)
+        missing = [c for c in _required_columns(self.ids) if c not in df.columns]
+        if missing:
+            more = f" (and {len(missing) - 8} more)" if len(missing) > 8 else ""
+            raise KeyError(f"run log lacks columns: {', '.join(missing[:8])}{more}")
+        if len(df) == 0:
+            raise ValueError("run log has no rows")
+        self.has_vectors = all(c in df.columns for i in self.ids for c in _vector_columns(i))
+        self.n = len(self.ids)
+        self.n_rows = len(df)
+        self.d = df.iloc[_stride_index(len(df), max_points)]
+        self.t = self.arr("t")
+        self.shown, self.note = _shown_agents(self.ids, max_uavs)
+        self.colors = _agent_colors(self.ids, self.shown)
+
+    def arr(self, col: str) -> np.ndarray:
+        return self.d[col].to_numpy(dtype=float)
+
+    def vec(self, fmt: str) -> np.ndarray:
+        """Stack the three columns ``fmt.format(a)`` for a in x, y, z into (rows, 3)."""
+        return np.column_stack([self.arr(fmt.format(a)) for a in _AXES])
+
+
+def _agent_colors(ids: list[int], shown: list[int]) -> dict[int, object]:
+    """One color per agent, the same in every figure; agents not shown per UAV are grey."""
+    from matplotlib import colormaps
+
+    cmap = colormaps["tab10" if len(shown) <= 10 else "tab20"]
+    colors: dict[int, object] = {i: _OTHER_COLOR for i in ids}
+    colors.update({i: cmap(k) for k, i in enumerate(shown)})
+    return colors
+
+
+# --------------------------------------------------------------------------------------------
+# Figure helpers
+# --------------------------------------------------------------------------------------------
+
+
+def _new_figure(run: _Run, key: str, title: str | None, size: tuple[float, float],
+                per_uav: bool = False) -> Figure:
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, layout="constrained")
+    text = _TITLES[key]
+    if per_uav and run.note:
+        text = f"{text} ({run.note})"
+    if title:
+        text = f"{title}: {text}"
+    fig.suptitle(text)
+    return fig
+
+
+def _style_axes(ax, ylabel: str, xlabel: str = "t (s)") -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.4)
+
+
+def _style_handles(desired_label: str = "desired") -> list:
+    from matplotlib.lines import Line2D
+
+    return [
+        Line2D([], [], color="0.3", ls=_ACTUAL, label="actual"),
+        Line2D([], [], color="0.3", ls=_DESIRED, label=desired_label),
+    ]
+
+
+def _agent_handles(run: _Run, agents: list[int], prefix: str = "UAV") -> list:
+    from matplotlib.lines import Line2D
+
+    return [Line2D([], [], color=run.colors[i], label=f"{prefix} {i}") for i in agents]
+
+
+def _figure_legend(fig: Figure, handles: list, title: str | None = None) -> None:
+    ncol = 1 if len(handles) <= 16 else 2
+    fig.legend(handles=handles, loc="outside right upper", fontsize="small", ncols=ncol,
+               title=title, title_fontsize="small")
+
+
+def _set_time_limits(run: _Run, axes) -> None:
+    t0, t1 = float(np.nanmin(run.t)), float(np.nanmax(run.t))
+    if t1 > t0:
+        for ax in axes:
+            ax.set_xlim(t0, t1)
+
+
+# --------------------------------------------------------------------------------------------
+# The six figures
+# --------------------------------------------------------------------------------------------
+
+
+def _fig_load_position(run: _Run, title: str | None) -> Figure:
+    fig = _new_figure(run, "load_position", title, (10.0, 6.5))
+    ax_p, ax_e = fig.subplots(2, 1, sharex=True)
+    xl, xd = run.vec("load_{}"), run.vec("load_ref_{}")
+    for k, a in enumerate(_AXES):
+        c = _LOAD_COLORS[k]
+        ax_p.plot(run.t, xl[:, k], _ACTUAL, color=c, lw=1.4, label=f"${a}_L$")
+        ax_p.plot(run.t, xd[:, k], _DESIRED, color=c, lw=1.2, label=f"${a}_{{Ld}}$")
+        ax_e.plot(run.t, xl[:, k] - xd[:, k], _ACTUAL, color=c, lw=1.2,
+                  label=f"$x_{{e,{a}}}$")
+    _style_axes(ax_p, "load position $x_L$ (m)")
+    _style_axes(ax_e, "load error $x_e$ (m)")
+    ax_p.legend(loc="upper left", fontsize="small", ncols=3)
+    ax_e.legend(loc="upper right", fontsize="small", ncols=3)
+    _set_time_limits(run, (ax_p, ax_e))
+    return fig
+
+
+def _fig_uav_positions(run: _Run, title: str | None) -> Figure:
+    fig = _new_figure(run, "uav_positions", title, (11.0, 8.0), per_uav=True)
+    axes = fig.subplots(3, 1, sharex=True)
+    for i in run.shown:
+        c = run.colors[i]
+        x, xd = run.vec(f"uav{i}_{{}}"), run.vec(f"uav{i}_ref_{{}}")
+        for k, ax in enumerate(axes):
+            ax.plot(run.t, x[:, k], _ACTUAL, color=c, lw=1.3, gid=f"uav{i}")
+            ax.plot(run.t, xd[:, k], _DESIRED, color=c, lw=1.0, gid=f"uav{i}_ref")
+    for ax, a in zip(axes, _AXES):
+        _style_axes(ax, f"${a}_i$ (m)")
+    _figure_legend(fig, _agent_handles(run, run.shown) + _style_handles("desired $x_{id}$"))
+    _set_time_limits(run, axes)
+    return fig
+
+
+def _fig_uav_quaternions(run: _Run, title: str | None) -> Figure:
+    fig = _new_figure(run, "uav_quaternions", title, (11.0, 8.5), per_uav=True)
+    axes = fig.subplots(4, 1, sharex=True)
+    for i in run.shown:
+        c = run.colors[i]
+        for ax, comp in zip(axes, "wxyz"):
+            ax.plot(run.t, run.arr(f"uav{i}_q{comp}"), _ACTUAL, color=c, lw=1.2,
+                    gid=f"uav{i}")
+    for k, ax in enumerate(axes):
+        _style_axes(ax, f"$q_{k}$ (-)")
+    _figure_legend(fig, _agent_handles(run, run.shown))
+    _set_time_limits(run, axes)
+    return fig
+
+
+def _fig_tensions(run: _Run, title: str | None) -> Figure:
+    rows = 4 if run.has_vectors else 1
+    size = (11.0, 9.0) if run.has_vectors else (11.0, 4.0)
+    fig = _new_figure(run, "tensions", title, size, per_uav=True)
+    axes = np.atleast_1d(fig.subplots(rows, 1, sharex=True))
+    top = axes[0]
+    for i in run.shown:
+        c = run.colors[i]
+        top.plot(run.t, run.arr(f"cable{i}_tension"), _ACTUAL, color=c, lw=1.3,
+                 gid=f"cable{i}")
+        top.plot(run.t, run.arr(f"cable{i}_tension_ref"), _DESIRED, color=c, lw=1.0,
+                 gid=f"cable{i}_ref")
+    _style_axes(top, "tension $T_i$ (N)")
+    extra = []
+    if run.has_vectors:
+        from matplotlib.lines import Line2D
+
+        total = np.zeros((len(run.t), 3))
+        total_ref = np.zeros((len(run.t), 3))
+        for i in run.ids:  # the total uses every cable, also those not drawn
+            total += run.vec(f"cable{i}_f{{}}")
+            total_ref += run.vec(f"cable{i}_fref_{{}}")
+        top.plot(run.t, np.linalg.norm(total, axis=1), _ACTUAL, color="k", lw=1.6,
+                 gid="total")
+        top.plot(run.t, np.linalg.norm(total_ref, axis=1), _DESIRED, color="k", lw=1.3,
+                 gid="total_ref")
+        top.set_ylabel("tension $T_i$, total (N)")
+        extra.append(Line2D([], [], color="k", label=r"total $\|\sum_i T_i\alpha_i\|$"))
+        for i in run.shown:
+            c = run.colors[i]
+            f, fd = run.vec(f"cable{i}_f{{}}"), run.vec(f"cable{i}_fref_{{}}")
+            for k, ax in enumerate(axes[1:]):
+                ax.plot(run.t, f[:, k], _ACTUAL, color=c, lw=1.2, gid=f"cable{i}")
+                ax.plot(run.t, fd[:, k], _DESIRED, color=c, lw=1.0, gid=f"cable{i}_ref")
+        for ax, a in zip(axes[1:], _AXES):
+            _style_axes(ax, rf"$(T_i\alpha_i)_{a}$ (N)")
+    handles = _agent_handles(run, run.shown, "cable") + extra
+    _figure_legend(fig, handles + _style_handles("desired ($T_{id}$)"))
+    _set_time_limits(run, axes)
+    return fig
+
+
+def _fig_control_inputs(run: _Run, title: str | None) -> Figure:
+    fig = _new_figure(run, "control_inputs", title, (11.0, 8.5), per_uav=True)
+    axes = fig.subplots(4, 1, sharex=True)
+    for i in run.shown:
+        c = run.colors[i]
+        axes[0].plot(run.t, run.arr(f"uav{i}_thrust"), _ACTUAL, color=c, lw=1.2,
+                     gid=f"uav{i}")
+        for ax, a in zip(axes[1:], _AXES):
+            ax.plot(run.t, run.arr(f"uav{i}_tau_{a}"), _ACTUAL, color=c, lw=1.2,
+                    gid=f"uav{i}")
+    _style_axes(axes[0], "thrust $f_i$ (N)")
+    for ax, a in zip(axes[1:], _AXES):
+        _style_axes(ax, rf"$\tau_{{i,{a}}}$ (N m)")
+    _figure_legend(fig, _agent_handles(run, run.shown))
+    _set_time_limits(run, axes)
+    return fig
+
+
+def _cable_rows(run: _Run, count: int = 5) -> np.ndarray:
+    """Positions in the thinned log at which cable segments are drawn."""
+    m = len(run.t)
+    return np.unique(np.linspace(0, m - 1, min(count, m)).round().astype(int))
+
+
+def _fig_trajectories(run: _Run, title: str | None) -> Figure:
+    import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3-D projection)
+    from matplotlib.colors import to_rgba
+    from matplotlib.lines import Line2D
+
+    fig = _new_figure(run, "trajectories", title, (14.0, 6.5))
+    ax2 = fig.add_subplot(1, 2, 1)
+    ax3 = fig.add_subplot(1, 2, 2, projection="3d")
+    xl, xd = run.vec("load_{}"), run.vec("load_ref_{}")
+    uav = {i: run.vec(f"uav{i}_{{}}") for i in run.ids}
+    shown = set(run.shown)
+    others = [i for i in run.ids if i not in shown]
+    cable_rows = _cable_rows(run)
+
+    for ax, dims in ((ax2, (0, 1)), (ax3, (0, 1, 2))):
+
+        def cols(p, rows=slice(None)):
+            return [p[rows, d] for d in dims]
+
+        for i in others + run.shown:  # the highlighted agents on top
+            lw = 1.2 if i in shown else 0.6
+            ax.plot(*cols(uav[i]), _ACTUAL, color=run.colors[i], lw=lw, gid=f"uav{i}")
+        ax.plot(*cols(xd), _DESIRED, color="0.35", lw=1.3, gid="load_ref")
+        ax.plot(*cols(xl), _ACTUAL, color="k", lw=2.0, gid="load")
+        # cables: one segment UAV -> load per agent at a few sampled times
+        for r in cable_rows:
+            for i in run.ids:
+                seg = np.vstack([uav[i][r], xl[r]])
+                ax.plot(*cols(seg), "-", color="0.4", lw=0.9, alpha=0.8, gid="cable")
+        # start markers
+        starts = np.vstack([xl[0]] + [uav[i][0] for i in run.ids])
+        colors = [to_rgba("k")] + [to_rgba(run.colors[i]) for i in run.ids]
+        ax.scatter(*cols(starts), marker="o", s=30, c=colors, edgecolors="k",
+                   linewidths=0.6, zorder=5, gid="start")
+
+    ax2.set_aspect("equal", adjustable="datalim")
+    _style_axes(ax2, "y (m)", "x (m)")
+    ax2.set_title("top view ($x$-$y$ plane)", fontsize="medium")
+    ax3.set_xlabel("x (m)")
+    ax3.set_ylabel("y (m)")
+    ax3.set_zlabel("z (m)")
+    ax3.set_title("3-D view", fontsize="medium")
+    pts = np.vstack([xl, xd] + list(uav.values()))
+    span = np.nanmax(pts, axis=0) - np.nanmin(pts, axis=0)
+    span = np.where(np.isfinite(span) & (span > 1e-9), span, 1.0)
+    ax3.set_box_aspect(tuple(span / span.max()), zoom=0.9)
+
+    handles = [
+        Line2D([], [], color="k", lw=2.0, label="load $x_L$"),
+        Line2D([], [], color="0.35", ls=_DESIRED, lw=1.3, label="load reference $x_{Ld}$"),
+    ]
+    handles += _agent_handles(run, run.shown)
+    if others:
+        handles.append(Line2D([], [], color=_OTHER_COLOR, lw=0.6,
+                              label=f"other UAVs ({len(others)})"))
+    handles += [
+        Line2D([], [], color="0.4", lw=0.9, label="cables (sampled times)"),
+        Line2D([], [], color="0.4", marker="o", ls="", mec="k", label="start"),
+    ]
+    _figure_legend(fig, handles)
+    return fig
+
+
+_BUILDERS = {
+    "load_position": _fig_load_position,
+    "uav_positions": _fig_uav_positions,
+    "uav_quaternions": _fig_uav_quaternions,
+    "tensions": _fig_tensions,
+    "control_inputs": _fig_control_inputs,
+    "trajectories": _fig_trajectories,
+}
+
+
+# --------------------------------------------------------------------------------------------
+# Public API
+# --------------------------------------------------------------------------------------------
+
+
+def figures(df: pd.DataFrame, title: str | None = None, *, max_points: int = 4000,
+            max_uavs: int = 12) -> dict[str, Figure]:
+    """Make the six figures of a run.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Run log, one row per control step, SI units; columns as described in the module
+        docstring. Positions in m, tensions and thrusts in N, torques in N m, time ``t``
+        in s, quaternion components dimensionless. A run that stopped early (few rows, even
+        one) is drawn as far as it goes.
+    title : str, optional
+        Text put before each figure's own title, e.g. the scenario name.
+    max_points : int, default 4000
+        Most samples drawn per line; longer logs are thinned by a constant row stride
+        (the last row is always kept).
+    max_uavs : int, default 12
+        Largest team drawn in full in the per-UAV figures (positions, quaternions,
+        tensions, control inputs). Larger teams show UAVs 1-6 and the last one, and the
+        figure title says so. The trajectories figure always draws every UAV.
+
+    Returns
+    -------
+    dict of str to matplotlib.figure.Figure
+        Keys, in order: ``load_position`` (x_L with dashed x_Ld on top, x_e = x_L - x_Ld
+        below, m), ``uav_positions`` (x_i solid and x_id dashed, one panel per axis, m),
+        ``uav_quaternions`` (q0..q3 of each UAV, -), ``tensions`` (T_i solid and T_id
+        dashed, N; with the vector columns also the norm of the sum of T_i alpha_i on top
+        and the x, y, z components of T_i alpha_i vs T_id alpha_id below, N),
+        ``control_inputs`` (thrust f_i in N, torque components in N m) and ``trajectories``
+        (x-y top view with equal aspect and 3-D view of the load, its reference and every
+        UAV path, m, with start markers and cables at a few sampled times). The figures
+        are not attached to pyplot; they need no display.
+
+    Raises
+    ------
+    ValueError
+        If there are no ``uav{i}_x`` columns or no rows.
+    KeyError
+        If a required column is missing.
+    """
+    run = _Run(df, max_points=max_points, max_uavs=max_uavs)
+    return {key: build(run, title) for key, build in _BUILDERS.items()}
+
+
+def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
+                 title: str | None = None, max_points: int = 4000,
+                 max_uavs: int = 12) -> list[Path]:
+    """Write the six figures of a run as PNG files.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        Run log, as for :func:`figures`.
+    directory : str or pathlib.Path
+        Folder to write into; created (with parents) if missing. Existing files of the
+        same names are overwritten.
+    dpi : int, default 120
+        Resolution of the PNG files, dots per inch.
+    title, max_points, max_uavs
+        As for :func:`figures`.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written, in the order of :data:`FIGURE_FILES`: ``01_load_position.png``,
+        ``02_uav_positions.png``, ``03_uav_quaternions.png``, ``04_tensions.png``,
+        ``05_control_inputs.png``, ``06_trajectories.png``.
+    """
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    figs = figures(df, title=title, max_points=max_points, max_uavs=max_uavs)
+    paths = []
+    for key, name in FIGURE_FILES.items():
+        fig = figs.pop(key)
+        path = out / name
+        fig.savefig(path, dpi=dpi)
+        fig.clear()  # release the artists; the figure is not registered with pyplot
+        paths.append(path)
+    return paths
