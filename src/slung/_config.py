@@ -112,9 +112,9 @@ class Team(_Strict):
 class PID(_Strict):
     """Per-axis PID gains. Each is a 3-vector shared by all agents, or one 3-vector per agent."""
 
-    kp: list[float] | list[Vec3]
-    kd: list[float] | list[Vec3]
-    ki: list[float] | list[Vec3]
+    kp: list[float] | list[Vec3] = Field(description="proportional gains k_p, N/m")
+    kd: list[float] | list[Vec3] = Field(description="derivative gains k_d, N s/m")
+    ki: list[float] | list[Vec3] = Field(description="integral gains k_i, N/(m s)")
 
 
 class Attitude(_Strict):
@@ -144,7 +144,7 @@ class Reference(_Strict):
     printed trajectory with unit speed after ``warp`` seconds (s is C^3).
     """
 
-    kind: Literal["spiral", "circle", "hover"] = "spiral"
+    kind: Literal["spiral", "circle", "hover"] = Field("spiral", description="spiral | circle | hover")
     center: Vec3 = Field([0.0, 0.0, 0.0], description="offset added to the trajectory, m")
     radius: float = Field(1.0, description="m")
     period: float = Field(5.0, description="s")
@@ -179,7 +179,7 @@ class Allocation(_Strict):
     Nominal directions default to the initial cable directions (UAV towards load).
     """
 
-    method: Literal["paper", "min-norm"] = "paper"
+    method: Literal["paper", "min-norm"] = Field("paper", description="paper | min-norm")
     weight: float = Field(10.0, description="min-norm off-direction penalty w >= 1")
     directions: list[Vec3] | None = Field(None, description="nominal unit directions a_i, UAV to load")
 
@@ -224,8 +224,8 @@ class Sim(_Strict):
 class Scenario(_Strict):
     """A complete, runnable description of one simulation."""
 
-    name: str = "custom"
-    description: str = ""
+    name: str = Field("custom", description="scenario name (default output directory)")
+    description: str = Field("", description="free text")
     load: Load = Load()
     team: Team
     gains: Gains = Gains()
@@ -264,8 +264,8 @@ class Scenario(_Strict):
         """The scenario as TOML text (round-trips through :func:`load_scenario`)."""
         import tomli_w
 
-        data = self.model_dump(exclude_none=True)
-        return tomli_w.dumps(data)
+        text = tomli_w.dumps(self.model_dump(exclude_none=True))
+        return _annotate(_collapse_arrays(text), type(self))
 
     def updated(self, **changes) -> "Scenario":
         """A validated copy with dotted-path changes, e.g. ``updated(**{"sim.duration": 5})``."""
@@ -277,6 +277,43 @@ class Scenario(_Strict):
                 node = node.setdefault(k, {})
             node[keys[-1]] = value
         return validate_scenario(data)
+
+
+def _collapse_arrays(text: str, width: int = 100) -> str:
+    """Put short arrays of scalars (and arrays of those) on one line."""
+    import re
+
+    inner = re.compile(r"\[\n(?:[ ]*[^\[\]\n]+,\n)+[ ]*\]")
+    while True:
+        def one_line(mt):
+            items = [x.strip().rstrip(",") for x in mt.group(0)[1:-1].strip().splitlines()]
+            flat = "[" + ", ".join(items) + "]"
+            return flat if len(flat) <= width else mt.group(0).replace("\n", "\0")
+        new = inner.sub(one_line, text)
+        if new == text:
+            return new.replace("\0", "\n")
+        text = new
+
+
+def _annotate(text: str, model) -> str:
+    """Append each field's description (with its units) as a TOML comment."""
+    section = model
+    out = []
+    for line in text.splitlines():
+        head = line.strip()
+        if head.startswith("[") and head.endswith("]") and "=" not in head:
+            section = model
+            for part in head.strip("[]").split("."):
+                f = section.model_fields.get(part) if section is not None else None
+                ann = getattr(f, "annotation", None) if f else None
+                section = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+        elif "=" in line and section is not None and not line.startswith(" "):
+            key = line.split("=", 1)[0].strip()
+            f = section.model_fields.get(key)
+            if f is not None and f.description:
+                line = f"{line}  # {f.description}"
+        out.append(line)
+    return "\n".join(out) + "\n"
 
 
 def _check_gain(name, v):

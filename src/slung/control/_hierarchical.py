@@ -9,7 +9,8 @@ Departures from the printed paper (see PAPER_NOTES):
 * erratum 1: the load law is u_L = m_L (g e3 + ddx_Ld) + nu_L, the sign consistent with
   `virtual:load` and `model:load`; the printed `control:uL` is kept as ``load_sign="printed"``
   for comparison (it asks the cables to push, and the load falls);
-* erratum 3: `omegad` is written with the desired thrust direction hat-u_id throughout;
+* erratum 3: `omegad` is written with the desired thrust direction hat-u_id throughout, and
+  its third component takes the sign that matches `qdxy` (the printed sign is reversed);
 * erratum 4: Omega_e = Omega - Omega_d as printed by default; ``rate_error="frame-consistent"``
   uses Omega - R_e' Omega_d;
 * erratum 6: the attitude error takes the short way round (q_e0 >= 0).
@@ -77,7 +78,9 @@ class Aux(NamedTuple):
     x_id: jax.Array  # (n, 3) desired UAV positions, m
     t_d: jax.Array  # (n, 3) desired cable forces T_id alpha_id, N
     T_d: jax.Array  # (n,) desired tensions, N
+    dalpha_d: jax.Array  # (n, 3) model time derivative of alpha_id, 1/s
     ddalpha_d: jax.Array  # (n, 3) model second derivative of alpha_id, 1/s^2
+    v_id: jax.Array  # (n, 3) desired UAV velocities, m/s
     u_d: jax.Array  # (n, 3) virtual controls u_id = f_id R_id e3, N
     q_d: jax.Array  # (n, 4) desired attitudes
     w_d: jax.Array  # (n, 3) desired body rates, rad/s
@@ -99,14 +102,20 @@ def desired_attitude(u_hat):
 
 
 def desired_rate(u_hat, du_hat):
-    """Omega_id from hat-u_id and its time derivative (`omegad`, erratum 3 applied)."""
+    """Omega_id from hat-u_id and its time derivative (`omegad`, erratum 3 applied).
+
+    Departs from the printed `omegad` in the sign of the third component: the body rate of
+    the quaternion `qdxy`, Omega_d = 2 vec(q_d* (x) dq_d/dt), has
+    Omega_d3 = (u2 du1 - u1 du2) / (u3 + 1); the printed (u1 du2 - u2 du1) / (u3 + 1) is its
+    negative (checked against finite differences in the tests).
+    """
     u1, u2, u3 = u_hat[..., 0], u_hat[..., 1], u_hat[..., 2]
     d1, d2, d3 = du_hat[..., 0], du_hat[..., 1], du_hat[..., 2]
     return jnp.stack(
         [
             -d2 + d3 * u2 / (u3 + 1),
             d1 - d3 * u1 / (u3 + 1),
-            (u1 * d2 - u2 * d1) / (u3 + 1),
+            (u2 * d1 - u1 * d2) / (u3 + 1),
         ],
         -1,
     )
@@ -138,7 +147,10 @@ def make_controller(
 
     sign = {"consistent": 1.0, "printed": -1.0}[load_sign]
 
-    def controller(t, s: State, p: ControlParams, mem: Memory):
+    def controller(t, s: State, p: ControlParams, mem: Memory, accel: dict | None = None):
+        """One control period. ``accel`` (tests only) replaces the design-model accelerations
+        with given ones: ``{"a_L": (3,), "j_L": (3,), "a": (n, 3)}`` (load acceleration and
+        jerk, UAV accelerations)."""
         g = p.gains
         n = p.m.shape[0]
         xd = derivatives(lambda tt: reference(tt, p.ref), t, 4)  # x_Ld .. 4th derivative, (5, 3)
@@ -147,9 +159,10 @@ def make_controller(
         # Load virtual control (`virtual:load`, `control:uL`, erratum 1).
         e, de = s.x_L - x_Ld, s.v_L - v_Ld
         nu_L = -g.kpL * e - g.kdL * de - g.kiL * mem.int_eL
-        dde = nu_L / p.m_L  # design model of the load loop
+        dde = nu_L / p.m_L if accel is None else accel["a_L"] - a_Ld  # design model of the load loop
         dnu_L = -g.kpL * de - g.kdL * dde - g.kiL * e
-        ddnu_L = -g.kpL * dde - g.kdL * (dnu_L / p.m_L) - g.kiL * de
+        ddde = dnu_L / p.m_L if accel is None else accel["j_L"] - j_Ld
+        ddnu_L = -g.kpL * dde - g.kdL * ddde - g.kiL * de
         u_L = sign * (p.m_L * (p.g * E3 + a_Ld) + nu_L)
         du_L = sign * (p.m_L * j_Ld + dnu_L)
         ddu_L = sign * (p.m_L * s_Ld + ddnu_L)
@@ -180,7 +193,8 @@ def make_controller(
         m = p.m[:, None]
         nu_i = -g.kp * e_i - g.kd * de_i - g.ki * mem.int_e
         u_i = m * (p.g * E3 + a_Ld) - t_d + nu_i
-        dde_i = nu_i / m + L * ddalpha_d  # design model of the UAV loop
+        a_id = a_Ld - L * ddalpha_d
+        dde_i = nu_i / m + L * ddalpha_d if accel is None else accel["a"] - a_id  # design model
         du_i = m * j_Ld - dt_d - g.kp * de_i - g.kd * dde_i - g.ki * e_i
 
         # Thrust and desired attitude (`ud`, `qdxy`, `omegad`).
@@ -196,7 +210,7 @@ def make_controller(
         ).reshape(-1)
         new_mem = Memory(mem.int_eL + p.dt * e, mem.int_e + p.dt * e_i)
         u = Inputs(f_d, tau, jnp.zeros((n, 3)), jnp.zeros(3))
-        aux = Aux(x_Ld, x_id, t_d, T_d, ddalpha_d, u_i, q_d, w_d, chi)
+        aux = Aux(x_Ld, x_id, t_d, T_d, dalpha_d, ddalpha_d, v_id, u_i, q_d, w_d, chi)
         return u, new_mem, aux
 
     return controller

@@ -1,0 +1,169 @@
+"""Controller oracles: attitude maps, derivatives against finite differences, allocation, errata."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import slung
+from slung import allocation
+from slung._quaternion import qconj, qmul, rotmat
+from slung._simulate import build
+from slung.control import desired_attitude, desired_rate
+
+
+def _uhat(t):
+    v = jnp.array([0.3 * jnp.sin(2 * t), -0.2 * jnp.cos(3 * t) + 0.1, 1.0])
+    return v / jnp.linalg.norm(v)
+
+
+@pytest.mark.parametrize("t", [0.1, 0.7, 1.3])
+def test_desired_attitude_and_rate(t):
+    """q_d takes e3 to hat-u (1e-15), and Omega_d equals 2 vec(q_d* (x) dq_d/dt) by finite differences (1e-8)."""
+    u = _uhat(t)
+    q = desired_attitude(u)
+    np.testing.assert_allclose(np.asarray(rotmat(q) @ jnp.array([0, 0, 1.0])), np.asarray(u), atol=1e-15)
+    h = 1e-5
+    dq = (desired_attitude(_uhat(t + h)) - desired_attitude(_uhat(t - h))) / (2 * h)
+    w_fd = 2 * qmul(qconj(q), dq)[1:]
+    du = (_uhat(t + h) - _uhat(t - h)) / (2 * h)
+    np.testing.assert_allclose(np.asarray(desired_rate(u, du)), np.asarray(w_fd), atol=1e-8)
+
+
+def _integral_signals(t):
+    """Smooth test signals I(t) for the PID integrals (m s), load and 3 UAVs."""
+    I_L = jnp.array([0.01 * jnp.sin(1.3 * t), 0.02 * jnp.cos(0.7 * t), 0.005 * t**2])
+    k = jnp.arange(1.0, 4.0)[:, None]
+    I = 0.01 * jnp.stack([jnp.sin(k[:, 0] * t), jnp.cos(0.5 * k[:, 0] * t), jnp.sin(0.3 * t + k[:, 0])], 1)
+    return I_L, I
+
+
+def _nth(f, t, k):
+    for _ in range(k):
+        f = (lambda g: (lambda tt: jax.jvp(g, (tt,), (1.0,))[1]))(f)
+    return f(t)
+
+
+def test_controller_derivatives_match_finite_differences():
+    """dalpha_id, ddalpha_id, dx_id and Omega_id, with the accelerations supplied, match central
+    differences of the controller's own outputs along a smooth trajectory (rel 1e-6)."""
+    b = build(slung.scenarios.get("paper-smooth"))
+    p = b.control
+    ctrl = b.controller
+
+    def load_state(t):
+        from slung.reference import derivatives, spiral
+
+        xd = derivatives(lambda tt: spiral(tt, p.ref), t, 4)
+        IL = lambda tt: _integral_signals(tt)[0]
+        e, de, dde, ddde = (_nth(IL, t, k) for k in (1, 2, 3, 4))
+        return xd[0] + e, xd[1] + de, xd[2] + dde, xd[3] + ddde, IL(t)
+
+    def outputs(t):
+        x_L, v_L, a_L, j_L, I_L = load_state(t)
+        s0 = b.state0._replace(x_L=x_L, v_L=v_L)
+        mem = b.memory0._replace(int_eL=I_L)
+        acc = {"a_L": a_L, "j_L": j_L, "a": jnp.zeros((3, 3))}
+        _, _, aux = ctrl(t, s0, p, mem, acc)
+        Ii = lambda tt: _integral_signals(tt)[1]
+        a_id = aux.x_Ld[None] * 0 + (load_state(t)[2] - _nth(lambda tt: _integral_signals(tt)[0], t, 3))
+        a_id = a_id - p.L[:, None] * aux.ddalpha_d
+        s = s0._replace(x=aux.x_id + _nth(Ii, t, 1), v=aux.v_id + _nth(Ii, t, 2))
+        mem = mem._replace(int_e=Ii(t))
+        acc["a"] = a_id + _nth(Ii, t, 3)
+        _, _, aux = ctrl(t, s, p, mem, acc)
+        return aux
+
+    out = jax.jit(outputs)
+    h = 1e-5
+    for t in (2.0, 6.3):
+        a0, ap, am = out(t), out(t + h), out(t - h)
+        alpha = lambda a: a.t_d / a.T_d[:, None]
+        fd = lambda f: (f(ap) - f(am)) / (2 * h)
+        np.testing.assert_allclose(fd(alpha), a0.dalpha_d, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(fd(lambda a: a.dalpha_d), a0.ddalpha_d, rtol=1e-6, atol=1e-8)
+        np.testing.assert_allclose(fd(lambda a: a.x_id), a0.v_id, rtol=1e-6, atol=1e-9)
+        w_fd = 2 * qmul(qconj(a0.q_d), fd(lambda a: a.q_d))[:, 1:]
+        np.testing.assert_allclose(w_fd, a0.w_d, rtol=1e-5, atol=1e-7)
+
+
+def _team(n, w=10.0):
+    rng = np.random.default_rng(n)
+    a = rng.normal(size=(n, 3)) * [0.4, 0.4, 0.0] + [0, 0, -1.0]
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    return allocation.Team(jnp.array(a), jnp.array(0.225), jnp.array(9.81), jnp.array(w))
+
+
+@pytest.mark.parametrize("method", ["paper", "min-norm"])
+@pytest.mark.parametrize("n", [1, 3, 7])
+def test_allocation_sums_to_total(method, n):
+    F = jnp.array([0.3, -0.2, -2.5])
+    t = allocation.METHODS[method](F, _team(n))
+    assert t.shape == (n, 3)
+    np.testing.assert_allclose(np.asarray(t.sum(0)), np.asarray(F), atol=1e-12)
+
+
+def test_paper_allocation_matches_printed_vectors():
+    """eq:t1, eq:t2: T_1 alpha_1d = -(m_L/3) R_(z,-pi/4) R_(y,-pi/6) g e3, and so on."""
+    sc = slung.scenarios.get("paper")
+    b = build(sc)
+    t = allocation.paper(jnp.array([0, 0, -0.225 * 9.81]), b.control.team)
+    Rz = lambda a: np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])
+    Ry = lambda a: np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+    ge3 = np.array([0, 0, 9.81])
+    np.testing.assert_allclose(np.asarray(t[0]), -(0.225 / 3) * Rz(-np.pi / 4) @ Ry(-np.pi / 6) @ ge3, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(t[1]), -(0.225 / 3) * Rz(np.pi / 4) @ Ry(-np.pi / 6) @ ge3, atol=1e-12)
+
+
+def test_min_norm_is_optimal_and_equal_split_at_unit_weight():
+    F = jnp.array([0.4, 0.1, -2.0])
+    team = _team(5, w=1.0)
+    np.testing.assert_allclose(np.asarray(allocation.min_norm(F, team)), np.tile(np.asarray(F) / 5, (5, 1)), atol=1e-12)
+    team = _team(5, w=10.0)
+    a = np.asarray(team.a)
+
+    def cost(t):
+        along = np.sum(a * t, 1)
+        perp = t - along[:, None] * a
+        return np.sum(10.0 * np.sum(perp**2, 1) + along**2)
+
+    t = np.asarray(allocation.min_norm(F, team))
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        d = rng.normal(size=(5, 3))
+        d -= d.mean(0)  # keeps the sum
+        assert cost(t + 1e-3 * d) > cost(t)
+
+
+def test_printed_load_sign_drops_the_load():
+    """Erratum 1: the printed u_L = -m_L(g e3 + ddx_Ld) - nu_L asks cables to push; the load falls."""
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 3.0})
+    good = slung.simulate(sc)
+    bad = slung.simulate(sc, load_sign="printed")
+    assert good.metrics["load_error"]["all"]["max"] < 0.01
+    z_drop = np.asarray(bad.log["aux"].x_Ld[:, 2] - bad.log["state"].x_L[:, 2])
+    assert bad.status == "diverged" or z_drop.max() > 1.0
+    assert bad.metrics["slack"]["total_time"] > 0.1
+
+
+def test_paper_smooth_tracks_with_taut_cables():
+    """The smooth-start case follows the spiral: load error < 5 mm, no slack cable, over 20 s."""
+    r = slung.run("paper-smooth")
+    m = r.metrics
+    assert m["status"] == "ok"
+    assert m["load_error"]["all"]["max"] < 5e-3
+    assert m["load_error"]["steady"]["rms"] < 2e-3
+    assert m["slack"]["events"] == 0 and m["slack"]["total_time"] == 0.0
+    assert m["tension"]["min"] > 0.3
+    assert m["constraint_drift"]["max_length_error_taut"] < 1e-8
+    assert m["lcp_failures"] == 0
+
+
+def test_paper_case_goes_slack_on_pull_only_cables():
+    """The printed case starts the reference at full speed: the cables go slack and the load does
+    not settle. This records the behaviour the README reports."""
+    r = slung.run("paper", duration=4.0)
+    m = r.metrics
+    assert m["slack"]["total_time"] > 1.0
+    assert m["taut_events"]["count"] > 10
+    assert m["load_error"]["all"]["max"] > 0.3
