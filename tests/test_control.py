@@ -167,3 +167,17 @@ def test_paper_case_goes_slack_on_pull_only_cables():
     assert m["slack"]["total_time"] > 1.0
     assert m["taut_events"]["count"] > 10
     assert m["load_error"]["all"]["max"] > 0.3
+
+
+def test_closed_loop_converges_first_order_in_control_period():
+    """Halving the control period (zero-order hold) halves the change in the load path:
+    successive differences at 2, 1, 0.5 ms shrink by a factor in [1.6, 2.6]."""
+    base = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 2.0})
+    paths = []
+    for dt in (0.002, 0.001, 0.0005):
+        r = slung.simulate(base.updated(**{"sim.control_dt": dt}))
+        assert r.status == "ok"
+        paths.append(np.asarray(r.log["state"].x_L)[:: int(round(0.002 / dt))])
+    d1 = np.abs(paths[0] - paths[1]).max()
+    d2 = np.abs(paths[1] - paths[2]).max()
+    assert 1.6 <= d1 / d2 <= 2.6, (d1, d2)

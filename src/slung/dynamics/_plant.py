@@ -141,21 +141,15 @@ def _axpy(a, dx, x):
 def rk4(s: State, u: Inputs, p: Params, K, h, *, with_tension: bool = False):
     """One classical Runge-Kutta step of length h (s) with K fixed.
 
-    The four stages run in a ``fori_loop`` so the vector field (with its LCP) is compiled once.
     With ``with_tension`` also returns the tensions at the start of the step and whether
     every stage's LCP converged.
     """
-    c = jnp.array([0.0, 0.5, 0.5, 1.0])
-    w = jnp.array([1.0, 2.0, 2.0, 1.0]) / 6.0
-
-    def stage(j, carry):
-        k_prev, acc, T0, ok = carry
-        k, T, ok_j = _field(_axpy(c[j] * h, k_prev, s), u, p, K)
-        return k, _axpy(w[j] * h, k, acc), jnp.where(j == 0, T, T0), ok & ok_j
-
-    zero = jax.tree_util.tree_map(jnp.zeros_like, s)
-    _, out, T0, ok = jax.lax.fori_loop(0, 4, stage, (zero, s, jnp.zeros_like(p.L), jnp.array(True)))
-    return (out, T0, ok) if with_tension else out
+    k1, T0, o1 = _field(s, u, p, K)
+    k2, _, o2 = _field(_axpy(h / 2, k1, s), u, p, K)
+    k3, _, o3 = _field(_axpy(h / 2, k2, s), u, p, K)
+    k4, _, o4 = _field(_axpy(h, k3, s), u, p, K)
+    out = jax.tree_util.tree_map(lambda x, a, b, c, d: x + h / 6 * (a + 2 * b + 2 * c + d), s, k1, k2, k3, k4)
+    return (out, T0, o1 & o2 & o3 & o4) if with_tension else out
 
 
 def impulse(s: State, p: Params, K):
@@ -171,7 +165,7 @@ def impulse(s: State, p: Params, K):
     return s._replace(v=v, v_L=v_L), P, ok
 
 
-def project(s: State, p: Params, iters: int = 1):
+def project(s: State, p: Params, iters: int = 2):
     """Pull over-length cables back to L (mass-weighted), renormalise quaternions.
 
     Returns the projected state and the largest position change (m).
@@ -218,50 +212,49 @@ def _event_fraction(s0: State, s1: State, p: Params, slack, h):
 
 
 def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
-    """Advance the plant by h seconds with the inputs held, resolving cable events exactly."""
+    """Advance the plant by h seconds with the inputs held, resolving cable events exactly.
+
+    One loop body does every kind of segment, so the vector field is compiled once: a trial
+    RK4 step over the time left; if a slack cable would pass its length, the crossing time is
+    located on the step's cubic Hermite interpolant and the segment is redone up to it; an
+    accepted segment is projected, and the cables at length receive the inelastic impulse.
+    Without events the loop runs once.
+    """
     n = p.L.shape[0]
-    K0 = at_length(s, p)
-    trial, T0, ok0 = rk4(s, u, p, K0, h, with_tension=True)
-    r1, *_ = geometry(trial)
-    any_hit = jnp.any(~K0 & (r1 > p.L))
 
-    def smooth():
-        s1, c = project(trial, p)
-        s1, P, ok = impulse(s1, p, K0)
-        return s1, P, jnp.array(0), c, ok
+    def body(c):
+        s_, h_left, h_try, P_acc, ev, corr, ok, T0, it = c
+        K = at_length(s_, p)
+        tr, T, ok_t = rk4(s_, u, p, K, h_try, with_tension=True)
+        r1, *_ = geometry(tr)
+        slack = ~K
+        full = h_try >= h_left
+        locate = jnp.any(slack & (r1 > p.L)) & full & (ev < _MAX_EVENTS)
+        th = jax.lax.cond(locate, lambda: _event_fraction(s_, tr, p, slack, h_try), lambda: jnp.asarray(1.0))
+        s_acc, c_ = project(tr, p)
+        s_acc, P, ok_i = impulse(s_acc, p, at_length(s_acc, p))
+        acc = ~locate
+        pick = lambda a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(acc, x, y), a, b)
+        h_left2 = jnp.where(acc, h_left - h_try, h_left)
+        return (
+            pick(s_acc, s_),
+            h_left2,
+            jnp.where(acc, h_left2, th * h_try),
+            P_acc + jnp.where(acc, P, 0.0),
+            ev + locate,
+            jnp.maximum(corr, jnp.where(acc, c_, 0.0)),
+            ok & ok_t & (ok_i | locate),
+            jnp.where(it == 0, T, T0),
+            it + 1,
+        )
 
-    def events():
-        # Cut the step at the first taut event, apply the impulse, finish the step; a second
-        # event inside the same step is located the same way (up to _MAX_EVENTS per step).
-        def body(i, carry):
-            s_, h_left, P_acc, ev, corr, ok = carry
-            K = at_length(s_, p)
-            tr = rk4(s_, u, p, K, h_left)
-            r1, *_ = geometry(tr)
-            slack = ~K
-            hit = jnp.any(slack & (r1 > p.L)) & (h_left > 0)
-            th = jnp.where(hit, _event_fraction(s_, tr, p, slack, h_left), 1.0)
-            s_new = rk4(s_, u, p, K, th * h_left)
-            s_new, c = project(s_new, p)
-            r_new, *_ = geometry(s_new)
-            K_new = K | (hit & slack & (r_new >= p.L * (1.0 - 1e-6)))
-            s_new, P, ok_i = impulse(s_new, p, K_new)
-            live = h_left > 0
-            pick = lambda a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(live, x, y), a, b)
-            return (pick(s_new, s_), jnp.where(live, h_left * (1.0 - th), 0.0), P_acc + P * live,
-                    ev + hit, jnp.maximum(corr, c * live), ok & (ok_i | ~live))
+    def cond(c):
+        return (c[1] > 1e-12 * h) & (c[-1] < 2 * _MAX_EVENTS + 2)
 
-        init = (s, jnp.asarray(h, float), jnp.zeros(n), jnp.array(0), jnp.array(0.0), jnp.array(True))
-        s1, h_left, P, ev, corr, ok = jax.lax.fori_loop(0, _MAX_EVENTS, body, init)
-        # Anything left after _MAX_EVENTS events is integrated without locating further events.
-        K = at_length(s1, p)
-        s2 = rk4(s1, u, p, K, h_left)
-        s2, c = project(s2, p)
-        s2, P2, ok2 = impulse(s2, p, at_length(s2, p))
-        return s2, P + P2, ev, jnp.maximum(corr, c), ok & ok2
-
-    s1, P, ev, corr, ok = jax.lax.cond(any_hit, events, smooth)
-    return s1, StepInfo(T0, P, ev, corr, ok & ok0)
+    h = jnp.asarray(h, float)
+    init = (s, h, h, jnp.zeros(n), jnp.array(0), jnp.array(0.0), jnp.array(True), jnp.zeros(n), jnp.array(0))
+    s1, _, _, P, ev, corr, ok, T0, _ = jax.lax.while_loop(cond, body, init)
+    return s1, StepInfo(T0, P, ev, corr, ok)
 
 
 def energy(s: State, p: Params, include_uav_potential: bool = True):
