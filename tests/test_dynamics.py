@@ -192,3 +192,22 @@ def test_rk4_fourth_order_in_taut_phase():
                                                                      jax.tree_util.tree_leaves(ref))))
     slope = np.polyfit(np.log(hs), np.log(errs), 1)[0]
     assert 3.6 <= slope <= 4.4, (slope, errs)
+
+
+def test_rigid_cables_push_and_agree_with_pull_only_while_taut():
+    """sim.cables = "rigid": the same statics (1e-12), a negative tension where a cable would
+    have to push, and the same trajectory as pull-only when every tension stays positive."""
+    s, p = cone(3)
+    pr = Params(p.m, p.J, p.L, p.m_L, p.g, "rigid")
+    T_an = 0.225 * 9.81 / (3 * np.cos(np.pi / 6))
+    s_h, u_h = static_hover(s, p, np.full(3, T_an))
+    np.testing.assert_allclose(np.asarray(tensions(s_h, u_h, pr, at_length(s_h, pr))[0]), T_an, rtol=1e-12)
+    u = inputs(jnp.array([0.0, 20.0, 20.0]), jnp.zeros((3, 3)))
+    T, _ = tensions(s, u, pr, at_length(s, pr))
+    assert float(T[0]) < -0.1
+    spin = jnp.cross(jnp.array([0.0, 0.0, 3.0]), s.x - s.x_L)
+    s = s._replace(v=spin)
+    a = run_plant(s, level_weight_thrust(p), p, 1e-3, 500)[0]
+    b = run_plant(s, level_weight_thrust(p), pr, 1e-3, 500)[0]
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=1e-9)

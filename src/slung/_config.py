@@ -198,6 +198,9 @@ class Sim(_Strict):
     gravity: float = Field(9.81, description="m/s^2")
     settle_time: float = Field(5.0, description="metrics split transient / steady at this time, s")
     divergence_bound: float = Field(1e3, description="a state component beyond this (SI) means diverged")
+    cables: Literal["pull-only", "rigid"] = Field(
+        "pull-only", description="pull-only (physical) | rigid (bilateral rods, may push)"
+    )
 
     @field_validator("duration", "control_dt", "gravity", "divergence_bound")
     @classmethod

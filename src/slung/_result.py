@@ -138,6 +138,8 @@ class Result:
             "total_time": float(any_slack.sum() * dt),
             "per_cable_time": [float(x) for x in slack.sum(axis=0) * dt],
         }
+        push = T < -_SLACK_TOL  # only rigid cables can push
+        m["compression"] = {"total_time": float(push.any(axis=1).sum() * dt), "min_tension": float(min(T.min(), 0.0))}
         m["taut_events"] = {"count": int(lg["events"].sum()), "total_impulse": float(lg["impulse"].sum())}
         m["thrust"] = {"peak": float(lg["f"].max()), "min": float(lg["f"].min())}
         m["tilt_deg"] = {"peak": float(_tilt_deg(s.q).max())}
@@ -154,6 +156,41 @@ class Result:
         m["real_time_factor"] = sim_time / self.wall_time if self.wall_time > 0 else None
         m["steps_per_s"] = t.size / self.wall_time if self.wall_time > 0 else None
         return m
+
+    # ------------------------------------------------------------------ certification signals
+    def disturbances(self) -> dict[str, np.ndarray]:
+        """The Theorem's disturbances and error state, per control step.
+
+        Returns ``zeta`` = f_i R_i e3 - f_id R_id e3 (T, n, 3) N, ``ddalpha`` = ddalpha_id
+        (T, n, 3) 1/s^2 (the controller's model value), ``zeta_L`` = T_i alpha_i - T_id alpha_id
+        (T, n, 3) N, ``chi`` (T, 9 (n + 1)) and ``t`` (T,) s.
+        """
+        s, a, lg = self.log["state"], self.log["aux"], self.log
+        q = s.q
+        bz = np.stack(
+            [2 * (q[..., 1] * q[..., 3] + q[..., 0] * q[..., 2]),
+             2 * (q[..., 2] * q[..., 3] - q[..., 0] * q[..., 1]),
+             1 - 2 * (q[..., 1] ** 2 + q[..., 2] ** 2)], -1)
+        d = s.x_L[:, None, :] - s.x
+        alpha = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        return {
+            "t": self.t,
+            "zeta": lg["f"][..., None] * bz - a.u_d,
+            "ddalpha": np.asarray(a.ddalpha_d),
+            "zeta_L": lg["T"][..., None] * alpha - a.t_d,
+            "chi": np.asarray(a.chi),
+        }
+
+    def disturbance_bounds(self, after: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per-agent bounds (c1, c2, c3): sup |zeta_i|^2, sup |ddalpha_id|^2, sup |zeta_Li|^2 for
+        t >= ``after`` (default ``sim.settle_time``). Each has shape (n,)."""
+        after = self.scenario.sim.settle_time if after is None else after
+        d = self.disturbances()
+        mask = d["t"] >= after
+        if not mask.any():
+            raise ValueError(f"settle time {after:g} s is after the end of the run ({d['t'][-1]:g} s)")
+        sup = lambda x: np.max(np.sum(x[mask] ** 2, -1), axis=0)
+        return sup(d["zeta"]), sup(d["ddalpha"]), sup(d["zeta_L"])
 
     # ------------------------------------------------------------------ figures / files
     def plot(self):

@@ -55,7 +55,8 @@ def build(sc: Scenario, *, load_sign: str = "consistent") -> Built:
         f(xL0),
         f(sc.load.velocity),
     )
-    plant = Params(f(sc.team.mass), f(sc.team.inertia), f(sc.team.cable_length), f(sc.load.mass), f(sc.sim.gravity))
+    plant = Params(f(sc.team.mass), f(sc.team.inertia), f(sc.team.cable_length), f(sc.load.mass), f(sc.sim.gravity),
+                   sc.sim.cables)
 
     if sc.allocation.directions is not None:
         a = np.asarray(sc.allocation.directions, float)

@@ -18,6 +18,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .dynamics._cables import _solve3
+
 
 class Team(NamedTuple):
     """What an allocation may know about the team."""
@@ -53,8 +55,8 @@ def min_norm(F, team: Team):
     a = team.a
     aa = a[:, :, None] * a[:, None, :]
     Winv = (jnp.eye(3) - aa) / team.weight + aa
-    lam = jnp.linalg.solve(jnp.sum(Winv, axis=0), F)
-    return Winv @ lam
+    lam = _solve3(jnp.sum(Winv, axis=0), F)
+    return jnp.sum(Winv * lam, axis=-1)
 
 
 METHODS = {"paper": paper, "min-norm": min_norm}

@@ -73,7 +73,9 @@ def _commit_out(tmp: Path, out: Path) -> None:
 @click.option("--dt", "dt", type=float, default=None, help="Control period, s.")
 @click.option("--no-plots", is_flag=True, help="Skip the figures.")
 @click.option("--force", is_flag=True, help="Replace an existing output directory.")
-def run(scenario, out, duration, n, dt, no_plots, force):
+@click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
+              help="Override a configuration field, e.g. --set sim.cables=rigid (TOML value syntax).")
+def run(scenario, out, duration, n, dt, no_plots, force, sets):
     """Run SCENARIO (a built-in name or a .toml file; default paper-smooth) and write its outputs."""
     from ._api import resolve
     from ._simulate import simulate
@@ -81,6 +83,8 @@ def run(scenario, out, duration, n, dt, no_plots, force):
     sc = resolve(scenario, n=n, duration=duration)
     if dt is not None:
         sc = sc.updated(**{"sim.control_dt": dt})
+    if sets:
+        sc = sc.updated(**dict(_parse_set(x) for x in sets))
     out = Path("runs") / sc.name if out is None else out
     tmp = _prepare_out(out, force)
     try:
@@ -106,6 +110,18 @@ def run(scenario, out, duration, n, dt, no_plots, force):
         sys.exit(EXIT_DIVERGED)
 
 
+def _parse_set(item: str):
+    import tomllib
+
+    if "=" not in item:
+        raise ConfigError(f"--set: expected KEY=VALUE, got '{item}'")
+    key, value = (x.strip() for x in item.split("=", 1))
+    try:
+        return key, tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        return key, value  # a bare word is a string
+
+
 def _summary(result, out):
     m = result.metrics
     e = m.get("load_error", {})
@@ -113,7 +129,7 @@ def _summary(result, out):
     if e:
         lines += [
             f"load error: max {e['all']['max']:.4g} m, RMS {e['all']['rms']:.4g} m "
-            f"(steady RMS {e['steady']['rms'] if e['steady']['rms'] is None else format(e['steady']['rms'], '.4g')} m)",
+            f"(steady RMS {'n/a' if e['steady']['rms'] is None else format(e['steady']['rms'], '.4g') + ' m'})",
             f"slack: {m['slack']['events']} events, {m['slack']['total_time']:.3f} s with a cable slack; "
             f"{m['taut_events']['count']} taut impacts",
             f"tension: {m['tension']['min']:.3g} .. {m['tension']['max']:.3g} N; peak thrust "

@@ -19,9 +19,23 @@ import jax.numpy as jnp
 _BLOCK_ITERS = 8
 
 
+# Small products are written as broadcast-multiply-and-sum: XLA fuses those with their
+# neighbours, whereas every `dot` is a kernel call of its own, which dominates a 3-agent step.
+
+
+def colsum(z, alpha):
+    """sum_i z_i alpha_i: (n,), (n, 3) -> (3,)."""
+    return jnp.sum(z[:, None] * alpha, axis=0)
+
+
+def rowdot(alpha, c):
+    """alpha_i . c for every row: (n, 3), (3,) -> (n,)."""
+    return jnp.sum(alpha * c, axis=-1)
+
+
 def apply_M(m, m_L, alpha, z):
     """M z for M = diag(1/m) + alpha alpha' / m_L. m (n,), alpha (n, 3), z (n,) -> (n,)."""
-    return z / m + alpha @ (alpha.T @ z) / m_L
+    return z / m + rowdot(alpha, colsum(z, alpha)) / m_L
 
 
 def _solve3(C, y):
@@ -34,25 +48,28 @@ def _solve3(C, y):
     G_, H_, I_ = b * f - c * e, -(a * f - c * d), a * e - b * d
     det = a * A_ + b * B_ + c * C_
     adj = jnp.array([[A_, D_, G_], [B_, E_, H_], [C_, F_, I_]])
-    return adj @ y / det
+    return jnp.sum(adj * y, axis=-1) / det
 
 
 def solve_active(m, m_L, alpha, b, s):
     """Solve M_SS z_S = b_S with z = 0 outside S (s is the 0/1 mask of S), in O(n)."""
     ms = m * s
     y = ms * b
-    C = m_L * jnp.eye(3) + (alpha * ms[:, None]).T @ alpha
-    c = _solve3(C, alpha.T @ y)
-    return y - ms * (alpha @ c)
+    C = m_L * jnp.eye(3) + jnp.sum(ms[:, None, None] * alpha[:, :, None] * alpha[:, None, :], axis=0)
+    c = _solve3(C, colsum(y, alpha))
+    return y - ms * rowdot(alpha, c)
 
 
-def solve_lcp(m, m_L, alpha, b, K, max_iter=None):
+def solve_lcp(m, m_L, alpha, b, K, max_iter=None, bilateral: bool = False):
     """Solve the cable LCP over the candidate set K (bool mask, shape (n,)).
 
-    Returns ``(z, converged)``; z is zero outside K.
+    Returns ``(z, converged)``; z is zero outside K. With ``bilateral`` (rigid rods) the sign
+    constraint is dropped and M_KK z_K = b_K is solved directly.
     """
     n = b.shape[0]
     Kf = K.astype(b.dtype)
+    if bilateral:
+        return solve_active(m, m_L, alpha, b, Kf), jnp.array(True)
     tol = 1e-12 * (1.0 + jnp.max(jnp.abs(b * Kf)))
     if max_iter is None:
         max_iter = _BLOCK_ITERS + 2 * n + 2

@@ -18,13 +18,15 @@ are renormalised; the size of that correction is returned so drift can be report
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from .._quaternion import body_z, qdot
-from ._cables import solve_lcp
+from ._cables import colsum, solve_lcp
 
 Array = jax.Array
 E3 = jnp.array([0.0, 0.0, 1.0])
@@ -46,14 +48,23 @@ class State(NamedTuple):
     v_L: Array  # (3,) load velocity, m/s
 
 
-class Params(NamedTuple):
-    """Physical parameters."""
+@functools.partial(jax.tree_util.register_dataclass, data_fields=["m", "J", "L", "m_L", "g"],
+                   meta_fields=["cable"])
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """Physical parameters. ``cable`` is static: ``"pull-only"`` (default, the physical cable)
+    or ``"rigid"`` (a bilateral rod that may push, as the paper's analysis assumes)."""
 
     m: Array  # (n,) UAV masses, kg
     J: Array  # (n, 3) inertia diagonals, kg m^2
     L: Array  # (n,) cable lengths, m
     m_L: Array  # () load mass, kg
     g: Array  # () gravity, m/s^2
+    cable: str = "pull-only"
+
+    @property
+    def rigid(self) -> bool:
+        return self.cable == "rigid"
 
 
 class Inputs(NamedTuple):
@@ -95,8 +106,9 @@ def geometry(s: State):
 
 
 def at_length(s: State, p: Params):
+    """Cables at their length (all of them for rigid cables). (n,) bool."""
     r, *_ = geometry(s)
-    return r >= p.L * (1.0 - _AT_LENGTH)
+    return jnp.ones_like(r, bool) if p.rigid else r >= p.L * (1.0 - _AT_LENGTH)
 
 
 def free_accelerations(s: State, u: Inputs, p: Params):
@@ -115,7 +127,7 @@ def tensions(s: State, u: Inputs, p: Params, K):
     r, alpha, dv, rdot = geometry(s)
     a0, aL0 = free_accelerations(s, u, p)
     b = jnp.sum(alpha * (aL0 - a0), -1) + (jnp.sum(dv * dv, -1) - rdot**2) / r
-    return solve_lcp(p.m, p.m_L, alpha, b, K)
+    return solve_lcp(p.m, p.m_L, alpha, b, K, bilateral=p.rigid)
 
 
 def vector_field(s: State, u: Inputs, p: Params, K):
@@ -128,7 +140,7 @@ def _field(s: State, u: Inputs, p: Params, K):
     T, ok = tensions(s, u, p, K)
     a0, aL0 = free_accelerations(s, u, p)
     a = a0 + (T / p.m)[:, None] * alpha
-    a_L = aL0 - (T @ alpha) / p.m_L
+    a_L = aL0 - colsum(T, alpha) / p.m_L
     Jw = p.J * s.w
     wdot = (u.tau - jnp.cross(s.w, Jw)) / p.J
     return State(s.v, a, qdot(s.q, s.w), wdot, s.v_L, a_L), T, ok
@@ -159,9 +171,9 @@ def impulse(s: State, p: Params, K):
     momentum sum m_i v_i + m_L v_L is unchanged.
     """
     _, alpha, _, rdot = geometry(s)
-    P, ok = solve_lcp(p.m, p.m_L, alpha, rdot, K)
+    P, ok = solve_lcp(p.m, p.m_L, alpha, rdot, K, bilateral=p.rigid)
     v = s.v + (P / p.m)[:, None] * alpha
-    v_L = s.v_L - (P @ alpha) / p.m_L
+    v_L = s.v_L - colsum(P, alpha) / p.m_L
     return s._replace(v=v, v_L=v_L), P, ok
 
 
@@ -176,9 +188,9 @@ def project(s: State, p: Params, iters: int = 2):
         d = x_L - x
         r = jnp.linalg.norm(d, axis=-1)
         alpha = d / r[:, None]
-        lam, _ = solve_lcp(p.m, p.m_L, alpha, r - p.L, K)
+        lam, _ = solve_lcp(p.m, p.m_L, alpha, r - p.L, K, bilateral=p.rigid)
         x = x + (lam / p.m)[:, None] * alpha
-        x_L = x_L - (lam @ alpha) / p.m_L
+        x_L = x_L - colsum(lam, alpha) / p.m_L
     corr = jnp.maximum(jnp.max(jnp.abs(x - s.x)), jnp.max(jnp.abs(x_L - s.x_L)))
     q = s.q / jnp.linalg.norm(s.q, axis=-1, keepdims=True)
     return s._replace(x=x, x_L=x_L, q=q), corr
