@@ -147,38 +147,58 @@ def unpack_rows(flat: np.ndarray, layout: dict) -> dict:
     return jax.tree_util.tree_unflatten(layout["treedef"], out)
 
 
+class Runner:
+    """A scenario compiled once, to be run many times with different gains (same shapes).
+
+    ``Runner(sc).run()`` is :func:`simulate`; ``run(gains=...)`` reuses the compiled step with
+    other controller gains, as gain synthesis needs.
+    """
+
+    def __init__(self, sc: Scenario, *, load_sign: str = "consistent", chunks: int = 10):
+        self.scenario = sc
+        self.built = b = build(sc, load_sign=load_sign)
+        self.chunk = max(1, -(-b.n_steps // chunks))
+        run_chunk, self.layout = make_chunk(b, self.chunk, sc.sim.divergence_bound)
+        t0 = time.perf_counter()
+        args = (b.state0, b.memory0, jnp.array(0), jnp.array(jnp.nan), b.plant, b.control, jnp.asarray(0))
+        self.compiled = run_chunk.lower(*args).compile()
+        self.compile_time = time.perf_counter() - t0
+
+    def run(self, *, gains=None, scenario: Scenario | None = None, progress=None):
+        """Simulate; ``gains`` (a :class:`slung.control.Gains`) replaces the scenario's gains and
+        ``scenario`` is what the result reports as its configuration."""
+        from ._result import Result
+
+        b = self.built
+        cp = b.control if gains is None else b.control._replace(gains=gains)
+        s, mem = b.state0, b.memory0
+        status, t_fail = jnp.array(0), jnp.array(jnp.nan)
+        rows = []
+        t_start = time.perf_counter()
+        for c in range(-(-b.n_steps // self.chunk)):
+            s, mem, status, t_fail, r = self.compiled(s, mem, status, t_fail, b.plant, cp,
+                                                      jnp.asarray(c * self.chunk))
+            rows.append(np.asarray(r))
+            if progress is not None:
+                progress(min(1.0, (c + 1) * self.chunk / b.n_steps))
+            if int(status) != 0:
+                break
+        wall = time.perf_counter() - t_start
+        log = unpack_rows(np.concatenate(rows)[: b.n_steps], self.layout)
+        valid = np.asarray(log["valid"], bool)
+        log = jax.tree_util.tree_map(lambda x: x[valid], log)
+        return Result(
+            scenario=self.scenario if scenario is None else scenario,
+            log=log,
+            status=STATUS[int(status)],
+            t_fail=None if int(status) == 0 else float(t_fail),
+            wall_time=wall,
+            compile_time=self.compile_time,
+            built=b,
+        )
+
+
 def simulate(sc: Scenario, *, progress: Callable[[float], None] | None = None, load_sign: str = "consistent",
              chunks: int = 10):
     """Run a scenario. Returns a :class:`slung.Result` (status ``ok`` or ``diverged``)."""
-    from ._result import Result
-
-    b = build(sc, load_sign=load_sign)
-    chunk = max(1, -(-b.n_steps // chunks))
-    run_chunk, layout = make_chunk(b, chunk, sc.sim.divergence_bound)
-    s, mem = b.state0, b.memory0
-    status, t_fail = jnp.array(0), jnp.array(jnp.nan)
-    rows = []
-    t0 = time.perf_counter()
-    compiled = run_chunk.lower(s, mem, status, t_fail, b.plant, b.control, jnp.asarray(0)).compile()
-    compile_time = time.perf_counter() - t0
-    t_start = time.perf_counter()
-    for c in range(-(-b.n_steps // chunk)):
-        s, mem, status, t_fail, r = compiled(s, mem, status, t_fail, b.plant, b.control, jnp.asarray(c * chunk))
-        rows.append(np.asarray(r))
-        if progress is not None:
-            progress(min(1.0, (c + 1) * chunk / b.n_steps))
-        if int(status) != 0:
-            break
-    wall = time.perf_counter() - t_start
-    log = unpack_rows(np.concatenate(rows)[: b.n_steps], layout)
-    valid = np.asarray(log["valid"], bool)
-    log = jax.tree_util.tree_map(lambda x: x[valid], log)
-    return Result(
-        scenario=sc,
-        log=log,
-        status=STATUS[int(status)],
-        t_fail=None if int(status) == 0 else float(t_fail),
-        wall_time=wall,
-        compile_time=compile_time,
-        built=b,
-    )
+    return Runner(sc, load_sign=load_sign, chunks=chunks).run(progress=progress)

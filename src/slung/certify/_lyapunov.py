@@ -42,8 +42,8 @@ Derivation
    J(alpha) = (c/alpha) tr Q*(alpha). Since e^{F_alpha t} = e^{alpha t/2} e^{A~ t},
    tr Q*(alpha) = int_0^inf e^{alpha t} g(t) dt with g(t) = |e^{A~ t} B~|_F^2 >= 0, a Laplace
    transform of a non-negative function, which is log-convex in alpha (Hoelder's
-   inequality); 1/alpha is log-convex; so J is log-convex, hence convex, with a unique
-   minimiser. J -> inf as alpha -> 0 and (the slowest mode is excited, step 4) as
+   inequality); -log alpha is strictly convex; so log J is strictly convex (J is log-convex,
+   hence convex) with a unique minimiser. J -> inf as alpha -> 0 and (the slowest mode is excited, step 4) as
    alpha -> alpha_max. log J(e^u) is unimodal in u = log alpha, which is minimised by a
    bounded Brent search (:mod:`slung.certify._search`).
 8. *Component bounds.* On the ellipsoid chi' P chi <= beta/alpha, the largest |chi_j| is

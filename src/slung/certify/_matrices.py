@@ -73,7 +73,11 @@ def type_coefficients(team: Team) -> np.ndarray:
 
 
 def arrow_weights(team: Team) -> tuple[float, np.ndarray, np.ndarray]:
-    """Weights of B~ B~' (same for every axis): (n/m_L^2, 1/(m_L m_t) (T,), 2/m_t^2 + L_t^2 (T,)); 1/kg^2, (m/s^2)^2/(1/s^2)^2."""
+    """Weights of the e3 e3' blocks of B~ B~' (the same on every axis).
+
+    Returns ``(n / m_L^2, 1 / (m_L m_t), 2 / m_t^2 + L_t^2)``: load-load (float), load-agent
+    and agent-agent (each shape (T,), per agent type).
+    """
     t = team.types
     return team.n / team.m_L**2, 1.0 / (team.m_L * t.m), 2.0 / t.m**2 + t.L**2
 

@@ -13,6 +13,7 @@ import math
 from typing import Callable
 
 import numpy as np
+from scipy.optimize import minimize_scalar
 
 from ._errors import CertifyError
 
@@ -54,8 +55,6 @@ def minimise(f: Callable[[float], float], lo: float, hi: float, rtol: float = 1e
     """
     if lo == hi:
         return lo, f(lo)
-    from scipy.optimize import minimize_scalar
-
     cache: dict[float, float] = {}
 
     def g(u: float) -> float:

@@ -32,29 +32,36 @@ def _scalar(name: str, v: Any, *, positive: bool = True) -> float:
 
 
 def _first_bad(mask: np.ndarray) -> str:
+    """``"[i, j]"`` of the first True entry ("" for a scalar)."""
+    if mask.ndim == 0:
+        return ""
     idx = np.argwhere(mask)[0]
     return "[" + ", ".join(str(int(i)) for i in idx) + "]"
 
 
 def _array(name: str, v: Any, shape: tuple[int, ...], *, positive: bool = False) -> np.ndarray:
-    """A float array broadcast (without copying) to ``shape``, checked finite (and positive)."""
+    """A float array broadcast (without copying) to ``shape``, checked finite (and positive).
+
+    The checks run on the given array before broadcasting, so a scalar or a shared row
+    costs O(1) whatever the team size.
+    """
     try:
         a = np.asarray(v, dtype=float)
     except (TypeError, ValueError):
         raise CertifyError(f"{name}: must be numeric") from None
     try:
-        a = np.broadcast_to(a, shape)
+        out = np.broadcast_to(a, shape)
     except ValueError:
         want = " or ".join(str(s) for s in dict.fromkeys([shape[-1:], shape]))
         raise CertifyError(f"{name}: has shape {a.shape}, expected {want}") from None
     bad = ~np.isfinite(a)
     if bad.any():
-        raise CertifyError(f"{name}{_first_bad(bad)}: must be finite (got {a[tuple(np.argwhere(bad)[0])]})")
+        raise CertifyError(f"{name}{_first_bad(bad)}: must be finite (got {a[bad].ravel()[0]})")
     if positive:
         bad = ~(a > 0)
         if bad.any():
             raise CertifyError(f"{name}{_first_bad(bad)}: must be positive")
-    return a
+    return out
 
 
 def _pid(name: str, k: Any) -> tuple[Any, Any, Any]:
@@ -144,7 +151,7 @@ class Team:
         """The distinct agents and their multiplicities (see :class:`Types`)."""
         n = self.n
         rows = (self.m[:, None], self.L[:, None], self.kp, self.kd, self.ki)
-        if all(np.all(r == r[0]) for r in rows):
+        if all(r.strides[0] == 0 or np.all(r == r[0]) for r in rows):  # stride 0: a broadcast row
             one = lambda a: np.ascontiguousarray(a[:1])  # noqa: E731
             return Types(one(self.m), one(self.L), one(self.kp), one(self.kd), one(self.ki),
                          np.array([n]), None, np.array([0]))

@@ -1,0 +1,156 @@
+"""``slung certify`` and ``slung tune``."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import click
+import numpy as np
+
+from ._errors import CertifyError
+
+
+def _parse_bounds(text: str):
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 3:
+        raise CertifyError(f"--bounds: expected three numbers c1,c2,c3, got '{text}'")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise CertifyError(f"--bounds: '{text}' is not three numbers") from None
+    for name, v in zip(("c1", "c2", "c3"), vals):
+        if not math.isfinite(v) or v < 0:
+            raise CertifyError(f"--bounds: {name} must be a finite non-negative number (got {v:g})")
+    return tuple(vals)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
+    tmp.replace(path)
+
+
+@click.command()
+@click.argument("scenario", required=False)
+@click.option("--n", "n", type=int, default=None, help="Number of UAVs (ring).")
+@click.option("--bounds", "bounds", default=None, metavar="C1,C2,C3",
+              help="Bounds c1 >= |zeta_i|^2 (N^2), c2 >= |ddalpha_id|^2 (1/s^4), c3 >= |zeta_Li|^2 (N^2), "
+                   "the same for every agent (default 1,1,1).")
+@click.option("--bounds-from-sim", is_flag=True, help="Estimate the bounds from a simulated run.")
+@click.option("--settle", type=float, default=None, help="Settling time for --bounds-from-sim, s "
+              "(default sim.settle_time).")
+@click.option("--method", type=click.Choice(["lyapunov", "sdp"]), default="lyapunov",
+              help="lyapunov: the exact fast path; sdp: cvxpy (Clarabel, then SCS).")
+@click.option("--json", "json_path", type=click.Path(path_type=Path), default=None,
+              help="Where to write the certificate (default runs/<name>-certificate/certificate.json); "
+                   "the figure is written beside it.")
+def certify_cmd(scenario, n, bounds, bounds_from_sim, settle, method, json_path):
+    """Certify SCENARIO with the paper's attractive ellipsoid (Theorem, OP-Load)."""
+    from .._api import resolve
+    from ._certify import certify_scenario
+
+    sc = resolve(scenario, n=n)
+    if bounds and bounds_from_sim:
+        raise CertifyError("--bounds and --bounds-from-sim: give one of them")
+    result = None
+    if bounds_from_sim:
+        from .._simulate import simulate
+
+        click.echo(f"simulating {sc.name} ({sc.sim.duration:g} s) for the disturbance bounds ...", err=True)
+        result = simulate(sc)
+        after = sc.sim.settle_time if settle is None else settle
+        if result.status != "ok":
+            click.echo(f"note: the run diverged at t = {result.t_fail:.3f} s; bounds come from what was simulated",
+                       err=True)
+        try:
+            c = result.disturbance_bounds(after)
+        except ValueError as err:
+            raise CertifyError(f"--settle: {err}") from None
+        source = f"simulation of {sc.name}, sup over t >= {after:g} s"
+    else:
+        c = _parse_bounds(bounds) if bounds else (1.0, 1.0, 1.0)
+        source = "given" if bounds else "default unit bounds (the size scales linearly with them)"
+    cert = certify_scenario(sc, c, method=method)
+    click.echo(cert.summary())
+    data = cert.to_json_dict()
+    data["scenario"] = sc.name
+    data["bounds_source"] = source
+    cvals = [np.atleast_1d(np.asarray(x, float)).tolist() for x in c]
+    data["disturbance_bounds"] = {"c1": cvals[0], "c2": cvals[1], "c3": cvals[2]}
+    chi = None
+    if result is not None and cert.status == "optimal":
+        d = result.disturbances()
+        chi = d["chi"]
+        ins = cert.inside(chi, d["t"])
+        data["validation"] = {
+            "t_enter": ins.t_enter,
+            "stays_inside": bool(ins.stays_inside),
+            "max_ratio_after_settle": float(np.max(ins.ratio[d["t"] >= (sc.sim.settle_time if settle is None
+                                                                          else settle)])),
+            "ratio_at_end": float(ins.ratio[-1]),
+        }
+        # Assumptions 1-3 hold with these bounds only after the settling time: say where not.
+        after = sc.sim.settle_time if settle is None else settle
+        early = d["t"] < after
+        viol = {}
+        for key, name, cb in (("zeta", "c1", c[0]), ("ddalpha", "c2", c[1]), ("zeta_L", "c3", c[2])):
+            over = np.sum(d[key] ** 2, -1) > np.asarray(cb)[None, ...] * (1 + 1e-12)
+            viol[name] = float(over.any(axis=1).sum() * sc.sim.control_dt)
+        data["validation"]["time_bounds_exceeded_s"] = viol
+        if any(v > 0 for v in viol.values()):
+            click.echo("note: before t = %g s the simulated disturbances exceed these bounds for %s s "
+                       "(c1, c2, c3): the Theorem's assumptions hold only after the settling time"
+                       % (after, ", ".join(f"{viol[k]:.3g}" for k in ("c1", "c2", "c3"))))
+        enter = "never" if ins.t_enter is None else f"at t = {ins.t_enter:.3f} s"
+        click.echo(f"\nsimulated chi(t) enters the ellipsoid {enter}; "
+                   f"{'stays inside afterwards' if ins.stays_inside else 'does NOT stay inside'} "
+                   f"(chi'P chi / (beta/alpha) at the end: {ins.ratio[-1]:.3g})")
+    out = json_path or Path("runs") / f"{sc.name}-certificate" / "certificate.json"
+    _write_json(out, data)
+    fig_path = out.with_suffix(".png")
+    if cert.status == "optimal":
+        fig = cert.plot(chi_traj=chi)
+        fig.savefig(fig_path, dpi=110)
+        click.echo(f"wrote {out} and {fig_path}")
+    else:
+        click.echo(f"wrote {out}")
+    if cert.status != "optimal" or not cert.verified:
+        sys.exit(4)
+
+
+@click.command()
+@click.argument("scenario", required=False)
+@click.option("--bounds", "bounds", default=None, metavar="C1,C2,C3",
+              help="Fixed disturbance bounds for the search (default: from the scenario's own run).")
+@click.option("--max-thrust", type=float, default=10.0, show_default=True, help="Peak thrust limit per UAV, N.")
+@click.option("--max-tilt", type=float, default=30.0, show_default=True, help="Peak tilt limit, degrees.")
+@click.option("--gain-range", default="0.25,4", show_default=True, metavar="LO,HI",
+              help="Each gain stays within [LO, HI] times its starting value.")
+@click.option("--out", "out", type=click.Path(path_type=Path), default=None,
+              help="Tuned scenario TOML (default runs/<name>-tuned.toml); a JSON report is written beside it.")
+def tune_cmd(scenario, bounds, max_thrust, max_tilt, gain_range, out):
+    """Tune SCENARIO's PID gains (default paper-smooth) to shrink the certified ellipsoid."""
+    from .._api import resolve
+    from ._tune import TuneLimits, tune
+
+    sc = resolve(scenario or "paper-smooth")
+    try:
+        lo, hi = (float(x) for x in gain_range.split(","))
+    except ValueError:
+        raise CertifyError(f"--gain-range: expected LO,HI, got '{gain_range}'") from None
+    limits = TuneLimits(max_thrust=max_thrust, max_tilt_deg=max_tilt, gain_range=(lo, hi))
+    c = _parse_bounds(bounds) if bounds else None
+    res = tune(sc, bounds=c, limits=limits, progress=lambda m: click.echo(m, err=True))
+    click.echo(res.table())
+    for note in res.notes:
+        click.echo(f"note: {note}")
+    out = out or Path("runs") / f"{sc.name}-tuned.toml"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(res.scenario.to_toml())
+    _write_json(out.with_suffix(".json"), res.to_json_dict())
+    click.echo(f"wrote {out} (run it with `slung run {out}`) and {out.with_suffix('.json')}")
+
