@@ -17,37 +17,34 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 
 import slung
-from slung._simulate import build, make_chunk
+from slung._simulate import Runner
 
 
 def _time_scenario(sc, repeats):
-    b = build(sc)
-    run_chunk, _ = make_chunk(b, b.n_steps, sc.sim.divergence_bound)
-    args = (b.state0, b.memory0, jnp.array(0), jnp.array(jnp.nan), b.plant, b.control, jnp.asarray(0))
+    """Compile once (``Runner``), then time complete runs as ``slung.simulate`` does them."""
     t0 = time.perf_counter()
-    compiled = run_chunk.lower(*args).compile()
-    compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(*args))  # warm
+    runner = Runner(sc)
+    setup_s = time.perf_counter() - t0
+    runner.run()  # warm
     runs = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = compiled(*args)
-        jax.block_until_ready(out)
-        runs.append(time.perf_counter() - t0)
-    assert int(out[2]) == 0, "benchmark run did not finish with status ok"
+        r = runner.run()
+        runs.append(r.wall_time)
+    assert r.status == "ok", "benchmark run did not finish with status ok"
     med = statistics.median(runs)
+    steps = r.t.size
     return {
         "n": sc.team.n,
-        "steps": b.n_steps,
+        "steps": steps,
         "control_dt_s": sc.sim.control_dt,
         "simulated_s": sc.sim.duration,
-        "compile_s": compile_s,
+        "compile_s": runner.compile_time,
+        "build_and_compile_s": setup_s,
         "run_s": {"median": med, "min": min(runs), "max": max(runs)},
-        "steps_per_s": b.n_steps / med,
-        "us_per_step": med / b.n_steps * 1e6,
+        "steps_per_s": steps / med,
+        "us_per_step": med / steps * 1e6,
         "real_time_factor": sc.sim.duration / med,
     }
 
@@ -69,7 +66,7 @@ def main():
     res["ring"] = []
     print(f"{'n':>6} {'compile s':>10} {'us/step':>10} {'us/step/agent':>14}")
     for n in [int(x) for x in args.sizes.split(",")]:
-        sc = slung.scenarios.get("ring", n).updated(**{"sim.duration": 1.0 if n < 1000 else 0.25})
+        sc = slung.scenarios.get("ring", n).updated(**{"sim.duration": 2.0 if n < 1000 else 0.5})
         r = _time_scenario(sc, max(1, args.repeats // 2))
         res["ring"].append(r)
         print(f"{n:>6} {r['compile_s']:>10.2f} {r['us_per_step']:>10.1f} {r['us_per_step'] / n:>14.3f}")

@@ -89,8 +89,8 @@ def make_chunk(b: Built, chunk: int, bound: float):
     h = dt / sub
     controller = b.controller
 
-    def one(carry, k):
-        s, mem, status, t_fail, pp, cp = carry
+    def one(carry, k, pp, cp):
+        s, mem, status, t_fail = carry
         t = k * dt
         u, mem2, aux = controller(t, s, cp, mem)
         # The first sub-step returns the tensions at the row's state and inputs.
@@ -124,14 +124,15 @@ def make_chunk(b: Built, chunk: int, bound: float):
         layout["treedef"] = treedef
         layout["leaves"] = [(l.shape, l.dtype) for l in leaves]
         flat = jnp.concatenate([jnp.ravel(l).astype(float) for l in leaves])
-        return (keep(s2, s), keep(mem2, mem), new_status, t_fail, pp, cp), flat
+        return (keep(s2, s), keep(mem2, mem), new_status, t_fail), flat
 
     layout: dict = {}
 
     @jax.jit
     def run_chunk(s, mem, status, t_fail, pp, cp, k0):
         ks = k0 + jnp.arange(chunk)
-        (s, mem, status, t_fail, _, _), rows = jax.lax.scan(one, (s, mem, status, t_fail, pp, cp), ks)
+        # Parameters are closed over, not carried: loop invariants, never copied per step.
+        (s, mem, status, t_fail), rows = jax.lax.scan(lambda c, k: one(c, k, pp, cp), (s, mem, status, t_fail), ks)
         return s, mem, status, t_fail, rows
 
     return run_chunk, layout
@@ -157,7 +158,8 @@ class Runner:
     def __init__(self, sc: Scenario, *, load_sign: str = "consistent", chunks: int = 10):
         self.scenario = sc
         self.built = b = build(sc, load_sign=load_sign)
-        self.chunk = max(1, -(-b.n_steps // chunks))
+        # at most ``chunks`` pieces (progress, early stop), but never tiny ones: each costs a dispatch
+        self.chunk = min(b.n_steps, max(2000, -(-b.n_steps // chunks)))
         run_chunk, self.layout = make_chunk(b, self.chunk, sc.sim.divergence_bound)
         t0 = time.perf_counter()
         args = (b.state0, b.memory0, jnp.array(0), jnp.array(jnp.nan), b.plant, b.control, jnp.asarray(0))

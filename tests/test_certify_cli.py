@@ -1,0 +1,83 @@
+"""The certify and tune commands, and validation of the certificate on a simulated run."""
+
+import json
+
+import numpy as np
+import pytest
+import tomllib
+from click.testing import CliRunner
+
+import slung
+from slung.cli import main
+
+
+def test_certify_paper_writes_verified_certificate(tmp_path):
+    out = tmp_path / "c.json"
+    r = CliRunner().invoke(main, ["certify", "paper", "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(out.read_text())
+    for key in ("status", "alpha", "eps", "beta", "size", "P"):
+        assert key in d
+    assert d["status"] == "optimal" and d["verified"] is True
+    P = np.array(d["P"])
+    assert P.shape == (36, 36)
+    assert np.linalg.eigvalsh(0.5 * (P + P.T)).min() > 0
+    # the size recomputed from P: tr(beta/alpha P^-1)
+    np.testing.assert_allclose(d["beta"] / d["alpha"] * np.trace(np.linalg.inv(P)), d["size"], rtol=1e-8)
+    assert out.with_suffix(".png").is_file()
+    assert "worst-case error" in r.output
+
+
+def test_certify_bounds_from_short_simulation(tmp_path):
+    """Validation: bounds from a 3 s smooth-start run after 1.5 s; the simulated chi(t) is
+    reported entering the ellipsoid and staying inside from then on."""
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 3.0, "sim.settle_time": 1.5})
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(sc.to_toml())
+    out = tmp_path / "c.json"
+    r = CliRunner().invoke(main, ["certify", str(cfg), "--bounds-from-sim", "--json", str(out)])
+    assert r.exit_code == 0, r.output
+    d = json.loads(out.read_text())
+    v = d["validation"]
+    assert d["verified"] and v["t_enter"] is not None and v["stays_inside"]
+    assert v["max_ratio_after_settle"] <= 1.0
+    assert set(v["time_bounds_exceeded_s"]) == {"c1", "c2", "c3"}
+    c = d["disturbance_bounds"]
+    assert len(c["c1"]) == 3 and all(x >= 0 for x in c["c1"] + c["c2"] + c["c3"])
+
+
+@pytest.mark.parametrize("bounds,field", [("-1,0,0", "c1"), ("nan,1,1", "c1"), ("1,2", "--bounds"),
+                                          ("a,b,c", "--bounds")])
+def test_certify_bad_bounds_one_line(bounds, field, tmp_path):
+    r = CliRunner().invoke(main, ["certify", "paper", "--bounds", bounds, "--json", str(tmp_path / "x.json")])
+    assert r.exit_code == 2
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and field in lines[0]
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_certify_unstable_gains_named(tmp_path):
+    sc = slung.scenarios.get("paper").updated(**{"gains.load.ki": [0.2, 0.2, 200.0]})
+    cfg = tmp_path / "u.toml"
+    cfg.write_text(sc.to_toml())
+    r = CliRunner().invoke(main, ["certify", str(cfg), "--json", str(tmp_path / "u.json")])
+    assert r.exit_code == 4
+    d = json.loads((tmp_path / "u.json").read_text())
+    assert d["status"] == "unstable" and "load" in d["message"] and "z" in d["message"]
+
+
+def test_tune_shrinks_certificate_within_limits(tmp_path):
+    """A short search: the tuned gains' certificate (with their own simulated bounds) is no
+    larger than the starting one, the run respects the limits, and the TOML runs back."""
+    from slung.certify._tune import TuneLimits, tune
+
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 3.0, "sim.settle_time": 1.5})
+    res = tune(sc, limits=TuneLimits(max_thrust=8.0, max_tilt_deg=25.0), max_evals=12)
+    t, n = res.rows["table"], res.rows["tuned"]
+    assert n["size_own"] <= t["size_own"]
+    assert n["status"] == "ok" and n["thrust"] <= 8.0 and n["tilt"] <= 25.0
+    path = tmp_path / "tuned.toml"
+    path.write_text(res.scenario.to_toml())
+    again = slung.load_scenario(path)
+    assert again == res.scenario
+    assert "Table gains" in res.table()
