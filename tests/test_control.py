@@ -66,8 +66,8 @@ def test_controller_derivatives_match_finite_differences():
         acc = {"a_L": a_L, "j_L": j_L, "a": jnp.zeros((3, 3))}
         _, _, aux = ctrl(t, s0, p, mem, acc)
         Ii = lambda tt: _integral_signals(tt)[1]
-        a_id = aux.x_Ld[None] * 0 + (load_state(t)[2] - _nth(lambda tt: _integral_signals(tt)[0], t, 3))
-        a_id = a_id - p.L[:, None] * aux.ddalpha_d
+        a_Ld = a_L - _nth(lambda tt: _integral_signals(tt)[0], t, 3)
+        a_id = a_Ld - p.L[:, None] * aux.ddalpha_d  # desired UAV acceleration, from `xid`
         s = s0._replace(x=aux.x_id + _nth(Ii, t, 1), v=aux.v_id + _nth(Ii, t, 2))
         mem = mem._replace(int_e=Ii(t))
         acc["a"] = a_id + _nth(Ii, t, 3)

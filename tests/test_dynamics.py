@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from slung.dynamics import (
-    Params, State, apply_M, at_length, energy, geometry, impulse, inputs, momentum, rk4,
-    solve_active, solve_lcp, step, tensions,
+    Params, State, apply_M, at_length, energy, geometry, inputs, momentum, solve_active, solve_lcp, step, tensions,
 )
 
 from _fixtures import cone, level_weight_thrust, static_hover
@@ -51,7 +50,7 @@ def test_hover_asymmetric_statics():
     A = np.asarray(alpha).T
     T0 = np.linalg.lstsq(A, -0.225 * 9.81 * np.array([0, 0, 1.0]), rcond=None)[0]
     null = np.linalg.svd(A)[2][-1]
-    T = T0 + (0.2 - np.min(T0 / null if null.min() > 0 else T0)) * 0 + 0.05 * null * np.sign(null.sum())
+    T = T0 + 0.05 * null * np.sign(null.sum())
     assert np.all(T > 0)
     s, u = static_hover(s, p, T)
     Tn, _ = tensions(s, u, p, at_length(s, p))
@@ -105,7 +104,6 @@ def test_taut_event_is_located_in_time_and_inelastic():
     u = inputs(jnp.zeros(1), jnp.zeros((1, 3)))
     h = 1e-3
     n_before = 249  # t = 0.249 s: still slack
-    s_, _ = run_plant(s, u, p, h, n_before)[0], None
     s_ = run_plant(s, u, p, h, n_before)[0]
     s1, info = step_j(s_, u, p, 0.0105)  # straddles t_e = 0.25 s, ends at 0.2595 s
     assert int(info.events) == 1

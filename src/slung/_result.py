@@ -165,12 +165,10 @@ class Result:
         (T, n, 3) 1/s^2 (the controller's model value), ``zeta_L`` = T_i alpha_i - T_id alpha_id
         (T, n, 3) N, ``chi`` (T, 9 (n + 1)) and ``t`` (T,) s.
         """
+        from ._quaternion import body_z
+
         s, a, lg = self.log["state"], self.log["aux"], self.log
-        q = s.q
-        bz = np.stack(
-            [2 * (q[..., 1] * q[..., 3] + q[..., 0] * q[..., 2]),
-             2 * (q[..., 2] * q[..., 3] - q[..., 0] * q[..., 1]),
-             1 - 2 * (q[..., 1] ** 2 + q[..., 2] ** 2)], -1)
+        bz = np.asarray(body_z(s.q))
         d = s.x_L[:, None, :] - s.x
         alpha = d / np.linalg.norm(d, axis=-1, keepdims=True)
         return {

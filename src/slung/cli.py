@@ -15,6 +15,7 @@ from pathlib import Path
 import click
 
 from ._config import ConfigError
+from .certify._errors import CertifyError
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
@@ -31,14 +32,8 @@ class _Group(click.Group):
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
-        except ConfigError as err:
+        except (ConfigError, CertifyError) as err:
             _fail(str(err))
-        except click.exceptions.Exit:
-            raise
-        except ValueError as err:  # CertifyError and other validated input errors
-            if type(err).__name__.endswith("Error") and type(err) is not ValueError:
-                _fail(str(err))
-            raise
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -160,16 +155,14 @@ def export_config(scenario, n):
     click.echo(resolve(scenario, n=n).to_toml(), nl=False)
 
 
-def _register_optional():
-    try:
-        from .certify._cli import certify_cmd, tune_cmd  # noqa: F401
-    except ImportError:
-        return
+def _register_certify():
+    from .certify._cli import certify_cmd, tune_cmd
+
     main.add_command(certify_cmd, "certify")
     main.add_command(tune_cmd, "tune")
 
 
-_register_optional()
+_register_certify()
 
 if __name__ == "__main__":  # pragma: no cover
     main()

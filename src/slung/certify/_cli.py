@@ -95,7 +95,6 @@ def certify_cmd(scenario, n, bounds, bounds_from_sim, settle, method, json_path)
         }
         # Assumptions 1-3 hold with these bounds only after the settling time: say where not.
         after = sc.sim.settle_time if settle is None else settle
-        early = d["t"] < after
         viol = {}
         for key, name, cb in (("zeta", "c1", c[0]), ("ddalpha", "c2", c[1]), ("zeta_L", "c3", c[2])):
             over = np.sum(d[key] ** 2, -1) > np.asarray(cb)[None, ...] * (1 + 1e-12)
