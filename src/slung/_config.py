@@ -174,8 +174,8 @@ class Allocation(_Strict):
     ``paper``: agents 1..n-1 hold the fixed force -(m_L g / n) a_i along their nominal
     direction a_i, agent n takes the remainder (`eq:t1`..`eq:t3`).
     ``min-norm``: minimise sum_i |P_i^perp t_i|^2 w + (a_i . t_i)^2 subject to sum t_i = -u_L;
-    with ``weight`` = 1 this is the minimum-norm (equal) split, larger weights keep each
-    cable nearer its nominal direction a_i.
+    with ``weight`` = 1 this is the minimum-norm (equal) split, which sends every UAV to the
+    same point above the load; larger weights keep each cable nearer its nominal direction a_i.
     Nominal directions default to the initial cable directions (UAV towards load).
     """
 

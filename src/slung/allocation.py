@@ -50,7 +50,10 @@ def min_norm(F, team: Team):
     Minimises sum_i w |(I - a_i a_i') t_i|^2 + (a_i . t_i)^2 subject to sum_i t_i = F.
     The optimum is t_i = W_i^-1 lambda with W_i^-1 = (I - a_i a_i')/w + a_i a_i' and
     lambda = (sum_i W_i^-1)^-1 F: O(n) with one 3 x 3 solve. w = 1 gives the equal split
-    F/n, which minimises sum |t_i|^2; large w loads each cable along a_i.
+    F/n, which minimises sum |t_i|^2 but gives every cable the same direction, so every
+    desired UAV position x_id is the same point above the load: a degenerate formation
+    (the ring's cables then go slack). Large w loads each cable along its a_i and keeps
+    the formation; the default is 10.
     """
     a = team.a
     aa = a[:, :, None] * a[:, None, :]
