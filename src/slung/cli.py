@@ -7,6 +7,7 @@ exits with status 3.
 
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 import tempfile
@@ -46,7 +47,11 @@ def _prepare_out(out: Path, force: bool) -> Path:
     if out.exists() and (not out.is_dir() or any(out.iterdir())) and not force:
         raise ConfigError(f"--out: {out} already exists and is not empty (use --force to replace it)")
     out.parent.mkdir(parents=True, exist_ok=True)
-    return Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)  # mkdtemp makes it private; the finished directory should not be
+    return tmp
 
 
 def _commit_out(tmp: Path, out: Path) -> None:
@@ -130,7 +135,7 @@ def _summary(result, out):
             f"tension: {m['tension']['min']:.3g} .. {m['tension']['max']:.3g} N; peak thrust "
             f"{m['thrust']['peak']:.3g} N; peak tilt {m['tilt_deg']['peak']:.1f} deg",
             f"time: compile {m['compile_time']:.2f} s, run {m['wall_time']:.3f} s "
-            f"({m['real_time_factor']:.0f}x real time)",
+            f"({m['real_time_factor']:.3g}x real time)",
         ]
     lines.append(f"wrote {out}/")
     click.echo("\n".join(lines))
