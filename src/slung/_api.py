@@ -18,7 +18,7 @@ def resolve(spec: "str | Path | Scenario | None" = None, *, n: int | None = None
         sc = spec
         if n is not None and n != sc.team.n:
             raise ConfigError("--n: only applies to built-in scenarios")
-    elif str(spec).endswith(".toml") or Path(str(spec)).exists():
+    elif str(spec) not in scenarios.BUILTINS and (str(spec).endswith(".toml") or Path(str(spec)).is_file()):
         sc = load_scenario(spec)
         if n is not None and n != sc.team.n:
             raise ConfigError("--n: only applies to built-in scenarios (edit team in the file)")

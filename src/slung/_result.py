@@ -204,13 +204,16 @@ class Result:
 
         out = Path(directory)
         out.mkdir(parents=True, exist_ok=True)
-        pq.write_table(pa.table(self.columns()), out / "trajectory.parquet")
+        cols = self.columns()
+        pq.write_table(pa.table(cols), out / "trajectory.parquet")
         (out / "metrics.json").write_text(json.dumps(_clean(self.metrics), indent=2) + "\n")
         (out / "config.toml").write_text(self.scenario.to_toml())
         if plots:
+            import pandas as pd
+
             from .plotting import save_figures
 
-            save_figures(self.to_pandas(), out / "figures")
+            save_figures(pd.DataFrame(cols), out / "figures", title=self.scenario.name)
         return out
 
 
