@@ -65,6 +65,12 @@ class Result:
     def t(self) -> np.ndarray:
         return np.asarray(self.log["t"], float)
 
+    @cached_property
+    def length_error(self) -> np.ndarray:
+        """|x_L - x_i| - L_i per step and cable, m. Shape (T, n)."""
+        s = self.log["state"]
+        return np.linalg.norm(s.x_L[:, None, :] - s.x, axis=-1) - np.asarray(self.scenario.team.cable_length)
+
     # ------------------------------------------------------------------ tables
     def to_pandas(self):
         """One row per control step, SI units, columns as documented in the README."""
@@ -107,7 +113,7 @@ class Result:
             for k, ax in enumerate("xyz"):
                 cols[p + "fref_" + ax] = a.t_d[:, i, k]
             cols[p + "impulse"] = lg["impulse"][:, i]
-            cols[p + "length_error"] = lg["length_error"][:, i]
+            cols[p + "length_error"] = self.length_error[:, i]
         return cols
 
     # ------------------------------------------------------------------ metrics
@@ -144,7 +150,7 @@ class Result:
         m["thrust"] = {"peak": float(lg["f"].max()), "min": float(lg["f"].min())}
         m["tilt_deg"] = {"peak": float(_tilt_deg(s.q).max())}
         taut = ~slack
-        le = np.abs(lg["length_error"])
+        le = np.abs(self.length_error)
         m["constraint_drift"] = {
             "max_length_error_taut": float(le[taut].max()) if taut.any() else 0.0,
             "max_projection": float(lg["correction"].max()),

@@ -20,7 +20,7 @@ import numpy as np
 from . import allocation as _alloc
 from ._config import Scenario, per_agent
 from .control import ControlParams, Gains, Memory, make_controller, zero_memory
-from .dynamics import Params, State, geometry, step
+from .dynamics import Params, State, step
 from .reference import spiral, spiral_params
 
 STATUS = {0: "ok", 1: "diverged"}
@@ -105,19 +105,17 @@ def make_chunk(b: Built, chunk: int, bound: float):
         init = (s1, info.impulse, info.events, info.correction, info.lcp_ok)
         s2, P, ev, corr, ok = jax.lax.fori_loop(1, sub, sub_step, init) if sub > 1 else init
 
-        leaves = jax.tree_util.tree_leaves(s2)
-        finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
-        finite &= jnp.all(jnp.isfinite(u.f)) & jnp.all(jnp.isfinite(u.tau))
-        finite &= jnp.all(jnp.stack([jnp.max(jnp.abs(x)) < bound for x in leaves]))
+        # NaN and inf fail the comparison too, so one bound check covers them.
+        biggest = jnp.max(jnp.stack([jnp.max(jnp.abs(x)) for x in jax.tree_util.tree_leaves(s2)]))
+        finite = (biggest < bound) & jnp.isfinite(jnp.sum(u.f) + jnp.sum(u.tau))
         live = status == 0
         good = live & finite
         new_status = jnp.where(live & ~finite, 1, status)
         t_fail = jnp.where(live & ~finite, t + dt, t_fail)
         keep = lambda a, b_: jax.tree_util.tree_map(lambda x, y: jnp.where(good, x, y), a, b_)
-        r, *_ = geometry(s)
         row = dict(
             t=t, valid=live, state=s, f=u.f, tau=u.tau, T=T_row, impulse=P, events=ev,
-            correction=corr, lcp_ok=ok, length_error=r - pp.L, aux=aux,
+            correction=corr, lcp_ok=ok, aux=aux,
         )
         # One flat float vector per row: a single write per step instead of one per field.
         leaves, treedef = jax.tree_util.tree_flatten(row)
