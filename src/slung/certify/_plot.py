@@ -37,14 +37,15 @@ def plot(cert, chi_traj=None, ax=None, agent: int = 1):
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     if cert.P is None:
         raise ValueError(f"no certificate to plot (status {cert.status})")
     if not 1 <= agent <= cert.n:
         raise ValueError(f"agent: must be in 1..{cert.n} (got {agent})")
     if ax is None:
-        fig, axs = plt.subplots(2, 3, figsize=(12, 7), constrained_layout=True)
+        fig = Figure(figsize=(12, 7), layout="constrained")
+        axs = fig.subplots(2, 3)
     else:
         axs = np.asarray(ax, dtype=object).reshape(2, 3)
         fig = axs[0, 0].figure
@@ -61,12 +62,21 @@ def plot(cert, chi_traj=None, ax=None, agent: int = 1):
             axh.fill(e[0], e[1], alpha=0.15, color="C0", label="certified ellipsoid")
             axh.plot(e[0], e[1], color="C0", lw=1.5)
             if traj is not None:
-                axh.plot(traj[:, idx[0]], traj[:, idx[1]], color="C3", lw=1.0, label="trajectory")
-                axh.plot(traj[0, idx[0]], traj[0, idx[1]], "o", color="C3", ms=4)
+                tx, ty = traj[:, idx[0]], traj[:, idx[1]]
+                axh.plot(tx, ty, color="C3", lw=1.0, label="trajectory")
+                axh.plot(tx[0], ty[0], "o", color="C3", ms=4)
+                span = max(np.ptp(tx) / max(np.ptp(e[0]), 1e-300), np.ptp(ty) / max(np.ptp(e[1]), 1e-300))
+                if 0 < span < 0.1:  # too small to see at the ellipse's scale: add a zoomed inset
+                    ins = axh.inset_axes([0.63, 0.07, 0.35, 0.35])
+                    ins.plot(tx, ty, color="C3", lw=0.8)
+                    ins.plot(tx[0], ty[0], "o", color="C3", ms=3)
+                    ins.set_title(f"trajectory, zoom x{1 / span:.0f}", fontsize=7)
+                    ins.tick_params(labelsize=6)
+                    ins.grid(True, alpha=0.3)
             axh.set_xlabel(f"$x_{{{sub}}}$ {AXES[a]} (m)")
             axh.set_ylabel(f"$\\dot x_{{{sub}}}$ {AXES[a]} (m/s)")
             axh.set_title(f"{name}, axis {AXES[a]}")
             axh.grid(True, alpha=0.3)
-    axs[0, 0].legend(loc="best", fontsize=8)
+    axs[0, 0].legend(loc="upper left", fontsize=8)
     fig.suptitle(f"Attractive ellipsoid (alpha = {cert.alpha:.4g} 1/s, size = {cert.size:.4g})")
     return fig
