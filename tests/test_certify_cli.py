@@ -80,3 +80,19 @@ def test_tune_shrinks_certificate_within_limits(tmp_path):
     again = slung.load_scenario(path)
     assert again == res.scenario
     assert "Table gains" in res.table()
+
+
+def test_tune_command_writes_runnable_toml_and_report(tmp_path):
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 2.0, "sim.settle_time": 1.0})
+    cfg = tmp_path / "short.toml"
+    cfg.write_text(sc.to_toml())
+    out = tmp_path / "tuned.toml"
+    r = CliRunner().invoke(main, ["tune", str(cfg), "--max-evals", "4", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "Table gains" in r.output and "tuned gains" in r.output
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert report["rows"]["tuned"]["status"] == "ok"
+    tuned = slung.load_scenario(out)
+    assert tuned.name == "custom-tuned" or tuned.name.endswith("-tuned")
+    r = CliRunner().invoke(main, ["tune", str(cfg), "--gain-range", "2,4", "--out", str(tmp_path / "x.toml")])
+    assert r.exit_code == 2 and "gain_range" in r.output

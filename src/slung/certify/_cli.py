@@ -129,9 +129,11 @@ def certify_cmd(scenario, n, bounds, bounds_from_sim, settle, method, json_path)
 @click.option("--max-tilt", type=float, default=30.0, show_default=True, help="Peak tilt limit, degrees.")
 @click.option("--gain-range", default="0.25,4", show_default=True, metavar="LO,HI",
               help="Each gain stays within [LO, HI] times its starting value.")
+@click.option("--max-evals", type=click.IntRange(1, 10000), default=60, show_default=True,
+              help="Simulations the search may spend.")
 @click.option("--out", "out", type=click.Path(path_type=Path), default=None,
               help="Tuned scenario TOML (default runs/<name>-tuned.toml); a JSON report is written beside it.")
-def tune_cmd(scenario, bounds, max_thrust, max_tilt, gain_range, out):
+def tune_cmd(scenario, bounds, max_thrust, max_tilt, gain_range, max_evals, out):
     """Tune SCENARIO's PID gains (default paper-smooth) to shrink the certified ellipsoid."""
     from .._api import resolve
     from ._tune import TuneLimits, tune
@@ -143,7 +145,7 @@ def tune_cmd(scenario, bounds, max_thrust, max_tilt, gain_range, out):
         raise CertifyError(f"--gain-range: expected LO,HI, got '{gain_range}'") from None
     limits = TuneLimits(max_thrust=max_thrust, max_tilt_deg=max_tilt, gain_range=(lo, hi))
     c = _parse_bounds(bounds) if bounds else None
-    res = tune(sc, bounds=c, limits=limits, progress=lambda m: click.echo(m, err=True))
+    res = tune(sc, bounds=c, limits=limits, max_evals=max_evals, progress=lambda m: click.echo(m, err=True))
     click.echo(res.table())
     for note in res.notes:
         click.echo(f"note: {note}")

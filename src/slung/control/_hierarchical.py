@@ -88,6 +88,7 @@ class Aux(NamedTuple):
 
 
 def zero_memory(n: int) -> Memory:
+    """Controller memory at t = 0 for n agents: every PID integral zero."""
     return Memory(jnp.zeros(3), jnp.zeros((n, 3)))
 
 
