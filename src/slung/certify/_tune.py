@@ -56,7 +56,6 @@ class TuneResult:
     scenario: object  # the tuned slung.Scenario
     rows: dict  # {"table": {...}, "tuned": {...}}
     bounds: tuple  # the (c1, c2, c3) the search used, each (n,)
-    step: float  # kept for the JSON report (1.0)
     limits: TuneLimits
     notes: list = field(default_factory=list)
 
@@ -81,7 +80,7 @@ class TuneResult:
         return "\n".join(lines)
 
     def to_json_dict(self) -> dict:
-        return {"rows": self.rows, "step": self.step, "notes": self.notes,
+        return {"rows": self.rows, "notes": self.notes,
                 "limits": {"max_thrust": self.limits.max_thrust, "max_tilt_deg": self.limits.max_tilt_deg,
                            "gain_range": list(self.limits.gain_range)},
                 "bounds": {"c1": list(map(float, self.bounds[0])), "c2": list(map(float, self.bounds[1])),
@@ -202,4 +201,4 @@ def tune(sc, *, bounds=None, limits: TuneLimits | None = None, max_evals: int = 
         description=f"{sc.name} with gains tuned by `slung tune` to shrink the certified ellipsoid")
     row_t, _ = _sim_row(runner, sc, certify_scenario, fixed)
     row_n, _ = _sim_row(runner, tuned, certify_scenario, fixed)
-    return TuneResult(tuned, {"table": row_t, "tuned": row_n}, fixed, 1.0, limits, notes)
+    return TuneResult(tuned, {"table": row_t, "tuned": row_n}, fixed, limits, notes)
