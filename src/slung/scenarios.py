@@ -1,6 +1,8 @@
-"""Built-in scenarios: the paper's case, its smooth-start variant, and a ring of n agents."""
+"""Built-in scenarios: the paper's case, its smooth-start variant, and a ring (or disc) of n agents."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -56,56 +58,160 @@ def paper_smooth(warp: float = 4.0) -> Scenario:
     )
 
 
-#: Paper load mass (kg) for which the Table's load gains were designed, the ring's cone
-#: half-angle (rad) and the smallest distance between neighbouring UAVs of the ring (m).
+#: Paper load mass (kg) for which the Table's load gains were designed, the outer cone half-angle
+#: (rad) of the ring and the smallest distance between any two UAVs of the ring (m).
 PAPER_LOAD_MASS = 0.225
 RING_CONE = np.pi / 6
 RING_SPACING = 1.0
+#: Teams up to this size fly one ring (as narrow as a disc of the same size, see
+#: :func:`ring_formation`); larger teams fly a disc of concentric rings.
+RING_SINGLE_MAX = 12
+#: The disc's pitch (m): its circles are this far apart and so are neighbours on a circle. The
+#: 5 cm over RING_SPACING absorb the UAVs' tracking errors in flight (2 mm measured at n = 1000
+#: for a 1 m pitch), so that no two UAVs come closer than RING_SPACING.
+RING_PITCH = 1.05
 #: Above this many agents the ring is assembled from a validated 3-agent ring with the same
 #: scalar settings, and its per-agent lists (correct by construction) are not re-validated.
 RING_VALIDATE_N = 2000
 
 
-def ring_geometry(n: int) -> tuple[float, float]:
-    """Formation radius r and cable length L (m) of ``ring(n)``.
+def _ring_capacity(k: int) -> int:
+    """Most UAVs on a circle of radius k * RING_PITCH with neighbours RING_PITCH apart
+    (chord 2 k p sin(pi/c) >= p, i.e. c <= pi / asin(1/(2k))): 6, 12, 18, 25, 31, ..."""
+    c = int(np.floor(np.pi / np.arcsin(1.0 / (2 * k)) + 1e-9))
+    while c > 1 and 2 * k * np.sin(np.pi / c) < 1.0 - 1e-12:  # guard the floor against rounding
+        c -= 1
+    return c
 
-    Neighbours on a circle of radius r are 2 r sin(pi/n) apart, so
-        r = max(0.5, RING_SPACING / (2 sin(pi/n)))   (r = 0.5 for n = 1),
-        L = r / sin(RING_CONE),
-    keeps every pair of UAVs at least RING_SPACING = 1 m apart on the same 30-degree cone
-    (the cone fixes the statics: each cable's tension and each UAV's thrust are independent of n).
+
+def ring_counts(n: int) -> np.ndarray:
+    """UAVs on each concentric circle k = 0, 1, ..., K (radius k * RING_PITCH) of ``ring(n)``.
+
+    n <= RING_SINGLE_MAX: one circle, ``[n]`` (its radius is :func:`ring_geometry`'s r, not k).
+    Larger n: the centre (k = 0) holds 1, circles 1..K-1 are full (:func:`_ring_capacity`) and the
+    outer circle K holds the rest; when the rest is a single UAV the centre is left empty and the
+    outer circle holds 2, so that no circle holds exactly one UAV off the axis (every circle's
+    UAVs are evenly spaced, which is what keeps the hover split vertical, see
+    :func:`ring_directions`).
     """
-    r = 0.5 if n == 1 else max(0.5, RING_SPACING / (2 * np.sin(np.pi / n)))
+    if n <= RING_SINGLE_MAX:
+        return np.array([n])
+    counts, left = [1], n - 1
+    k = 1
+    while left > 0:
+        c = _ring_capacity(k)
+        counts.append(min(c, left))
+        left -= counts[-1]
+        k += 1
+    if counts[-1] == 1:
+        counts[0], counts[-1] = 0, 2
+    return np.array(counts)
+
+
+def ring_geometry(n: int) -> tuple[float, float]:
+    """Outer radius R and cable length L (m) of ``ring(n)`` (every cable has the same length).
+
+    * n <= RING_SINGLE_MAX (12): one circle. Neighbours on a circle of radius r are
+      2 r sin(pi/n) apart, so R = r = max(0.5, RING_SPACING / (2 sin(pi/n))) (r = 0.5 for n = 1).
+    * n > 12: a disc of concentric circles of radius k * RING_PITCH (1.05 m), k = 0..K
+      (:func:`ring_counts`), so R = K * RING_PITCH grows like 1.05 sqrt(n / pi) m (n = 1000:
+      K = 18, R = 18.9 m, L = 37.8 m; n = 10^6: R = 592 m); a single circle would need
+      R ~ n / (2 pi) (159 m at n = 1000).
+
+    L = R / sin(RING_CONE): the UAVs lie on a sphere of radius L about the load, the outer circle
+    on the 30-degree cone and the inner ones on steeper cones.
+    """
+    if n <= RING_SINGLE_MAX:
+        r = 0.5 if n == 1 else max(0.5, RING_SPACING / (2 * np.sin(np.pi / n)))
+    else:
+        r = (len(ring_counts(n)) - 1) * RING_PITCH
     return float(r), float(r / np.sin(RING_CONE))
 
 
-def ring_directions(n: int, weight: float = 10.0) -> np.ndarray:
+def ring_formation(n: int) -> np.ndarray:
+    """UAV positions (n, 3) of ``ring(n)`` relative to the load, m.
+
+    The rule: every UAV on a circle of :func:`ring_counts` (evenly spaced, agent order circle by
+    circle from the centre out), at horizontal radius rho_i, and at height sqrt(L^2 - rho_i^2) on
+    the sphere of radius L of :func:`ring_geometry`. In the disc any two UAVs are at least
+    RING_PITCH = 1.05 m apart: on one circle by the chord, on circles k != k' because their
+    horizontal radii differ by at least the pitch (and the 3-D distance is at least the
+    horizontal one). Up to 12 UAVs this is the single ring on the 30-degree cone with
+    neighbours RING_SPACING = 1 m apart, as before; from 13 on the disc is about as wide
+    (R = 2.1 m at n = 13, the single ring 2.09 m) and much narrower for large n.
+    """
+    r, L = ring_geometry(n)
+    counts = ring_counts(n)
+    if counts.size == 1:
+        rho = np.full(n, r)
+        phi = 2 * np.pi * np.arange(n) / n
+    else:
+        k = np.repeat(np.arange(counts.size), counts)
+        start = np.repeat(np.cumsum(counts) - counts, counts)
+        j = np.arange(n) - start
+        rho = k * RING_PITCH
+        phi = 2 * np.pi * j / np.maximum(counts[k], 1)
+    if counts.size == 1:  # the single ring: exactly the cone (z = L cos 30deg), as before
+        z = np.full(n, L * np.cos(RING_CONE))
+    else:
+        z = np.sqrt(L * L - rho * rho)
+    return np.stack([rho * np.cos(phi), rho * np.sin(phi), z], 1)
+
+
+def ring_directions(n: int, weight: float = 10.0, positions=None) -> np.ndarray:
     """Nominal directions a_i (n, 3) whose min-norm hover split lies along the ring's cables.
 
-    With weight w the min-norm split of a vertical F tilts each t_i towards the vertical:
-    tan(angle of t_i) = x (1 - 1/w) / (1 + x^2/w) for a_i at tan(angle) = x. Solving this for the
-    cone's 30 degrees puts x_id(0) = x_i(0) exactly, so the run starts in equilibrium whatever
-    L (with a_i on the cone itself, x_id starts L * 3.3 degrees off: 0.2 m at n = 12, 18 m at
-    n = 1000).
+    Derivation. The min-norm split (:func:`slung.allocation.min_norm`) is t_i = W_i^-1 lambda with
+    W_i^-1 = (I - a_i a_i')/w + a_i a_i' and lambda = (sum_i W_i^-1)^-1 F.
+    1. lambda is vertical for a vertical F when e3 is an eigenvector of
+       sum_i W_i^-1 = (n/w) I + (1 - 1/w) sum_i a_i a_i', i.e. sum_i a_iz (a_ix, a_iy) = 0. It holds
+       here because every circle of :func:`ring_counts` holds 0 or >= 2 evenly spaced UAVs with
+       the same a_iz, so their horizontal parts sum to zero.
+    2. With lambda vertical, t_i = W_i^-1 lambda lies in the vertical plane of a_i and tilts it
+       towards the vertical: tan(angle of t_i) = x (1 - 1/w) / (1 + x^2/w) for a_i at
+       tan(angle) = x. For the cable's own angle, tan = k_i = rho_i / z_i (per agent: 30 degrees on
+       the outer circle, less inside, 0 at the centre), the root that tends to x = k_i as
+       w -> infinity is x_i = 2 k_i / ((1 - 1/w) + sqrt((1 - 1/w)^2 - 4 k_i^2 / w)), real for
+       k_i <= (1 - 1/w) sqrt(w) / 2 (55 degrees at w = 10).
+    So x_id(0) = x_i(0) exactly and the run starts in equilibrium whatever L (with a_i on the
+    cables themselves, x_id starts L * 3.3 degrees off on the 30-degree cone: 0.2 m at n = 12).
+    ``positions`` (n, 3), UAVs relative to the load, default :func:`ring_formation`.
     """
-    k, w = np.tan(RING_CONE), weight
-    x = ((1 - 1 / w) - np.sqrt((1 - 1 / w) ** 2 - 4 * k * k / w)) / (2 * k / w)
-    th = np.arctan(x)
-    phi = 2 * np.pi * np.arange(n) / n
-    return -np.stack([np.sin(th) * np.cos(phi), np.sin(th) * np.sin(phi), np.full(n, np.cos(th))], 1)
+    w = float(weight)
+    if positions is None and n <= RING_SINGLE_MAX:  # the single ring: every cable on the cone
+        k = np.tan(RING_CONE)
+        x = ((1 - 1 / w) - np.sqrt((1 - 1 / w) ** 2 - 4 * k * k / w)) / (2 * k / w)
+        th = np.full(n, np.arctan(x))
+        phi = 2 * np.pi * np.arange(n) / n
+        return -np.stack([np.sin(th) * np.cos(phi), np.sin(th) * np.sin(phi), np.cos(th)], 1)
+    x = ring_formation(n) if positions is None else np.asarray(positions, float)
+    rho = np.hypot(x[:, 0], x[:, 1])
+    k = rho / x[:, 2]
+    disc = (1 - 1 / w) ** 2 - 4 * k * k / w
+    if np.any(disc < 0):
+        raise ConfigError(f"allocation.weight: {w:g} is too small for a cable {np.degrees(np.arctan(k.max())):.3g} "
+                          f"degrees off the vertical (no min-norm direction puts the hover split along it)")
+    th = np.arctan(2 * k / ((1 - 1 / w) + np.sqrt(disc)))  # the stable form of the root (k_i -> 0)
+    phi = np.arctan2(x[:, 1], x[:, 0])
+    return -np.stack([np.sin(th) * np.cos(phi), np.sin(th) * np.sin(phi), np.cos(th)], 1)
 
 
 def ring(n: int = 12) -> Scenario:
-    """n UAVs evenly spaced on a 30-degree cone above the load, flying a slow circle.
+    """n UAVs on cables of one length above the load (a ring, or a disc of rings), flying a slow circle.
 
-    * The load mass is 0.075 n kg, so each cable carries the same share as in the paper's case.
+    * The load mass is 0.075 n kg, so each cable carries about the share of the paper's case.
     * The load's PID gains are the Table's scaled by m_L / 0.225 kg, so the load loop
       m_L s^3 + k_dL s^2 + k_pL s + k_iL keeps the paper's closed-loop poles for every n.
-    * Radius and cable length follow :func:`ring_geometry`: neighbours at least 1 m apart
-      (n = 12: r = 1.93 m, L = 3.86 m; n = 1000: r = 159 m, L = 318 m).
+    * Formation (:func:`ring_formation`): up to 12 UAVs on one circle on a 30-degree cone, more on
+      concentric circles 1.05 m apart (outer radius ~ 1.05 sqrt(n / pi) m) with every cable of
+      length L = R / sin 30deg; any two UAVs at least 1 m apart (n = 12: r = 1.93 m, L = 3.86 m;
+      n = 1000: R = 18.9 m, L = 37.8 m).
     * The allocation is min-norm (the paper's split would load agent n with all corrections),
       with nominal directions from :func:`ring_directions`, so the hover split points along the
       cables and the run starts in equilibrium.
+    * Every agent has the same mass, cable length and gains, so a certificate reduces to one
+      agent type whatever n (:mod:`slung.certify`; the formation does not enter its error
+      dynamics).
     """
     if n < 1:
         raise ConfigError("team.n: must be at least 1")
@@ -116,16 +222,15 @@ def ring(n: int = 12) -> Scenario:
 
 def _ring_dict(n: int, positions=None) -> dict:
     r, L = ring_geometry(n)
-    phi = 2 * np.pi * np.arange(n) / n
     if positions is None:
-        x = np.stack([r * np.cos(phi), r * np.sin(phi), np.full(n, L * np.cos(RING_CONE))], 1)
-        positions = x.tolist()
+        positions = ring_formation(n).tolist()
     m_L = 0.075 * n
     k = m_L / PAPER_LOAD_MASS
+    shape = (f"on a 30-degree cone (radius {r:.3g} m" if n <= RING_SINGLE_MAX else
+             f"in a disc of {len(ring_counts(n)) - 1} rings (outer radius {r:.3g} m on a 30-degree cone")
     return {
         "name": "ring",
-        "description": f"{n} UAVs on a 30-degree cone (radius {r:.3g} m, cables {L:.3g} m) carrying a "
-                       f"0.075 n kg load around a slow circle.",
+        "description": f"{n} UAVs {shape}, cables {L:.3g} m) carrying a 0.075 n kg load around a slow circle.",
         "load": {"mass": m_L},
         "team": {
             "n": n,
@@ -138,31 +243,46 @@ def _ring_dict(n: int, positions=None) -> dict:
         "reference": {"kind": "circle", "radius": 0.5, "period": 10.0, "climb_rate": 0.0, "warp": 3.0},
         "allocation": {"method": "min-norm", "weight": 10.0,
                        "directions": ring_directions(n).tolist() if positions else []},
-        "sim": {"duration": 20.0, "settle_time": 10.0},
+        "sim": {"duration": 20.0, "settle_time": 10.0, **({"log_every": ring_log_every(n)} if n > 100 else {})},
     }
+
+
+def ring_log_every(n: int) -> int:
+    """Control steps per trajectory row of ``ring(n)``: 1 up to n = 100, then 10^ceil(log10(n / 100))
+    (n = 1000: 10, rows at 100 Hz), which keeps the 20 s trajectory (about 30 n columns) near
+    0.5 GB, inside the default output budget; the metrics still use every step."""
+    return 1 if n <= 100 else int(10 ** math.ceil(math.log10(n / 100) - 1e-12))
 
 
 def _large_ring(n: int) -> Scenario:
     """``ring(n)`` without validating n-long lists one element at a time (O(n) numpy instead).
 
-    The scalar settings are validated on a 3-agent ring whose load, gains, reference,
+    The scalar settings are validated on a 3-agent team whose load, gains, reference,
     allocation and simulation settings are replaced by the n-agent ones; the per-agent lists
-    (equal masses, inertias and lengths, positions on the circle) hold by construction and are
-    checked here with numpy: finite, on the cone, pairwise spacing >= RING_SPACING.
+    (equal masses, inertias and lengths, positions of :func:`ring_formation`) hold by
+    construction and are checked here with numpy: finite, on the sphere of radius L above the
+    load, and no two UAVs closer than RING_PITCH (each circle's chord, circles a pitch apart).
     """
     d = _ring_dict(n, positions=[])
     small = _ring_dict(3)
     small.update({k: d[k] for k in ("description", "load", "gains", "reference", "allocation", "sim")})
     r, L = ring_geometry(n)
-    phi = 2 * np.pi * np.arange(n) / n
-    x = np.stack([r * np.cos(phi), r * np.sin(phi), np.full(n, L * np.cos(RING_CONE))], 1)
-    assert np.all(np.isfinite(x)) and np.allclose(np.linalg.norm(x, axis=1), L)
-    assert n < 2 or np.linalg.norm(x[1] - x[0]) >= RING_SPACING * (1 - 1e-12)
+    x = ring_formation(n)
+    counts = ring_counts(n)
+    if not (np.all(np.isfinite(x)) and np.allclose(np.linalg.norm(x, axis=1), L, rtol=1e-12)
+            and np.all(x[:, 2] > 0)):
+        raise ConfigError(f"team.position: the {n}-agent formation is not on its cable sphere")
+    rho = np.arange(counts.size) * RING_PITCH
+    chord = np.where(counts > 1, 2 * rho * np.sin(np.pi / np.maximum(counts, 1)), np.inf)
+    if chord.min() < RING_PITCH * (1 - 1e-12):
+        raise ConfigError(f"team.position: neighbours of the {n}-agent formation are closer than {RING_PITCH:g} m")
+    pick = [0, n // 3, 2 * n // 3]
     small["team"]["cable_length"] = [L] * 3
-    small["team"]["position"] = (x[[0, n // 3, 2 * n // 3]]).tolist()
-    small["allocation"] = dict(d["allocation"], directions=ring_directions(3).tolist())
+    small["team"]["position"] = x[pick].tolist()
+    a = ring_directions(n, positions=x)
+    small["allocation"] = dict(d["allocation"], directions=a[pick].tolist())
     base = validate_scenario(small)
-    alloc = base.allocation.model_copy(update={"directions": ring_directions(n).tolist()})
+    alloc = base.allocation.model_copy(update={"directions": a.tolist()})
     team = base.team.model_copy(update={"n": n, "mass": d["team"]["mass"], "inertia": d["team"]["inertia"],
                                         "cable_length": d["team"]["cable_length"], "position": x.tolist()})
     return base.model_copy(update={"team": team, "allocation": alloc})
