@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import math
 
 import numpy as np
@@ -282,9 +283,18 @@ def _large_ring(n: int) -> Scenario:
     a = ring_directions(n, positions=x)
     small["allocation"] = dict(d["allocation"], directions=a[pick].tolist())
     base = validate_scenario(small)
-    alloc = base.allocation.model_copy(update={"directions": a.tolist()})
+    # 2 n three-float lists: the cyclic garbage collector would sweep them again and again while
+    # they are built (2.1 of 2.8 s at n = 10^6) and finds nothing in them, so it pauses meanwhile
+    paused = gc.isenabled()
+    gc.disable()
+    try:
+        a_list, x_list = a.tolist(), x.tolist()
+    finally:
+        if paused:
+            gc.enable()
+    alloc = base.allocation.model_copy(update={"directions": a_list})
     team = base.team.model_copy(update={"n": n, "mass": d["team"]["mass"], "inertia": d["team"]["inertia"],
-                                        "cable_length": d["team"]["cable_length"], "position": x.tolist()})
+                                        "cable_length": d["team"]["cable_length"], "position": x_list})
     return base.model_copy(update={"team": team, "allocation": alloc})
 
 
