@@ -210,9 +210,14 @@ def ring(n: int = 12) -> Scenario:
     * The allocation is min-norm (the paper's split would load agent n with all corrections),
       with nominal directions from :func:`ring_directions`, so the hover split points along the
       cables and the run starts in equilibrium.
+    * The UAV gains stay the paper's. Per metre of load error the desired positions x_id move by
+      about L times the change of cable direction, and the cable force per metre of UAV
+      displacement falls like 1/L, so the loop gain does not depend on L; the UAV excursions do,
+      and the disc keeps them small (L = 37.8 m at n = 1000; one circle would need 318 m).
     * Every agent has the same mass, cable length and gains, so a certificate reduces to one
       agent type whatever n (:mod:`slung.certify`; the formation does not enter its error
-      dynamics).
+      dynamics, only the disturbance bounds).
+    * Above 100 agents the trajectory keeps a row every :func:`ring_log_every` steps.
     """
     if n < 1:
         raise ConfigError("team.n: must be at least 1")
@@ -345,7 +350,7 @@ BUILTINS = {"paper": paper, "paper-smooth": paper_smooth, "ring": ring, "paper-g
 DESCRIPTIONS = {
     "paper": "the paper's 3-UAV spiral exactly as printed (20 s)",
     "paper-smooth": "the same spiral, time-warped to start at rest (default)",
-    "ring": "n UAVs on a cone around a slow circle (--n N, default 12)",
+    "ring": "n UAVs on a cone (a disc of rings above 12) around a slow circle (--n N, default 12)",
     "paper-gusty": "paper-smooth with wind, turbulence, drag, rotor limits, motor lag, sensor noise and latency",
     "ring-failure": "ring of 6 (--n N) with agent 1's cable released at 8 s, detected 0.1 s later",
 }
