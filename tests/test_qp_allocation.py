@@ -155,9 +155,6 @@ def _pad(pr, N, P):
     return H, c, A, np.asarray(pr.b), G, h
 
 
-@pytest.mark.xfail(strict=True, reason="known: on a 6-per-n spot check 11 of 216 cases (n >= 10) ended "
-                   "'inaccurate' (the polished active set failed its check) or falsely 'infeasible'; the other "
-                   "205 matched Clarabel to 1e-8 with every constraint within 1e-9")
 def test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances():
     """Objective within 1e-8 relative of Clarabel's and every constraint (re-derived from its
     definition, not from the QP matrices) within 1e-9, on 56 feasible instances for each
@@ -168,8 +165,8 @@ def test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances():
     per_n = 56
     build = {k: jax.jit(lambda F, tm, a, k=k: aq.problem(F, tm, aq.Context(a), k), static_argnums=()) for k in
              ("qp", "min-thrust")}
-    # jax.jit(jax.vmap(_qp.solve)) blocked (all XLA threads idle) on this machine with jax 0.10.2;
-    # one compiled solve per padded size, called per instance, is used instead.
+    # one compiled solve per padded size, called per instance (jax.jit(jax.vmap(_qp.solve)) stalls
+    # on a second call with jax 0.10.2 on CPU, every XLA thread idle)
     solve = jax.jit(_qp.solve)
     checked = active = 0
     for lo, hi in ((3, 10), (11, 20)):
@@ -192,7 +189,7 @@ def test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances():
                     cases.append((n, kind, p, F, a_Ld, sols[kind]))
         for k, (n, kind, p, F, a_Ld, (status, ref_val, _, extra)) in enumerate(cases):
             out = solve(*data[k])
-            assert int(out.status) == _qp.OPTIMAL, (n, k, kind)
+            assert int(out.status) == _qp.OPTIMAL, (n, k, kind, int(out.status))
             x = np.asarray(out.x)
             assert np.all(x[3 * n:] == 0.0)
             t = x[: 3 * n].reshape(n, 3)
@@ -208,6 +205,29 @@ def test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances():
     assert checked == 2 * 18 * per_n
     # the oracle must exercise the constrained branch, not only the unconstrained min-norm one
     assert active >= 0.3 * 18 * per_n, active
+
+
+def test_dual_active_set_on_degenerate_and_infeasible_problems():
+    """min 1/2 |x - (2, -1, -1)|^2 subject to sum x = 0 and x_0 <= 1/2, given three times (once
+    scaled), plus two rows through the solution (a degenerate vertex): the solution is
+    (1/2, -1/4, -1/4) in closed form. Adding x_0 >= 1 makes it infeasible: the dual active-set
+    method says so, and ``solve`` flags the least-violation point, finite, with sum x = 0."""
+    H, c = jnp.ones(3), -jnp.array([2.0, -1.0, -1.0])
+    A, b = jnp.ones((1, 3)), jnp.zeros(1)
+    G = jnp.array([[1.0, 0, 0], [1.0, 0, 0], [2.0, 0, 0], [0, 1.0, 0], [1.0, 1.0, 0], [0, 0, -1.0]])
+    h = jnp.array([0.5, 0.5, 1.0, -0.25, 0.25, 10.0])
+    out = jax.jit(_qp.solve)(H, c, A, b, G, h)
+    assert int(out.status) == _qp.OPTIMAL
+    np.testing.assert_allclose(np.asarray(out.x), [0.5, -0.25, -0.25], rtol=0, atol=1e-14)
+    x0 = _qp._eq_only(H, c, A, b)
+    *_, flag, _ = _qp._dual_active_set(H, c, A, b, G, h, x0, max_iter=_qp.das_iter(H, A, G))
+    assert int(flag) == 1
+    G2, h2 = jnp.concatenate([G, -G[:1]]), jnp.concatenate([h, jnp.array([-1.0])])
+    *_, flag, _ = _qp._dual_active_set(H, c, A, b, G2, h2, x0, max_iter=_qp.das_iter(H, A, G2))
+    assert int(flag) == 2
+    out = jax.jit(_qp.solve)(H, c, A, b, G2, h2)
+    assert int(out.status) == _qp.INFEASIBLE and bool(jnp.all(jnp.isfinite(out.x)))
+    assert abs(float(out.x.sum())) <= 1e-14 and 0 < float(out.violation) <= 0.5 + 1e-6
 
 
 def _pick_instance(seed, n, kind):
