@@ -89,11 +89,37 @@ class QPSolution(NamedTuple):
     active: jax.Array
 
 
+#: Largest M x M system solved by the unrolled Cholesky of :func:`_spd_solve`.
+SMALL_SOLVE = 4
+
+
+def _spd_solve(S, r):
+    """S^-1 r for a symmetric positive definite S (M, M), r (M,). Up to SMALL_SOLVE rows the
+    Cholesky factorisation and both substitutions are unrolled into element-wise operations
+    (XLA fuses them; a LAPACK call and its derivatives cost several microseconds each on a CPU);
+    larger systems use ``jnp.linalg.solve``."""
+    M = S.shape[0]
+    if M > SMALL_SOLVE:
+        return jnp.linalg.solve(S, r)
+    L = [[None] * M for _ in range(M)]
+    for j in range(M):
+        L[j][j] = jnp.sqrt(S[j, j] - sum((L[j][k] ** 2 for k in range(j)), 0.0))
+        for i in range(j + 1, M):
+            L[i][j] = (S[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), 0.0)) / L[j][j]
+    y = [None] * M
+    for i in range(M):
+        y[i] = (r[i] - sum((L[i][k] * y[k] for k in range(i)), 0.0)) / L[i][i]
+    x = [None] * M
+    for i in reversed(range(M)):
+        x[i] = (y[i] - sum((L[k][i] * x[k] for k in range(i + 1, M)), 0.0)) / L[i][i]
+    return jnp.stack(x)
+
+
 def _eq_only(H, c, A, b):
     """argmin 1/2 x' diag(H) x + c' x subject to A x = b (A full row rank)."""
     Hi = 1.0 / H
     S = (A * Hi) @ A.T
-    lam = jnp.linalg.solve(S, -(A @ (Hi * c)) - b)
+    lam = _spd_solve(S, -(A @ (Hi * c)) - b)
     return -Hi * (c + A.T @ lam)
 
 
@@ -128,7 +154,7 @@ def _project_eq(H, A, b, x):
     """The H-weighted projection of x onto A x = b (restores the equalities to round-off)."""
     Hi = 1.0 / H
     S = (A * Hi) @ A.T
-    return x + Hi * (A.T @ jnp.linalg.solve(S, b - A @ x))
+    return x + Hi * (A.T @ _spd_solve(S, b - A @ x))
 
 
 def _dual_active_set(H, c, A, b, G, h, x0, max_iter):
@@ -258,14 +284,41 @@ def solve(H, c, A, b, G, h) -> QPSolution:
     QPSolution
         Differentiable in every argument (forward and reverse mode) away from active-set changes.
     """
+    data = tuple(map(jnp.asarray, (H, c, A, b, G, h)))
+    return solve_built(lambda _: data, None)
+
+
+def solve_built(build, args) -> QPSolution:
+    """:func:`solve` for the problem ``build(args) -> (H, c, A, b, G, h)``.
+
+    The same solution, but the inequality data enter the fast path's check only as values
+    (under ``stop_gradient``), and the constrained branch calls ``build`` again on ``args``. So
+    under ``jax.jvp`` the derivatives of G and h, which only that branch needs, are computed
+    only when it runs: outside ``vmap`` a period with no active constraint costs the
+    equality-only solution and its derivatives, plus one check (``args`` is a pytree of arrays,
+    ``build`` a pure function of it).
+    """
     sg = jax.lax.stop_gradient
-    H, c, A, b, G, h = map(jnp.asarray, (H, c, A, b, G, h))
+    H, c, A, b, G, h = map(jnp.asarray, build(args))
     P = G.shape[0]
     x0 = _eq_only(H, c, A, b)
-    fast = _violation(G, h, x0) <= FEAS_TOL
+    fast = _violation(sg(G), sg(h), sg(x0)) <= FEAS_TOL
 
     def easy(_):
         return x0, jnp.zeros(P, bool), jnp.asarray(OPTIMAL)
+
+    def hard(args):
+        return _constrained(*map(jnp.asarray, build(args)))
+
+    x, act, status = jax.lax.cond(fast, easy, hard, args)
+    return QPSolution(x, status, jnp.max(jnp.maximum(sg(G) @ sg(x) - sg(h), 0.0)), act)
+
+
+def _constrained(H, c, A, b, G, h):
+    """(x, active, status) of (QP) by the dual active-set method, else the IPM (module docstring)."""
+    sg = jax.lax.stop_gradient
+    P = G.shape[0]
+    x0 = _eq_only(H, c, A, b)
 
     def ipm(_):
         x_ipm, s, z, conv = _ipm(*map(sg, (H, c, A, b, G, h)))
@@ -289,13 +342,9 @@ def solve(H, c, A, b, G, h) -> QPSolution:
 
         return jax.lax.cond(ok & feasible, good, bad, None)
 
-    def hard(_):
-        _x, idx, used, _lam, flag, _it = _dual_active_set(*map(sg, (H, c, A, b, G, h, x0)), max_iter=das_iter(H, A, G))
-        score = jnp.full(P, -1.0, H.dtype).at[idx].max(jnp.where(used, 1.0, -1.0))
-        xp, lam, sidx, sel = _polish(H, c, A, b, G, h, score, ridge=0.0)
-        act = jnp.zeros(P, bool).at[sidx].set(sel)
-        ok = (flag == 1) & _accept(G, h, xp, lam, sel)
-        return jax.lax.cond(ok, lambda _: (xp, act, jnp.asarray(OPTIMAL)), ipm, None)
-
-    x, act, status = jax.lax.cond(fast, easy, hard, None)
-    return QPSolution(x, status, jnp.max(jnp.maximum(G @ x - h, 0.0)), act)
+    _x, idx, used, _lam, flag, _it = _dual_active_set(*map(sg, (H, c, A, b, G, h, x0)), max_iter=das_iter(H, A, G))
+    score = jnp.full(P, -1.0, H.dtype).at[idx].max(jnp.where(used, 1.0, -1.0))
+    xp, lam, sidx, sel = _polish(H, c, A, b, G, h, score, ridge=0.0)
+    act = jnp.zeros(P, bool).at[sidx].set(sel)
+    ok = (flag == 1) & _accept(G, h, xp, lam, sel)
+    return jax.lax.cond(ok, lambda _: (xp, act, jnp.asarray(OPTIMAL)), ipm, None)

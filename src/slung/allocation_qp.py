@@ -214,8 +214,7 @@ def allocate(F, team: QPTeam, ctx: Context, objective: str = "qp") -> Allocated:
     Pure and ``jit``/``vmap``-able; forward-mode differentiable in F (and in the team data)
     away from active-set changes.
     """
-    pr = problem(F, team, ctx, objective)
-    sol = _qp.solve(pr.H, pr.c, pr.A, pr.b, pr.G, pr.h)
+    sol = _qp.solve_built(lambda args: problem(*args, objective)[:6], (F, team, ctx))
     t = sol.x.reshape(-1, 3)
     return Allocated(t, sol.status == _qp.INFEASIBLE, sol.status, sol.violation)
 
