@@ -205,7 +205,9 @@ def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cab
         ``fn(t, params) -> x_Ld`` (3,) m; a bare callable receives the scenario's spiral parameters.
     """
     n = sc.team.n
-    f = lambda v: jnp.asarray(np.asarray(v, dtype=float))
+    # Host (numpy) arrays: a batch builds one trial per scenario, and every jax constructor is a
+    # device dispatch; the compiled program takes numpy leaves as they are.
+    f = lambda v: np.asarray(v, dtype=float)
     x0 = np.asarray(sc.team.position, float)
     q0 = np.tile([1.0, 0, 0, 0], (n, 1)) if sc.team.quaternion is None else np.asarray(sc.team.quaternion)
     zeros = np.zeros((n, 3))
@@ -242,8 +244,8 @@ def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cab
 
     n_steps = int(round(sc.sim.duration / sc.sim.control_dt))
     log_every = int(getattr(sc.sim, "log_every", 1))
-    sim = SimParams(jnp.asarray(n_steps), f(sc.sim.divergence_bound), f(sc.sim.settle_time),
-                    jnp.asarray(sc.sim.on_failure == "record"))
+    sim = SimParams(np.asarray(n_steps), f(sc.sim.divergence_bound), f(sc.sim.settle_time),
+                    np.asarray(sc.sim.on_failure == "record"))
     world = _world.World(sc) if _world.enabled(sc) else None
     return Built(plant, control, ref_params, state0, memory0, sim, ctrl, ref_fn, sc.sim.control_dt,
                  sc.sim.substeps, n_steps, log_every, world)
@@ -318,10 +320,11 @@ def _flatten(row):
 
 
 def _zero_acc(n: int) -> Acc:
-    z, i0 = jnp.array(0.0), jnp.array(0)
-    inf = jnp.array(jnp.inf)
-    return Acc(i0, jnp.array(jnp.nan), jnp.zeros(2, int), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), jnp.zeros(2),
-               jnp.zeros(n), inf, -inf, inf, -inf, jnp.zeros(n, bool), i0, inf, i0, jnp.zeros(n, int), i0, i0, z,
+    # numpy, not jax: a batch builds one per trial, and each jax constructor is a device dispatch
+    z, i0 = np.array(0.0), np.array(0)
+    inf = np.array(np.inf)
+    return Acc(i0, np.array(np.nan), np.zeros(2, int), np.zeros(2), np.zeros(2), np.zeros(2), np.zeros(2),
+               np.zeros(n), inf, -inf, inf, -inf, np.zeros(n, bool), i0, inf, i0, np.zeros(n, int), i0, i0, z,
                -inf, inf, inf, z, z, i0)
 
 
@@ -393,6 +396,40 @@ def _split(out):
     return (carry,) + (ys if ys is not None else (None, None))
 
 
+class Packer:
+    """Packs a pytree (its template's structure, shapes and dtypes) into one float64 vector.
+
+    A compiled call costs a few microseconds per argument and result buffer, and a run's
+    carry and trial have about 80 leaves, so the chunk program takes and returns them as single
+    vectors (batched: one row per lane). Integers (below 2**53) and booleans round-trip exactly.
+    ``pack``/``unpack`` work on numpy arrays on the host and on traced arrays in the program.
+    """
+
+    def __init__(self, template):
+        leaves, self.treedef = jax.tree_util.tree_flatten(template)
+        self.shapes = [tuple(np.shape(x)) for x in leaves]
+        self.dtypes = [jnp.result_type(x) for x in leaves]
+        self.sizes = [int(np.prod(sh)) for sh in self.shapes]
+        self.offsets = np.concatenate([[0], np.cumsum(self.sizes)]).astype(int)
+
+    def pack(self, tree, xp=np):
+        """(..., D) float64 from the tree; leading axes (a batch) are kept."""
+        leaves = jax.tree_util.tree_leaves(tree)
+        lead = np.shape(leaves[0])[: np.ndim(leaves[0]) - len(self.shapes[0])]
+        return xp.concatenate([xp.reshape(xp.asarray(x).astype(float), lead + (-1,)) for x in leaves], axis=-1)
+
+    def unpack(self, flat, xp=np):
+        """The tree from (..., D), with each leaf's own dtype."""
+        lead = tuple(flat.shape[:-1])
+        out = [xp.reshape(flat[..., a:b], lead + sh).astype(dt)
+               for a, b, sh, dt in zip(self.offsets[:-1], self.offsets[1:], self.shapes, self.dtypes)]
+        return jax.tree_util.tree_unflatten(self.treedef, out)
+
+    def index(self, path: int) -> int:
+        """Offset of leaf number ``path`` (a scalar leaf) in the packed vector."""
+        return int(self.offsets[path])
+
+
 def row_layout(b: Built):
     """The row pytree's structure and leaf shapes, from ``jax.eval_shape`` of one step."""
     one = _row_and_step(b)
@@ -403,29 +440,31 @@ def row_layout(b: Built):
 
 
 def unpack_rows(flat: np.ndarray, layout) -> Log:
-    """Split stacked flat rows (T, D) back into a :class:`Log` with a leading time axis."""
+    """Split stacked flat rows (T, D) back into a :class:`Log` with a leading time axis.
+
+    Float fields are views into ``flat`` (no copy); integer and boolean fields are converted.
+    """
     treedef, leaves = layout
     out, k = [], 0
     for shape, dtype in leaves:
         size = int(np.prod(shape))
-        out.append(flat[:, k : k + size].reshape((flat.shape[0],) + tuple(shape)).astype(dtype))
+        out.append(flat[:, k : k + size].reshape((flat.shape[0],) + tuple(shape)).astype(dtype, copy=False))
         k += size
     return jax.tree_util.tree_unflatten(treedef, out)
 
 
+def _valid_rows(flat, valid) -> np.ndarray:
+    """The real rows of one chunk's output, (T, D), without a copy when all of them are."""
+    flat, v = np.asarray(flat), np.asarray(valid)
+    return flat if v.all() else flat[v]
+
+
 def _carry0(b: Built):
-    carry = (b.state0, b.memory0, Flags(jnp.asarray(OK), jnp.asarray(jnp.nan), jnp.asarray(False)),
+    carry = (b.state0, b.memory0, Flags(np.asarray(OK), np.asarray(np.nan), np.asarray(False)),
              _zero_acc(b.plant.L.shape[0]))
     if b.world is None:
         return carry
     return carry[:3] + (carry[3]._replace(world=b.world.acc0()), b.world.init(b.state0))
-
-
-def concat_logs(chunks: list) -> Log | None:
-    """Join row chunks along time."""
-    if not chunks:
-        return None
-    return jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *chunks)
 
 
 # ---------------------------------------------------------------------------------- programs
@@ -446,16 +485,21 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None):
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key], 0.0
-    fn = make_chunk(b, chunk, rows=rows)
-    if batch is not None:
-        fn = jax.vmap(fn, in_axes=(0, 0, None))
+    chunk_fn = make_chunk(b, chunk, rows=rows)
+    pc, pt = Packer(_carry0(b)), Packer(b.trial())
+
+    def run_chunk(c, t, k0):  # the name is the persistent cache entry's
+        c2, flat, valid = chunk_fn(pc.unpack(c, jnp), pt.unpack(t, jnp), k0)
+        return pc.pack(c2, jnp), flat, valid
+
+    fn = run_chunk if batch is None else jax.vmap(run_chunk, in_axes=(0, 0, None))
     t0 = time.perf_counter()
-    prog = compile_lowered(jax.jit(fn).lower(carry, tr, jnp.asarray(0)))
+    prog = compile_lowered(jax.jit(fn).lower(pc.pack(carry), pt.pack(tr), jnp.asarray(0)))
     dt = time.perf_counter() - t0
-    _PROGRAMS[key] = prog
+    _PROGRAMS[key] = (prog, pc, pt)
     while len(_PROGRAMS) > _PROGRAM_CACHE:
         _PROGRAMS.popitem(last=False)
-    return prog, dt
+    return (prog, pc, pt), dt
 
 
 class Runner:
@@ -482,7 +526,9 @@ class Runner:
         chunk = min(b.n_steps, max(2000, -(-b.n_steps // chunks)))
         chunk = min(chunk, max(1, _ROW_BYTES // row_bytes) * every)
         self.chunk = -(-chunk // every) * every
-        self.compiled, self.compile_time = _compiled(b, self.chunk, True, None)
+        (self.compiled, self._pc, self._pt), self.compile_time = _compiled(b, self.chunk, True, None)
+        # where the packed carry holds Flags.halted (checked after every chunk)
+        self._halted = self._pc.index(len(jax.tree_util.tree_leaves(_carry0(b)[:2])) + 2)
 
     def _check(self, b: Built):
         if b.static != self.built.static:
@@ -514,27 +560,27 @@ class Runner:
             b = build(scenario, **self.plugins)
             self._check(b)
         cp = b.control if gains is None else b.control._replace(gains=gains)
-        carry, tr = _carry0(b), b.trial(cp)
+        carry, tr = jax.device_put((self._pc.pack(_carry0(b)), self._pt.pack(b.trial(cp))))
         kept = []
         t_start = time.perf_counter()
         n_chunks = -(-b.n_steps // self.chunk)
         for c in range(n_chunks):
             carry, flat, valid = self.compiled(carry, tr, jnp.asarray(c * self.chunk))
             if sink is not None or keep_rows:
-                v = np.asarray(valid)
-                log = unpack_rows(np.asarray(flat)[v], self.layout)
-                if sink is not None and v.any():
-                    sink(log)
+                rows = _valid_rows(flat, valid)
+                if sink is not None and len(rows):
+                    sink(unpack_rows(rows, self.layout))
                 if keep_rows:
-                    kept.append(log)
+                    kept.append(rows)
             if progress is not None:
                 progress(min(1.0, (c + 1) * self.chunk / b.n_steps))
-            if bool(carry[2].halted):
+            if bool(carry[self._halted] != 0):
                 break
-        jax.block_until_ready(carry)
+        carry = self._pc.unpack(np.asarray(carry))
+        # The kept chunks are joined as flat (T, D) blocks (one copy, writable) and split into fields once.
+        log = unpack_rows(np.concatenate(kept), self.layout) if keep_rows and kept else None
         wall = time.perf_counter() - t_start
-        return _result(scenario or self.scenario, carry, concat_logs(kept) if keep_rows else None, wall,
-                       self.compile_time, b, Result)
+        return _result(scenario or self.scenario, carry, log, wall, self.compile_time, b, Result)
 
     def run_batch(self, scenarios: list, *, keep_rows: bool = False, progress=None) -> list:
         """Run trials that share this runner's static parts in one ``vmap``-ed program.
@@ -570,11 +616,12 @@ class Runner:
         B = len(builts)
         if B == 1:
             return [self.run(scenario=scenarios[0], keep_rows=keep_rows, progress=progress)]
-        stack = lambda *xs: jnp.stack([jnp.asarray(x) for x in xs])
-        tr = jax.tree_util.tree_map(stack, *[bi.trial() for bi in builts])
-        carry = jax.tree_util.tree_map(stack, *[_carry0(bi) for bi in builts])
-        prog, ct = _compiled(self.built, self.chunk, keep_rows, B)
+        (prog, pc, pt), ct = _compiled(self.built, self.chunk, keep_rows, B)
+        # packed on the host, one (B, D) array each: one transfer
+        tr = jax.device_put(np.stack([pt.pack(bi.trial()) for bi in builts]))
+        carry = jax.device_put(np.stack([pc.pack(_carry0(bi)) for bi in builts]))
         n_steps = max(bi.n_steps for bi in builts)
+        n_steps_lane = np.array([bi.n_steps for bi in builts])
         kept = [[] for _ in range(B)]
         t_start = time.perf_counter()
         n_chunks = -(-n_steps // self.chunk)
@@ -583,17 +630,18 @@ class Runner:
             if keep_rows:
                 fl, v = np.asarray(flat), np.asarray(valid)
                 for i in range(B):
-                    kept[i].append(unpack_rows(fl[i][v[i]], self.layout))
+                    kept[i].append(fl[i] if v[i].all() else fl[i][v[i]])
             if progress is not None:
                 progress(min(1.0, (c + 1) * self.chunk / n_steps))
-            if bool(np.all(np.asarray(carry[2].halted) | ((c + 1) * self.chunk >= np.asarray(tr.sim.n_steps)))):
+            if bool(np.all((np.asarray(carry[:, self._halted]) != 0) | ((c + 1) * self.chunk >= n_steps_lane))):
                 break
-        jax.block_until_ready(carry)
+        carry = pc.unpack(np.asarray(carry))  # one transfer; lanes are then numpy views
         wall = time.perf_counter() - t_start
         out = []
         for i, (sc, bi) in enumerate(zip(scenarios, builts)):
             ci = jax.tree_util.tree_map(lambda x: x[i], carry)
-            out.append(_result(sc, ci, concat_logs(kept[i]) if keep_rows else None, wall, ct, bi, Result))
+            log = unpack_rows(np.concatenate(kept[i]), self.layout) if keep_rows and kept[i] else None
+            out.append(_result(sc, ci, log, wall, ct, bi, Result))
         return out
 
 

@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 class SpiralParams(NamedTuple):
@@ -23,8 +24,8 @@ class SpiralParams(NamedTuple):
 
 def spiral_params(center=(0.0, 0.0, 0.0), radius=1.0, period=5.0, climb_rate=0.1, warp=0.0):
     """Parameters of the paper's ascending spiral `eq:traj` (defaults as printed)."""
-    f = lambda v: jnp.asarray(v, dtype=float)
-    return SpiralParams(f(center), f(radius), f(2 * jnp.pi / period), f(climb_rate), f(warp))
+    f = lambda v: np.asarray(v, dtype=float)
+    return SpiralParams(f(center), f(radius), f(2 * np.pi / period), f(climb_rate), f(warp))
 
 
 def time_warp(t, T_w):

@@ -151,7 +151,7 @@ class UavOut(NamedTuple):
 
 def zero_memory(n: int) -> Memory:
     """Controller memory at t = 0 for n agents: every PID integral zero."""
-    return Memory(jnp.zeros(3), jnp.zeros((n, 3)))
+    return Memory(np.zeros(3), np.zeros((n, 3)))
 
 
 def _normalize_rows(t):
@@ -359,7 +359,7 @@ def paper_params(sc, plant) -> ControlParams:
     from .._config import per_agent
 
     n = sc.team.n
-    f = lambda v: jnp.asarray(np.asarray(v, dtype=float))
+    f = lambda v: np.asarray(v, dtype=float)  # host arrays: no device dispatch per trial
     if sc.allocation.directions is not None:
         a = np.asarray(sc.allocation.directions, float)
     else:

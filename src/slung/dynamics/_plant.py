@@ -211,8 +211,13 @@ def _hermite(x0, v0, x1, v1, th, h):
     return h00 * x0 + h10 * h * v0 + h01 * x1 + h11 * h * v1
 
 
-def _event_fraction(s0: State, s1: State, p: Params, slack, h):
-    """Earliest fraction th in (0, 1] of the step at which a slack cable reaches its length."""
+def _event_fraction(s0: State, s1: State, p: Params, slack, h, locate):
+    """Earliest fraction th in (0, 1] of the step at which a slack cable reaches its length.
+
+    Bisects only when ``locate`` (otherwise th = 1). The bisection is a ``while_loop`` gated on
+    ``locate`` rather than a ``lax.cond``: under ``vmap`` a cond becomes a select that runs the
+    bisection for every lane at every step, whereas the loop runs only while some lane locates.
+    """
 
     def gap(th):
         x = _hermite(s0.x, s0.v, s1.x, s1.v, th, h)
@@ -220,13 +225,14 @@ def _event_fraction(s0: State, s1: State, p: Params, slack, h):
         r = jnp.linalg.norm(xL - x, axis=-1)
         return jnp.max(jnp.where(slack, r - p.L, -jnp.inf))
 
-    def bis(_, ab):
-        a, b = ab
+    def bis(c_):
+        i, a, b = c_
         c = 0.5 * (a + b)
         hit = gap(c) >= 0
-        return jnp.where(hit, a, c), jnp.where(hit, c, b)
+        return i + 1, jnp.where(hit, a, c), jnp.where(hit, c, b)
 
-    _, th = jax.lax.fori_loop(0, _BISECT, bis, (0.0, 1.0))
+    _, _, th = jax.lax.while_loop(lambda c_: locate & (c_[0] < _BISECT), bis,
+                                  (jnp.array(0), jnp.array(0.0), jnp.array(1.0)))
     return th
 
 
@@ -250,7 +256,7 @@ def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
         full = h_try >= h_left
         crossing = jnp.any(slack & (r1 > p.L)) & full
         locate = crossing & (ev < _MAX_EVENTS)
-        th = jax.lax.cond(locate, lambda: _event_fraction(s_, tr, p, slack, h_try), lambda: jnp.asarray(1.0))
+        th = _event_fraction(s_, tr, p, slack, h_try, locate)
         s_acc, c_ = project(tr, p)
         s_acc, P, ok_i = impulse(s_acc, p, at_length(s_acc, p))
         acc = ~locate
