@@ -147,6 +147,41 @@ def test_a_diverging_trial_does_not_disturb_its_batch():
     assert all(v is None or not (isinstance(v, float) and math.isnan(v)) for v in together[1].values())
 
 
+def test_programs_split_on_static_choices_and_are_shared_across_data():
+    from slung.scenarios import get
+    from slung.sweep import program_groups, program_key
+
+    # wind off (zero mean) against on; the load mass and the attitude gains are data
+    spec = load_spec(_spec(grid={"wind.mean": [[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [5.0, 0.0, 0.0]]}, trials=2,
+                           random={"load.mass": {"dist": "uniform", "low": 0.8, "high": 1.2, "relative": True},
+                                   "gains.attitude.kd": {"dist": "uniform", "low": 0.9, "high": 1.1,
+                                                         "relative": True}}))
+    scs = [trial(spec, k).scenario for k in range(spec.n_trials)]
+    assert len({sc.load.mass for sc in scs}) == 6 and scs[2].wind.mean != scs[4].wind.mean
+    assert program_groups(scs) == [[0, 1], [2, 3, 4, 5]]
+    keys = [program_key(sc) for sc in scs]
+    assert keys[0] == keys[1] and len(set(keys[2:])) == 1 and keys[0] != keys[2]
+    # a static choice (the allocation) and a shape (the team size) split too
+    other = scs[2].model_copy(update={"allocation": scs[2].allocation.model_copy(update={"method": "min-norm"})})
+    assert program_groups([scs[2], other, scs[3]]) == [[0, 2], [1]]
+    assert len({program_key(get("ring", n=n)) for n in (4, 4, 5)}) == 2
+
+    # a real sweep: the two programs' trials in one table, the wind acting (through rotor drag) on the windy ones
+    windy_spec = _spec(grid={"wind.mean": [[0.0, 0.0, 0.0], [4.0, 0.0, 0.0]]}, trials=2, tile=1, part_size=4,
+                       set={"sim.duration": DUR, "sim.settle_time": 0.1, "aero.uav_drag": [0.223, 0.223, 0.436]},
+                       random={"load.mass": {"dist": "uniform", "low": 0.8, "high": 1.2, "relative": True}})
+    df = slung.sweep(windy_spec)
+    assert list(df["trial"]) == [0, 1, 2, 3] and list(df["point"]) == [0, 0, 1, 1]
+    assert set(df["status"]) == {"ok"}
+    assert list(df["wind.mean[0]"]) == [0.0, 0.0, 4.0, 4.0]
+    assert df["load.mass"].nunique() == 4
+    # the windy trial run alone gives its row
+    windy = run_group([trial(load_spec(windy_spec), 3).scenario], tile=1)[0]
+    assert windy["load_error.all.max"] == df["load_error.all.max"].iloc[3]
+    calm, gusty = df["load_error.all.max"].iloc[:2], df["load_error.all.max"].iloc[2:]
+    assert gusty.min() > calm.max()  # 4 m/s of wind pushes the load further off than none
+
+
 def test_tables_identical_across_batch_sizes_and_dask(jax_cache):
     spec = _spec()
     b1 = slung.sweep(spec, batch=1)

@@ -10,7 +10,7 @@ See :func:`sweep` for the arguments, :mod:`slung.sweep._spec` for the spec, and 
 Sweeps section for the command line and the output directory.
 """
 
-from ._execute import program_key, run_group, run_part
+from ._execute import program_groups, program_key, run_group, run_part
 from ._sampling import Trial, trial
 from ._spec import Random, Spec, load_spec
 from ._summary import summarize, wilson
@@ -47,5 +47,6 @@ metric = "load_error.all.max"   # m
 threshold = 0.05                # m
 '''
 
-__all__ = ["EXAMPLE", "Random", "Spec", "Trial", "load_spec", "program_key", "run_group", "run_part",
+__all__ = ["EXAMPLE", "Random", "Spec", "Trial", "load_spec", "program_groups", "program_key",
+           "run_group", "run_part",
            "summarize", "sweep", "trial", "wilson"]

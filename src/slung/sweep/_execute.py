@@ -35,16 +35,39 @@ def _skeleton(x):
     return "#"
 
 
-def program_key(sc: Scenario) -> str:
-    """A string equal for two scenarios exactly when they can share one compiled program."""
+def _stable(x) -> str:
+    """A text for a static part that is the same for equal parts in one process: an object
+    without its own ``repr`` (whose default repr is its address) is named by its type and its
+    ``key`` (or hash), which its equality is defined by."""
+    if isinstance(x, tuple):
+        return "(" + ", ".join(_stable(v) for v in x) + ")"
+    if type(x).__repr__ is object.__repr__:
+        k = getattr(x, "key", None)
+        return f"{type(x).__qualname__}{k!r}" if k is not None else f"{type(x).__qualname__}#{hash(x)}"
+    return repr(x)
+
+
+def _key_static(sc: Scenario):
+    """(:func:`program_key`, the simulator's static parts) from one build of the scenario."""
     from .._simulate import build
 
     b = build(sc)
     leaves, treedef = jax.tree_util.tree_flatten((b.plant, b.control, b.state0, b.memory0))
     shapes = [(tuple(np.shape(x)), str(np.asarray(x).dtype)) for x in leaves]
-    # the simulator's own static key where it has one; else every Python constant of the step
-    static = repr(b.static) if hasattr(b, "static") else (b.dt, b.substeps, b.n_steps, sc.sim.divergence_bound)
-    return json.dumps([_skeleton(sc.model_dump(exclude_none=True)), str(treedef), shapes, static], default=str)
+    static = b.static
+    key = json.dumps([_skeleton(sc.model_dump(exclude_none=True)), str(treedef), shapes, _stable(static)],
+                     default=str)
+    return key, static
+
+
+def program_key(sc: Scenario) -> str:
+    """A string equal for two scenarios exactly when they can share one compiled program.
+
+    Trials that differ only in data (masses, gains, a non-zero wind's value) give the same key;
+    a value that switches a model on or off (a zero against a non-zero wind), or a change in a
+    shape or a static choice (team size, allocation method), gives another.
+    """
+    return _key_static(sc)[0]
 
 
 _PROGRAMS: dict = {}  # program key -> [(key, static parts, compiled Runner)], per process
@@ -52,9 +75,7 @@ _PROGRAMS: dict = {}  # program key -> [(key, static parts, compiled Runner)], p
 
 def _static(sc: Scenario):
     """The simulator's static parts of a scenario (compared by equality, as the runner does)."""
-    from .._simulate import build
-
-    return build(sc).static
+    return _key_static(sc)[1]
 
 
 def _runner(key: str, sc: Scenario, static=None):
@@ -68,6 +89,30 @@ def _runner(key: str, sc: Scenario, static=None):
     r = Runner(sc)
     _PROGRAMS.setdefault(key, []).append((key, static, r))
     return r
+
+
+def _groups(scenarios: list[Scenario]) -> list[tuple[str, object, list[int]]]:
+    """(program key, static parts, member positions) of each program, in order of first member."""
+    groups: list[tuple[str, object, list[int]]] = []
+    for i, sc in enumerate(scenarios):
+        key, static = _key_static(sc)
+        for g in groups:
+            if g[0] == key and g[1] == static:  # the simulator's own test, by equality
+                g[2].append(i)
+                break
+        else:
+            groups.append((key, static, [i]))
+    return groups
+
+
+def program_groups(scenarios: list[Scenario]) -> list[list[int]]:
+    """The positions of ``scenarios`` that run in one compiled program, one list per program.
+
+    Trials differing only in data (masses, gains, a non-zero wind's value) share a program;
+    a key that changes a shape or a static choice (team size, allocation method, the wind
+    model on or off) puts trials in separate programs.
+    """
+    return [idx for _, _, idx in _groups(scenarios)]
 
 
 def tiles(ks: list[int], tile: int) -> list[list[int | None]]:
@@ -182,16 +227,7 @@ def run_group(scenarios: list[Scenario], *, ks: list[int] | None = None, tile: i
     """
     ks = list(range(len(scenarios))) if ks is None else list(ks)
     out: list[dict | None] = [None] * len(scenarios)
-    groups: list[tuple[str, object, list[int]]] = []  # (key, static parts, members)
-    for i, sc in enumerate(scenarios):
-        key, static = program_key(sc), _static(sc)
-        for g in groups:
-            if g[0] == key and g[1] == static:  # the simulator's own test, by equality
-                g[2].append(i)
-                break
-        else:
-            groups.append((key, static, [i]))
-    for key, static, idx in groups:
+    for key, static, idx in _groups(scenarios):
         runner = _runner(key, scenarios[idx[0]], static)
         results = _run_many(runner, [scenarios[i] for i in idx], [ks[i] for i in idx], tile, certify, threads)
         for i, res in zip(idx, results):
