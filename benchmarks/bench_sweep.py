@@ -1,13 +1,15 @@
 """Sweep throughput: system-steps per second against the batch size, and Dask's overhead.
 
     python benchmarks/bench_sweep.py                 # B = 1, 16, 64, 256, 1024 (and 4096 with --big)
-    python benchmarks/bench_sweep.py --dask 10000    # also 10^4 short trials, local against 2 workers
+    python benchmarks/bench_sweep.py --dask 10000    # only: 10^4 short trials, local against 2 workers
 
 System-steps per second = control steps x trials / wall time of the batched run after
 compilation; compilation is timed apart. The trials are paper-smooth (n = 3) with +-10 % UAV
 masses, no rows kept (metrics only). The single-run rate is ``Runner.run`` of one trial without
 rows. "vmap" rows are one B-wide ``Runner.run_batch``; "tiled" rows are what a sweep runs: B
 trials in ``--tile``-wide programs, ``--threads`` calls at a time. Writes benchmarks/results/sweep.json.
+``--dask N`` measures only a sweep of N short trials in this process against a LocalCluster
+of ``--workers`` processes, and writes benchmarks/results/sweep_dask.json.
 """
 
 from __future__ import annotations
@@ -78,24 +80,41 @@ def batch_rates(sizes, duration: float, repeats: int, tile: int, threads: int) -
     return out
 
 
-def dask_overhead(n: int, duration: float, workers: int) -> dict:
+def dask_overhead(n: int, duration: float, workers: int, part_size: int) -> dict:
+    """Wall time of one n-trial sweep in this process against the same sweep on a LocalCluster.
+
+    Both write a sweep directory (parts, summary, figures), as ``slung sweep`` does. A small
+    sweep first compiles the program here and leaves it in slung's persistent compilation
+    cache, so the local figure has no compilation and a worker reads the program from that
+    cache; the cluster's start and each worker's import and cache read are in the Dask figure.
+    """
     import tempfile
 
     import slung
 
-    spec = {"base": "paper-smooth", "trials": n, "seed": 0, "part_size": 500, "set": {"sim.duration": duration},
+    spec = {"base": "paper-smooth", "trials": n, "seed": 0, "part_size": part_size,
+            "set": {"sim.duration": duration},
             "random": {"load.mass": {"dist": "uniform", "low": 0.9, "high": 1.1, "relative": True}}}
-    out = {"trials": n, "duration_s": duration, "workers": workers}
+    t0 = time.perf_counter()
+    slung.sweep(dict(spec, trials=64))
+    warm = time.perf_counter() - t0
+    out = {"trials": n, "duration_s": duration, "steps": int(round(duration / 1e-3)), "workers": workers,
+           "part_size": part_size, "tile": 32, "warmup_64_trials_s": warm}
+    print(f"warm-up (64 trials, compiles here): {warm:.1f} s", flush=True)
     for name, kw in (("local", {}), (f"dask_{workers}_workers", {"workers": workers})):
+        load0 = os.getloadavg()
         with tempfile.TemporaryDirectory() as d:
             t0 = time.perf_counter()
             df = slung.sweep(spec, Path(d) / "sw", **kw)
             wall = time.perf_counter() - t0
-        assert len(df) == n
-        out[name] = {"wall_s": wall, "trials_per_s": n / wall}
+        assert len(df) == n and sorted(df["trial"]) == list(range(n))
+        assert set(df["status"]) == {"ok"}, df["status"].value_counts().to_dict()
+        out[name] = {"wall_s": wall, "trials_per_s": n / wall, "loadavg_before": load0,
+                     "loadavg_after": os.getloadavg()}
         print(f"{name}: {n} trials of {duration:g} s in {wall:.1f} s ({n / wall:.0f} trials/s), "
-              "compilation and cluster start included", flush=True)
+              f"load average {load0[0]:.2f} -> {os.getloadavg()[0]:.2f}", flush=True)
     out["dask_over_local"] = out[f"dask_{workers}_workers"]["wall_s"] / out["local"]["wall_s"]
+    print(f"Dask / local wall time: {out['dask_over_local']:.3f} (target < 1.15)", flush=True)
     return out
 
 
@@ -105,15 +124,27 @@ def main(argv=None):
     ap.add_argument("--sizes", default="1,16,64,256,1024", help="batch sizes")
     ap.add_argument("--big", action="store_true", help="also B = 4096")
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--dask", type=int, default=0, metavar="N", help="also N short trials, local against Dask")
+    ap.add_argument("--dask", type=int, default=0, metavar="N",
+                    help="only N short trials, local against Dask (writes sweep_dask.json)")
     ap.add_argument("--dask-duration", type=float, default=0.05)
+    ap.add_argument("--part-size", type=int, default=500, help="trials per part (one Dask task), --dask")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--tile", type=int, default=32)
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
-    ap.add_argument("--out", default=str(Path(__file__).with_name("results") / "sweep.json"))
+    ap.add_argument("--out", default=None, help="results JSON (default results/sweep.json, sweep_dask.json)")
     a = ap.parse_args(argv)
     import slung  # noqa: F401  (x64)
 
+    machine = {"cpus": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0],
+               "xla_flags": os.environ.get("XLA_FLAGS", "")}
+    if a.dask:
+        res = {"machine": machine, "dask": dask_overhead(a.dask, a.dask_duration, a.workers, a.part_size)}
+        path = Path(a.out or Path(__file__).with_name("results") / "sweep_dask.json")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(res, indent=2) + "\n")
+        print(f"wrote {path}")
+        return
+    a.out = a.out or str(Path(__file__).with_name("results") / "sweep.json")
     sizes = [int(x) for x in a.sizes.split(",")] + ([4096] if a.big else [])
     res = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0],
                        "xla_flags": os.environ.get("XLA_FLAGS", "")},
@@ -121,8 +152,6 @@ def main(argv=None):
     best = max(res["batch"]["rows"] + res["batch"]["tiled"], key=lambda r: r["system_steps_per_s"])
     res["best"] = {"B": best["B"], "system_steps_per_s": best["system_steps_per_s"], "target": 1.5e6}
     print(f"best: B = {best['B']}, {best['system_steps_per_s']:.3g} system-steps/s (target 1.5e6)")
-    if a.dask:
-        res["dask"] = dask_overhead(a.dask, a.dask_duration, a.workers)
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
     Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
     print(f"wrote {a.out}")
