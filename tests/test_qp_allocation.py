@@ -165,8 +165,8 @@ def test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances():
     per_n = 56
     build = {k: jax.jit(lambda F, tm, a, k=k: aq.problem(F, tm, aq.Context(a), k), static_argnums=()) for k in
              ("qp", "min-thrust")}
-    # one compiled solve per padded size, called per instance (jax.jit(jax.vmap(_qp.solve)) stalls
-    # on a second call with jax 0.10.2 on CPU, every XLA thread idle)
+    # one compiled solve per padded size, called per instance (a vmap over all of them would hold
+    # the (N, N, N) element-wise products of every lane at once)
     solve = jax.jit(_qp.solve)
     checked = active = 0
     for lo, hi in ((3, 10), (11, 20)):
@@ -228,6 +228,25 @@ def test_dual_active_set_on_degenerate_and_infeasible_problems():
     out = jax.jit(_qp.solve)(H, c, A, b, G2, h2)
     assert int(out.status) == _qp.INFEASIBLE and bool(jnp.all(jnp.isfinite(out.x)))
     assert abs(float(out.x.sum())) <= 1e-14 and 0 < float(out.violation) <= 0.5 + 1e-6
+
+
+def test_vmapped_solve_matches_single_solves_and_runs_twice():
+    """jit(vmap(solve)) over 12 random allocation problems (n = 5, some with active rows) equals
+    the one-by-one solves to 1e-12, on a first and a second call (a compiled program is reused)."""
+    rng = np.random.default_rng(13)
+    data = []
+    for _ in range(12):
+        p, F, a_Ld = _instance(rng, 5)
+        data.append(aq.problem(jnp.asarray(F), _team(p), aq.Context(jnp.asarray(a_Ld)), "qp")[:6])
+    one = jax.jit(_qp.solve)
+    single = [one(*d) for d in data]
+    assert sum(int(s.active.sum()) > 0 for s in single) >= 3
+    batched = jax.jit(jax.vmap(_qp.solve))
+    stacked = [jnp.stack(z) for z in zip(*data)]
+    for _ in range(2):
+        out = batched(*stacked)
+        np.testing.assert_allclose(np.asarray(out.x), np.stack([s.x for s in single]), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(np.asarray(out.status), [int(s.status) for s in single])
 
 
 def _pick_instance(seed, n, kind):

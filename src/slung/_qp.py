@@ -10,7 +10,8 @@ How it is solved, and why this way:
 
 1. **Fast path.** The equality-only solution (closed form with the diagonal H) is taken when it
    already satisfies every inequality; this is the common case in steady flight and costs one
-   M x M solve. Outside ``vmap`` the ``lax.cond`` runs only the branch it takes.
+   M x M solve. Outside ``vmap`` the ``lax.cond`` runs only the branch it takes, and with
+   :func:`solve_built` the inequality data are differentiated only inside the other branch.
 2. **Active set by a dual active-set method.** Otherwise Goldfarb and Idnani's dual method
    (:func:`_dual_active_set`) starts from that equality-only point and adds the most violated
    inequality one at a time, dropping a row whose multiplier would turn negative, so its
@@ -19,35 +20,34 @@ How it is solved, and why this way:
    are active rows (measured: at most 63, mean 12, on the 2016 oracle problems with n = 3..20),
    each one N x N solve; its data are under ``stop_gradient`` (it only chooses the set). A
    row that depends on the working set with no multiplier able to fall proves the problem
-   infeasible.
-   *Fallback*: should that method stop at its iteration cap, declare infeasibility, or give a
-   set whose polished point fails its check, qpax's primal-dual interior-point method
-   (``qpax.solve_qp``, float64; a maintained JAX QP solver made for batched dense problems,
-   used with its data under ``stop_gradient`` because its own derivatives are reverse-mode
-   only) is asked instead: constraint k is taken as active when its multiplier exceeds its
-   slack, z_k > s_k.
+   infeasible. A first version found the active set with qpax's interior-point method
+   (``qpax.solve_qp``); it is no longer used: classifying rows by its multipliers at a 1e-6
+   tolerance misjudged degenerate vertices (11 of 216 spot-checked problems with n >= 10 ended
+   inaccurate or falsely infeasible, all 2016 are right with the dual method), and its LAPACK
+   calls in the control step's loop body keep XLA from compiling that loop into one kernel.
+   For the same reason every product here is element-wise and every solve up to N = SMALL_N
+   is a ``fori_loop`` Cholesky (:func:`_spd_solve`), and set membership is a comparison, not a
+   scatter.
 3. **Polish = implicit derivative.** The solution is then recomputed from the KKT system of the
-   equalities and the active inequalities,
+   equalities and the active inequalities (:func:`_kkt`),
        x = H^-1 (-c - C' lam),   (C H^-1 C') lam = -C H^-1 c - d,   C = [A; G_act], d = [b; h_act],
-   a plain differentiable function of (H, c, A, b, G, h) with the active set held fixed
-   (for the dual method's independent set it is solved without a ridge, so constraints hold
-   to round-off even at an ill-conditioned vertex). Its
-   forward-mode derivatives (any order) are therefore exactly the implicit derivatives of the
-   QP solution at that active set. They are exact away from active-set changes; at a change the
-   solution is continuous but its derivative jumps (a QP solution is piecewise smooth), which
-   is why no smoothed solution is used: it would bias the allocation everywhere to soften a
-   kink that occurs on a set of measure zero. The polish also removes the interior-point
-   method's residual (constraints hold to round-off, not to the IPM tolerance).
-4. **Infeasible problems.** When neither the dual method nor the IPM gives a feasible
-   polished point and the IPM does not converge to a feasible one, the *least-violation* problem is solved instead: every inequality gets a slack
-   s >= 0 and the objective gains rho 1's + (1/2)|s|^2 with rho = 1e3 (an exact penalty: for rho
-   above the largest multiplier it returns the QP's solution when one exists, and otherwise the
-   point of least penalised violation, which the polish then makes exact for its active set). The equalities stay hard, so ``A x = b`` holds in every case.
-   The result carries ``status`` = 1 (infeasible) and the largest violation, and is finite.
+   a plain differentiable function of (H, c, A, b, G, h) with the active set held fixed (the
+   set is independent, so no ridge is needed and constraints hold to round-off even at an
+   ill-conditioned vertex). Its forward-mode derivatives (any order) are therefore exactly the
+   implicit derivatives of the QP solution at that active set. They are exact away from
+   active-set changes; at a change the solution is continuous but its derivative jumps (a QP
+   solution is piecewise smooth), which is why no smoothed solution is used: it would bias the
+   allocation everywhere to soften a kink that occurs on a set of measure zero.
+4. **Infeasible problems.** When the dual method proves infeasibility (or stops at its
+   iteration cap, or its polished point fails the check), the *least-violation* problem is
+   solved by the same method (:func:`_elastic`): one slack s >= 0 relaxes every row by
+   s (1 + |h|) and the objective gains rho s + s^2 / 2 with rho = 1e3, so the point returned
+   has the least largest relative violation. The equalities stay hard, so ``A x = b`` holds in
+   every case. The result carries ``status`` = 1 (infeasible) and the largest violation, and
+   is finite.
 
-Status codes: 0 optimal, 1 infeasible (least-violation point returned), 2 inaccurate (both
-active sets failed their checks but the IPM found a feasible point; that point, projected onto
-``A x = b``, is returned).
+Status codes: 0 optimal, 1 infeasible (least-violation point returned), 2 inaccurate (the dual
+method did not finish but the least-violation point is feasible; it is returned).
 """
 
 from __future__ import annotations
@@ -60,9 +60,6 @@ import jax.numpy as jnp
 OPTIMAL, INFEASIBLE, INACCURATE = 0, 1, 2
 STATUS = {OPTIMAL: "optimal", INFEASIBLE: "infeasible", INACCURATE: "inaccurate"}
 
-#: Interior-point tolerance on the KKT residual (infinity norm) and its iteration cap.
-IPM_TOL = 1e-6
-IPM_MAX_ITER = 60
 #: Feasibility tolerance of the checks, relative to 1 + |h|.
 FEAS_TOL = 1e-9
 #: Exact-penalty weight and slack regularisation of the least-violation problem.
@@ -72,6 +69,11 @@ SLACK_REG = 1.0
 #: depends on the working set when its reduced curvature is below DEP_TOL of its own.
 ADD_TOL = 1e-12
 DEP_TOL = 1e-12
+#: Largest M x M system solved by the unrolled Cholesky of :func:`_spd_solve`.
+SMALL_SOLVE = 4
+#: Largest N for which every product and solve is written element-wise (a ``fori_loop``
+#: Cholesky); larger problems use ``dot`` and LAPACK (``jnp.linalg.solve``).
+SMALL_N = 64
 
 
 class QPSolution(NamedTuple):
@@ -89,18 +91,58 @@ class QPSolution(NamedTuple):
     active: jax.Array
 
 
-#: Largest M x M system solved by the unrolled Cholesky of :func:`_spd_solve`.
-SMALL_SOLVE = 4
+def _av(A, x):
+    """A x as an element-wise product and a sum (fuses; a CPU ``dot`` is a library call)."""
+    return jnp.sum(A * x, -1)
+
+
+def _atv(A, y):
+    """A' y, element-wise as :func:`_av`."""
+    return jnp.sum(A * y[:, None], 0)
+
+
+def _schur(A, Hi):
+    """A diag(Hi) A' (M, M): element-wise for N <= SMALL_N, else a ``dot``."""
+    if A.shape[1] > SMALL_N:
+        return (A * Hi) @ A.T
+    return jnp.sum(A[:, None, :] * A[None, :, :] * Hi, -1)
+
+
+def _chol_solve(S, r):
+    """S^-1 r for S (K, K) symmetric positive definite, by a column-by-column Cholesky in a
+    ``fori_loop`` of element-wise updates and two substitutions (no LAPACK call). A pivot is
+    floored at 1e-30 of the largest diagonal entry so a numerically singular S stays finite."""
+    K = S.shape[0]
+    ar = jnp.arange(K)
+    floor = 1e-30 * jnp.max(jnp.abs(jnp.diagonal(S)))
+
+    def factor(j, st):
+        R, L = st
+        col = jnp.where(ar >= j, R[:, j], 0.0) / jnp.sqrt(jnp.maximum(R[j, j], floor))
+        return R - col[:, None] * col[None, :], L.at[:, j].set(col)
+
+    _, L = jax.lax.fori_loop(0, K, factor, (S, jnp.zeros_like(S)))
+    y = jax.lax.fori_loop(0, K, lambda i, y: y.at[i].set((r[i] - jnp.sum(L[i] * y)) / L[i, i]), jnp.zeros_like(r))
+
+    def back(k, x):
+        i = K - 1 - k
+        return x.at[i].set((y[i] - jnp.sum(L[:, i] * x)) / L[i, i])
+
+    return jax.lax.fori_loop(0, K, back, jnp.zeros_like(r))
 
 
 def _spd_solve(S, r):
     """S^-1 r for a symmetric positive definite S (M, M), r (M,). Up to SMALL_SOLVE rows the
-    Cholesky factorisation and both substitutions are unrolled into element-wise operations
-    (XLA fuses them; a LAPACK call and its derivatives cost several microseconds each on a CPU);
-    larger systems use ``jnp.linalg.solve``."""
+    Cholesky factorisation and both substitutions are unrolled into element-wise operations,
+    up to SMALL_N rows :func:`_chol_solve`; larger systems use ``jnp.linalg.solve``. On a CPU
+    a LAPACK call in a loop body costs several microseconds and keeps XLA from compiling the
+    loop into one kernel (a qp control step measured 22 us with the constrained branch's LAPACK
+    calls against 7 us without, n = 3)."""
     M = S.shape[0]
-    if M > SMALL_SOLVE:
+    if M > SMALL_N:
         return jnp.linalg.solve(S, r)
+    if M > SMALL_SOLVE:
+        return _chol_solve(S, r)
     L = [[None] * M for _ in range(M)]
     for j in range(M):
         L[j][j] = jnp.sqrt(S[j, j] - sum((L[j][k] ** 2 for k in range(j)), 0.0))
@@ -116,45 +158,44 @@ def _spd_solve(S, r):
 
 
 def _eq_only(H, c, A, b):
-    """argmin 1/2 x' diag(H) x + c' x subject to A x = b (A full row rank)."""
+    """argmin 1/2 x' diag(H) x + c' x subject to A x = b (A full row rank).
+
+    Element-wise products and sums and an unrolled small solve only, so that in a loop body
+    XLA compiles it together with its surroundings."""
     Hi = 1.0 / H
-    S = (A * Hi) @ A.T
-    lam = _spd_solve(S, -(A @ (Hi * c)) - b)
-    return -Hi * (c + A.T @ lam)
-
-
-def _polish(H, c, A, b, G, h, score, ridge=1e-13):
-    """The KKT solution with the inequalities of positive ``score`` held as equalities.
-
-    At most N - M inequalities can be independent and active alongside the M equalities, so the
-    N - M rows of largest score are taken (the rest are inactive: lam = 0) and the system has
-    the fixed size N whatever P is. Selected rows with score <= 0 are replaced by the identity
-    on their multiplier. A relative 1e-13 ridge keeps a degenerate active set solvable; its
-    effect on the constraints is of that order, and the equalities are restored exactly by one
-    final projection. Returns (x, lam_selected, selected_index, selected_active).
-    """
-    M, N = A.shape
-    k = min(N - M, G.shape[0])
-    top, idx = jax.lax.top_k(score, k)
-    act = (top > 0).astype(G.dtype)
-    Gs, hs = G[idx], h[idx]
-    C = jnp.concatenate([A, Gs * act[:, None]])
-    d = jnp.concatenate([b, hs * act])
-    Hi = 1.0 / H
-    S = (C * Hi) @ C.T
-    keep = jnp.concatenate([jnp.ones(M, G.dtype), act])
-    ridge = ridge * jnp.max(jnp.abs(jnp.diagonal(S)))
-    S = S + jnp.diag((1.0 - keep) + ridge * keep)
-    lam = jnp.linalg.solve(S, -(C @ (Hi * c)) - d)
-    x = -Hi * (c + C.T @ lam)
-    return _project_eq(H, A, b, x), lam[M:], idx, act > 0
+    lam = _spd_solve(_schur(A, Hi), -_av(A, Hi * c) - b)
+    return -Hi * (c + _atv(A, lam))
 
 
 def _project_eq(H, A, b, x):
     """The H-weighted projection of x onto A x = b (restores the equalities to round-off)."""
     Hi = 1.0 / H
-    S = (A * Hi) @ A.T
-    return x + Hi * (A.T @ _spd_solve(S, b - A @ x))
+    return x + Hi * _atv(A, _spd_solve(_schur(A, Hi), b - _av(A, x)))
+
+
+def _kkt(H, c, A, b, G, h, idx, used):
+    """The KKT solution with the rows ``idx[used]`` of G held as equalities (the polish).
+
+    ``idx`` (K,) names K = N - M slots, ``used`` (K,) which of them hold an active row; an
+    unused slot is replaced by the identity on its multiplier, so the system has the fixed size
+    N whatever P is. The rows must be independent (the dual active-set method keeps them so).
+    The equalities are restored exactly by one final projection. Returns (x, lam (K,))."""
+    M = A.shape[0]
+    act = used.astype(G.dtype)
+    C = jnp.concatenate([A, G[idx] * act[:, None]])
+    d = jnp.concatenate([b, h[idx] * act])
+    Hi = 1.0 / H
+    keep = jnp.concatenate([jnp.ones(M, G.dtype), act])
+    S = _schur(C, Hi) + jnp.diag(1.0 - keep)
+    lam = _spd_solve(S, -_av(C, Hi * c) - d)
+    x = -Hi * (c + _atv(C, lam))
+    return _project_eq(H, A, b, x), jnp.where(used, lam[M:], 0.0)
+
+
+def _members(idx, used, P):
+    """(P,) bool: row k is in a used slot. Element-wise (K, P) comparison, not a scatter (an XLA
+    CPU scatter is a separate kernel, which keeps a loop from compiling into one)."""
+    return jnp.any((idx[:, None] == jnp.arange(P)) & used[:, None], 0)
 
 
 def _dual_active_set(H, c, A, b, G, h, x0, max_iter):
@@ -169,8 +210,8 @@ def _dual_active_set(H, c, A, b, G, h, x0, max_iter):
     depends on W's rows and no multiplier can fall, no point satisfies p and W together: the
     problem is infeasible. Finite in exact arithmetic; ``max_iter`` bounds it in floating point.
 
-    Returns (x, idx, used, lam, flag): the slots' rows, whether each is in W, their multipliers,
-    and flag 1 (optimal), 2 (infeasible) or 3 (iteration cap).
+    Returns (x, idx, used, lam, flag, iterations): the slots' rows, whether each is in W, their
+    multipliers, and flag 1 (optimal), 2 (infeasible) or 3 (iteration cap).
     """
     M, N = A.shape
     P = G.shape[0]
@@ -181,8 +222,8 @@ def _dual_active_set(H, c, A, b, G, h, x0, max_iter):
 
     def step(st):
         x, idx, used, lam, p, lam_p, it, flag = st
-        inW = jnp.zeros(P, bool).at[idx].max(used)
-        v = jnp.where(inW, -big, (G @ x - h) / hs)
+        inW = _members(idx, used, P)
+        v = jnp.where(inW, -big, (_av(G, x) - h) / hs)
         q = jnp.argmax(v)
         new = p < 0
         done = new & (v[q] <= ADD_TOL)
@@ -191,21 +232,20 @@ def _dual_active_set(H, c, A, b, G, h, x0, max_iter):
         g = G[p]
         C = jnp.concatenate([A, G[idx] * used[:, None]])
         keep = jnp.concatenate([jnp.ones(M, bool), used])
-        S = (C * Hi) @ C.T + jnp.diag(jnp.where(keep, 0.0, 1.0))
-        r = jnp.linalg.solve(S, -(C @ (Hi * g)))
-        dx = -Hi * (g + C.T @ r)
+        S = _schur(C, Hi) + jnp.diag(jnp.where(keep, 0.0, 1.0))
+        r = _spd_solve(S, -_av(C, Hi * g))
+        dx = -Hi * (g + _atv(C, r))
         r = jnp.where(used, r[M:], 0.0)
-        gdx = g @ dx
-        dependent = (-gdx <= DEP_TOL * (g @ (Hi * g))) | jnp.all(used)
-        viol = g @ x - h[p]
+        gdx = jnp.sum(g * dx)
+        dependent = (-gdx <= DEP_TOL * jnp.sum(g * Hi * g)) | jnp.all(used)
+        viol = jnp.sum(g * x) - h[p]
         t2 = jnp.where(dependent, big, jnp.maximum(viol, 0.0) / jnp.where(dependent, 1.0, -gdx))
         ratio = jnp.where(used & (r < 0), lam / jnp.where(r < 0, -r, 1.0), big)
         j = jnp.argmin(ratio)
         t1 = ratio[j]
         infeasible = ~done & ~jnp.isfinite(t1) & ~jnp.isfinite(t2)
         move = ~done & ~infeasible
-        t = jnp.minimum(t1, t2)
-        t = jnp.where(move, t, 0.0)
+        t = jnp.where(move, jnp.minimum(t1, t2), 0.0)
         full = move & (t2 <= t1)
         partial = move & ~full
         x = x + jnp.where(move & ~dependent, t, 0.0) * dx
@@ -229,44 +269,47 @@ def _dual_active_set(H, c, A, b, G, h, x0, max_iter):
     return x, idx, used, lam, flag, it
 
 
-def _ipm(H, c, A, b, G, h, tol=IPM_TOL):
-    import qpax
-
-    x, s, z, y, converged, _ = qpax.solve_qp(jnp.diag(H), c, A, b, G, h, solver_tol=tol, max_iter=IPM_MAX_ITER)
-    return x, s, z, converged == 1
-
-
-def _violation(G, h, x):
-    return jnp.max(jnp.maximum(G @ x - h, 0.0) / (1.0 + jnp.abs(h)))
-
-
-def _elastic(H, c, A, b, G, h):
-    """The least-violation problem: (QP) with a penalised slack on every inequality."""
-    P = G.shape[0]
-    N = H.shape[0]
-    Ha = jnp.concatenate([H, jnp.full(P, SLACK_REG)])
-    ca = jnp.concatenate([c, jnp.full(P, PENALTY)])
-    Aa = jnp.concatenate([A, jnp.zeros((A.shape[0], P))], 1)
-    eye = jnp.eye(P)
-    Ga = jnp.concatenate([jnp.concatenate([G, -eye], 1), jnp.concatenate([jnp.zeros((P, N)), -eye], 1)])
-    ha = jnp.concatenate([h, jnp.zeros(P)])
-    sg = jax.lax.stop_gradient
-    # qpax floors s and z at sqrt(eps), so its absolute KKT residual scales with the penalty
-    xa, s, z, _ = _ipm(*map(sg, (Ha, ca, Aa, b, Ga, ha)), tol=IPM_TOL * (1 + PENALTY))
-    xp, *_ = _polish(Ha, ca, Aa, b, Ga, ha, z - s)
-    return xp[:N]
-
-
 def das_iter(H, A, G) -> int:
     """Iteration cap of the dual active-set method: every slot filled and emptied twice."""
     K = min(H.shape[0] - A.shape[0], G.shape[0])
     return 4 * K + 8
 
 
-def _accept(G, h, x, lam, sel):
+def _violation(G, h, x):
+    return jnp.max(jnp.maximum(_av(G, x) - h, 0.0) / (1.0 + jnp.abs(h)))
+
+
+def _accept(G, h, x, lam):
     """The polished point is feasible to FEAS_TOL, its multipliers are non-negative, and it is finite."""
-    ok = (_violation(G, h, x) <= FEAS_TOL) & jnp.all(jnp.where(sel, lam, 0.0) >= -1e-7 * (1 + jnp.max(jnp.abs(lam))))
+    ok = (_violation(G, h, x) <= FEAS_TOL) & jnp.all(lam >= -1e-7 * (1 + jnp.max(jnp.abs(lam))))
     return ok & jnp.all(jnp.isfinite(x))
+
+
+def _active_qp(H, c, A, b, G, h, x0):
+    """The dual active-set method (data under ``stop_gradient``) and the polish at its set:
+    (x, active (P,), flag, accepted)."""
+    sg = jax.lax.stop_gradient
+    P = G.shape[0]
+    _x, idx, used, _lam, flag, _it = _dual_active_set(*map(sg, (H, c, A, b, G, h, x0)), max_iter=das_iter(H, A, G))
+    xp, lam = _kkt(H, c, A, b, G, h, idx, used)
+    act = _members(idx, used, P)
+    return xp, act, flag, (flag == 1) & _accept(G, h, xp, lam)
+
+
+def _elastic(H, c, A, b, G, h):
+    """The least-violation problem: (QP) with one penalised slack s >= 0 on every row scaled by
+    1 + |h|, G x - (1 + |h|) s <= h, and the objective plus rho s + s^2 / 2: the point of least
+    largest relative violation (an exact penalty: with rho above the multipliers it is the QP's
+    solution whenever one exists). Solved by the same active-set method; returns (x, accepted)."""
+    P, N = G.shape
+    Ha = jnp.concatenate([H, jnp.full(1, SLACK_REG)])
+    ca = jnp.concatenate([c, jnp.full(1, PENALTY)])
+    Aa = jnp.concatenate([A, jnp.zeros((A.shape[0], 1))], 1)
+    Ga = jnp.concatenate([jnp.concatenate([G, -(1.0 + jnp.abs(h))[:, None]], 1), -jnp.eye(1, N + 1, N)])
+    ha = jnp.concatenate([h, jnp.zeros(1)])
+    xa0 = _eq_only(Ha, ca, Aa, b)
+    xa, _, _, ok = _active_qp(Ha, ca, Aa, b, Ga, ha, xa0)
+    return xa[:N], ok
 
 
 def solve(H, c, A, b, G, h) -> QPSolution:
@@ -288,7 +331,7 @@ def solve(H, c, A, b, G, h) -> QPSolution:
     return solve_built(lambda _: data, None)
 
 
-def solve_built(build, args) -> QPSolution:
+def solve_built(build, args, check=None) -> QPSolution:
     """:func:`solve` for the problem ``build(args) -> (H, c, A, b, G, h)``.
 
     The same solution, but the inequality data enter the fast path's check only as values
@@ -296,13 +339,22 @@ def solve_built(build, args) -> QPSolution:
     under ``jax.jvp`` the derivatives of G and h, which only that branch needs, are computed
     only when it runs: outside ``vmap`` a period with no active constraint costs the
     equality-only solution and its derivatives, plus one check (``args`` is a pytree of arrays,
-    ``build`` a pure function of it).
+    ``build`` a pure function of it). ``check(args, x) -> (G x - h, h)``, when given, computes the
+    rows' residual without G (a structured problem can do that far more cheaply); the fast
+    path and the reported violation then never form G.
     """
     sg = jax.lax.stop_gradient
     H, c, A, b, G, h = map(jnp.asarray, build(args))
     P = G.shape[0]
     x0 = _eq_only(H, c, A, b)
-    fast = _violation(sg(G), sg(h), sg(x0)) <= FEAS_TOL
+    if check is None:
+        check = lambda args, x: (_av(sg(G), x) - sg(h), sg(h))
+
+    def excess(x):  # (G x - h) / (1 + |h|) and G x - h, values only
+        r, hh = check(sg(args), sg(x))
+        return r / (1.0 + jnp.abs(hh)), r
+
+    fast = jnp.max(excess(x0)[0]) <= FEAS_TOL
 
     def easy(_):
         return x0, jnp.zeros(P, bool), jnp.asarray(OPTIMAL)
@@ -311,40 +363,19 @@ def solve_built(build, args) -> QPSolution:
         return _constrained(*map(jnp.asarray, build(args)))
 
     x, act, status = jax.lax.cond(fast, easy, hard, args)
-    return QPSolution(x, status, jnp.max(jnp.maximum(sg(G) @ sg(x) - sg(h), 0.0)), act)
+    return QPSolution(x, status, jnp.max(jnp.maximum(excess(x)[1], 0.0)), act)
 
 
 def _constrained(H, c, A, b, G, h):
-    """(x, active, status) of (QP) by the dual active-set method, else the IPM (module docstring)."""
-    sg = jax.lax.stop_gradient
-    P = G.shape[0]
+    """(x, active, status) of (QP) by the dual active-set method, else the least-violation point."""
     x0 = _eq_only(H, c, A, b)
+    xp, act, flag, ok = _active_qp(H, c, A, b, G, h, x0)
 
-    def ipm(_):
-        x_ipm, s, z, conv = _ipm(*map(sg, (H, c, A, b, G, h)))
-        xp, lam, idx, sel = _polish(H, c, A, b, G, h, z - s)
-        act = jnp.zeros(P, bool).at[idx].set(sel)
-        ok = _accept(G, h, xp, lam, sel)
-        feasible = conv & (_violation(G, h, x_ipm) <= 1e-6)
+    def fallback(_):
+        xe, _ok = _elastic(H, c, A, b, G, h)
+        xe = jnp.where(jnp.all(jnp.isfinite(xe)), xe, x0)
+        # a feasible least-violation point of a problem the active-set method did not finish
+        status = jnp.where((flag != 2) & (_violation(G, h, xe) <= FEAS_TOL), INACCURATE, INFEASIBLE)
+        return xe, act, status
 
-        def good(_):
-            return xp, act, jnp.asarray(OPTIMAL)
-
-        def bad(_):
-            def infeasible(_):
-                xe = _elastic(H, c, A, b, G, h)
-                return xe, act, jnp.asarray(INFEASIBLE)
-
-            def inaccurate(_):
-                return _project_eq(H, A, b, sg(x_ipm)), act, jnp.asarray(INACCURATE)
-
-            return jax.lax.cond(feasible, inaccurate, infeasible, None)
-
-        return jax.lax.cond(ok & feasible, good, bad, None)
-
-    _x, idx, used, _lam, flag, _it = _dual_active_set(*map(sg, (H, c, A, b, G, h, x0)), max_iter=das_iter(H, A, G))
-    score = jnp.full(P, -1.0, H.dtype).at[idx].max(jnp.where(used, 1.0, -1.0))
-    xp, lam, sidx, sel = _polish(H, c, A, b, G, h, score, ridge=0.0)
-    act = jnp.zeros(P, bool).at[sidx].set(sel)
-    ok = (flag == 1) & _accept(G, h, xp, lam, sel)
-    return jax.lax.cond(ok, lambda _: (xp, act, jnp.asarray(OPTIMAL)), ipm, None)
+    return jax.lax.cond(ok, lambda _: (xp, act, jnp.asarray(OPTIMAL)), fallback, None)

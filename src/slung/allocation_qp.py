@@ -133,10 +133,11 @@ def _blockdiag(B):
     return (B[:, :, None, :] * jnp.eye(n)[:, None, :, None]).reshape(n * r, 3 * n)
 
 
-def constraints(F, team: QPTeam, ctx: Context):
-    """The inequality rows G vec(t) <= h and the reference split, with the row blocks in order:
-    tension low (n), tension high (n), cone (SIDES n), thrust vertical (n), thrust horizontal
-    (SIDES n), separation (P, or one slack row when P = 0). Returns (G, h, t_ref, blocks)."""
+def _rows(F, team: QPTeam, ctx: Context):
+    """The inequality rows in factored form: per agent B (n, r, 3) and h_agent (n, r), row k of
+    agent i being B[i, k] . t_i <= h_agent[i, k]; per separation pair gi, gj (P, 3) and h_sep,
+    gi . t_i - gj . t_j <= h_sep (one always-slack row 0 <= 1 when there are no pairs); and
+    the reference split."""
     n = team.a.shape[0]
     a = team.a
     ck = jnp.asarray(polygon_normals())
@@ -157,11 +158,10 @@ def constraints(F, team: QPTeam, ctx: Context):
             team.T_max * one[:, None],
             jnp.zeros((n, SIDES)),
             (team.f_max * jnp.cos(team.psi_max) - b_ff[:, 2])[:, None],
-            team.f_max * jnp.sin(team.psi_max) * cosk - b_ff @ ck.T,
+            team.f_max * jnp.sin(team.psi_max) * cosk - jnp.sum(b_ff[:, None, :] * ck, -1),
         ],
         1,
     )
-    G_agent = _blockdiag(B)
 
     t_ref = reference_split(F, team)
     T_ref = jnp.linalg.norm(t_ref, axis=-1)
@@ -169,7 +169,7 @@ def constraints(F, team: QPTeam, ctx: Context):
     x_r = -team.L[:, None] * al
     pairs = team.pairs
     if pairs.shape[0] == 0:
-        G_sep = jnp.zeros((1, 3 * n))
+        gi = gj = jnp.zeros((1, 3))
         h_sep = jnp.ones(1)
     else:
         i, j = pairs[:, 0], pairs[:, 1]
@@ -178,9 +178,38 @@ def constraints(F, team: QPTeam, ctx: Context):
         nij = dx / D[:, None]
         # n . L P dt / |t| with P symmetric: the row is (L/|t|) P n.
         Pn = lambda k: (team.L[k] / T_ref[k])[:, None] * (nij - al[k] * jnp.sum(al[k] * nij, -1, keepdims=True))
-        oh = lambda k: jax.nn.one_hot(k, n, dtype=F.dtype)
-        G_sep = (oh(i)[:, :, None] * Pn(i)[:, None, :] - oh(j)[:, :, None] * Pn(j)[:, None, :]).reshape(-1, 3 * n)
+        gi, gj = Pn(i), Pn(j)
         h_sep = D - team.d_min
+    return B, h_agent, gi, gj, h_sep, t_ref
+
+
+def residual(F, team: QPTeam, ctx: Context, x):
+    """(G x - h, h) of :func:`constraints` for x = vec(t) (3n,), computed row family by row
+    family without forming G (O(n r + P) work instead of O((n r + P) n))."""
+    B, h_agent, gi, gj, h_sep, _ = _rows(F, team, ctx)
+    t = x.reshape(-1, 3)
+    r_agent = jnp.sum(B * t[:, None, :], -1) - h_agent  # element-wise: fuses, unlike a CPU dot
+    if team.pairs.shape[0] == 0:
+        r_sep = -h_sep
+    else:
+        i, j = team.pairs[:, 0], team.pairs[:, 1]
+        r_sep = jnp.sum(gi * t[i], -1) - jnp.sum(gj * t[j], -1) - h_sep
+    return jnp.concatenate([r_agent.reshape(-1), r_sep]), jnp.concatenate([h_agent.reshape(-1), h_sep])
+
+
+def constraints(F, team: QPTeam, ctx: Context):
+    """The inequality rows G vec(t) <= h and the reference split, with the row blocks in order:
+    tension low (n), tension high (n), cone (SIDES n), thrust vertical (n), thrust horizontal
+    (SIDES n), separation (P, or one slack row when P = 0). Returns (G, h, t_ref, blocks)."""
+    n = team.a.shape[0]
+    B, h_agent, gi, gj, h_sep, t_ref = _rows(F, team, ctx)
+    G_agent = _blockdiag(B)
+    if team.pairs.shape[0] == 0:
+        G_sep = jnp.zeros((1, 3 * n))
+    else:
+        i, j = team.pairs[:, 0], team.pairs[:, 1]
+        oh = lambda k: jax.nn.one_hot(k, n, dtype=F.dtype)
+        G_sep = (oh(i)[:, :, None] * gi[:, None, :] - oh(j)[:, :, None] * gj[:, None, :]).reshape(-1, 3 * n)
     G = jnp.concatenate([G_agent, G_sep])
     h = jnp.concatenate([h_agent.reshape(-1), h_sep])
     r = 2 + 2 * SIDES + 1
@@ -214,7 +243,8 @@ def allocate(F, team: QPTeam, ctx: Context, objective: str = "qp") -> Allocated:
     Pure and ``jit``/``vmap``-able; forward-mode differentiable in F (and in the team data)
     away from active-set changes.
     """
-    sol = _qp.solve_built(lambda args: problem(*args, objective)[:6], (F, team, ctx))
+    sol = _qp.solve_built(lambda args: problem(*args, objective)[:6], (F, team, ctx),
+                          check=lambda args, x: residual(*args, x))
     t = sol.x.reshape(-1, 3)
     return Allocated(t, sol.status == _qp.INFEASIBLE, sol.status, sol.violation)
 
