@@ -479,7 +479,8 @@ def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
     for key, name in FIGURE_FILES.items():
         fig = figs.pop(key)
         path = out / name
-        fig.savefig(path, dpi=dpi)
+        # zlib level 1 instead of 6: half the savefig time here for files about 10 % larger
+        fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
         fig.clear()  # release the artists; the figure is not registered with pyplot
         paths.append(path)
     return paths

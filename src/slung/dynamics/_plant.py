@@ -163,12 +163,21 @@ def rk4(s: State, u: Inputs, p: Params, K, h, *, with_tension: bool = False):
     With ``with_tension`` also returns the tensions at the start of the step and whether
     every stage's LCP converged.
     """
-    k1, T0, o1 = _field(s, u, p, K)
-    k2, _, o2 = _field(_axpy(h / 2, k1, s), u, p, K)
-    k3, _, o3 = _field(_axpy(h / 2, k2, s), u, p, K)
-    k4, _, o4 = _field(_axpy(h, k3, s), u, p, K)
-    out = jax.tree_util.tree_map(lambda x, a, b, c, d: x + h / 6 * (a + 2 * b + 2 * c + d), s, k1, k2, k3, k4)
-    return (out, T0, o1 & o2 & o3 & o4) if with_tension else out
+    # The four stages run in one loop, so the vector field (and its LCP) is compiled once, not
+    # four times; the arithmetic is the same: x + h/6 (((k1 + 2 k2) + 2 k3) + k4).
+    hs = jnp.array([0.0, 0.5, 0.5, 1.0]) * h
+    ws = jnp.array([1.0, 2.0, 2.0, 1.0])
+
+    def stage(i, c):
+        acc, k, T0, ok = c
+        k, T, o = _field(_axpy(hs[i], k, s), u, p, K)
+        acc = jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, b, a + ws[i] * b), acc, k)
+        return acc, k, jnp.where(i == 0, T, T0), ok & o
+
+    zero = jax.tree_util.tree_map(jnp.zeros_like, s)
+    acc, _, T0, ok = jax.lax.fori_loop(0, 4, stage, (zero, zero, jnp.zeros_like(p.L), jnp.array(True)))
+    out = jax.tree_util.tree_map(lambda x, a: x + h / 6 * a, s, acc)
+    return (out, T0, ok) if with_tension else out
 
 
 def impulse(s: State, p: Params, K):
