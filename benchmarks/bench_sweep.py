@@ -40,6 +40,7 @@ def batch_rates(sizes, duration: float, repeats: int, tile: int, threads: int) -
     runner = _runner(program_key(scs[0]), scs[0])
     out = {"duration_s": duration, "steps": steps, "rows": [], "tiled": []}
 
+    runner.run(scenario=scs[0], keep_rows=False)  # warm-up: the first call pays one-off costs
     single = []
     for _ in range(repeats):
         t0 = time.perf_counter()
