@@ -6,14 +6,20 @@ For paper-smooth and ring --n 12, for each of paper, min-norm, qp and min-thrust
 RMS, peak thrust, energy (momentum theory, slung.allocation_qp.induced_power integrated over
 the run and summed over the UAVs), minimum tension, time with a cable slack, minimum distance
 between two UAVs, steps whose allocation was infeasible, and the real-time factor. Then the
-per-step cost of a run of ring --n N (N = 3, 12, 100) with min-norm and with qp, compile time
-apart. Prints a table and writes benchmarks/results/allocation.json.
+per-step cost of a run of ring --n N (N = 3, 12, 100) with each allocation, compile time apart
+(best of three warm runs, wall and process CPU time, with the load average). Prints a table and
+writes benchmarks/results/allocation.json.
+
+    python benchmarks/bench_allocation.py --scenarios "" --out benchmarks/results/allocation_cost.json
+
+measures the step costs only.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -64,17 +70,21 @@ def closed_loop(name: str, n: int | None, method: str, duration: float) -> dict:
     }
 
 
-def step_cost(n: int, method: str, duration: float) -> dict:
+def step_cost(n: int, method: str, duration: float, repeats: int = 3) -> dict:
+    """Cost of a control step of ring --n n: the best of ``repeats`` warm runs, wall and process
+    CPU time over the steps (the CPU time is less sensitive to other load on the machine)."""
     sc = slung.scenarios.get("ring", n).updated(**{"sim.duration": duration, "allocation.method": method})
     runner = slung.Runner(sc)
     runner.run()  # warm
-    t0 = time.perf_counter()
-    r = runner.run()
-    wall = time.perf_counter() - t0
+    wall = cpu = np.inf
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        r = runner.run()
+        wall, cpu = min(wall, time.perf_counter() - t0), min(cpu, time.process_time() - c0)
     steps = int(r.metrics["steps"])
     return {"n": n, "allocation": method, "compile_time_s": runner.compile_time, "steps": steps,
-            "us_per_step": 1e6 * wall / steps, "status": r.status,
-            "infeasible_steps": r.metrics.get("alloc_infeasible", 0)}
+            "us_per_step": 1e6 * wall / steps, "cpu_us_per_step": 1e6 * cpu / steps, "status": r.status,
+            "infeasible_steps": r.metrics.get("alloc_infeasible", 0), "load_average": os.getloadavg()}
 
 
 def main():
@@ -83,6 +93,7 @@ def main():
     ap.add_argument("--cost-duration", type=float, default=0.5, help="step-cost runs, s")
     ap.add_argument("--sizes", default="3,12,100", help="team sizes of the step-cost runs ('' for none)")
     ap.add_argument("--scenarios", default="paper-smooth,ring", help="closed-loop scenarios (ring is --n 12)")
+    ap.add_argument("--cost-methods", default=",".join(METHODS), help="allocations of the step-cost runs")
     ap.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "allocation.json")
     args = ap.parse_args()
 
@@ -94,18 +105,22 @@ def main():
             rows.append(row)
             print(json.dumps(row), flush=True)
     cost = []
+    methods = [m for m in args.cost_methods.split(",") if m]
     for n in (int(s) for s in args.sizes.split(",") if s):
-        for method in ("min-norm", "qp"):
+        for method in methods:
             c = step_cost(n, method, args.cost_duration)
             cost.append(c)
             print(json.dumps(c), flush=True)
-    ratio: dict = {c["n"]: None for c in cost}
-    for nn in ratio:
-        a = [c for c in cost if c["n"] == nn]
-        ratio[nn] = a[1]["us_per_step"] / a[0]["us_per_step"]
-    print("qp / min-norm step cost:", {k: round(v, 2) for k, v in ratio.items()})
+    # each allocation's step cost over min-norm's, same n (wall and CPU time)
+    ratio: dict = {}
+    for c in cost:
+        base = [b for b in cost if b["n"] == c["n"] and b["allocation"] == "min-norm"]
+        if base and c["allocation"] != "min-norm":
+            ratio.setdefault(c["allocation"], {})[c["n"]] = {
+                "wall": c["us_per_step"] / base[0]["us_per_step"], "cpu": c["cpu_us_per_step"] / base[0]["cpu_us_per_step"]}
+    print("step cost / min-norm:", json.dumps(ratio))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"closed_loop": rows, "step_cost": cost, "qp_over_min_norm": ratio,
+    args.out.write_text(json.dumps({"closed_loop": rows, "step_cost": cost, "over_min_norm": ratio,
                                     "duration_s": args.duration, "cost_duration_s": args.cost_duration,
                                     "machine": platform.platform(), "python": platform.python_version()},
                                    indent=1) + "\n")
