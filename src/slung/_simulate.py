@@ -59,6 +59,7 @@ STATUS = ("ok", "diverged", "lcp_failed", "event_limit")
 OK, DIVERGED, LCP_FAILED, EVENT_LIMIT = range(4)
 SLACK_TOL = 1e-9  # N: a tension at or below this counts as slack
 _ROW_BYTES = 64 * 2**20  # rows held on the device per chunk, at most
+_MIN_CHUNK = 10_000  # control steps per compiled call, at least (unless the run is shorter)
 
 
 class Log(NamedTuple):
@@ -513,7 +514,7 @@ class Runner:
     """
 
     def __init__(self, sc: Scenario, *, controller=None, allocation=None, reference=None, cables=None,
-                 attitude=None, chunks: int = 10):
+                 attitude=None, chunks: int | None = None):
         self.scenario = sc
         self.plugins = dict(controller=controller, allocation=allocation, reference=reference, cables=cables,
                             attitude=attitude)
@@ -521,9 +522,14 @@ class Runner:
         self.layout = row_layout(b)
         row_bytes = 8 * sum(int(np.prod(s)) for s, _ in self.layout[1])
         every = b.log_every
-        # at most ``chunks`` pieces (progress, early stop), but never tiny ones: each costs a dispatch;
-        # and never more rows on the device than _ROW_BYTES
-        chunk = min(b.n_steps, max(2000, -(-b.n_steps // chunks)))
+        # By default at most 10 pieces (progress, streaming, early stop) of at least _MIN_CHUNK steps:
+        # a call costs about a millisecond more than its steps (measured: 2000-step pieces ran 15 %
+        # slower than 10 000-step ones); ``chunks`` asks for that many pieces instead. Never more
+        # rows on the device than _ROW_BYTES.
+        if chunks is None:
+            chunk = min(b.n_steps, max(_MIN_CHUNK, -(-b.n_steps // 10)))
+        else:
+            chunk = max(1, -(-b.n_steps // max(1, int(chunks))))
         chunk = min(chunk, max(1, _ROW_BYTES // row_bytes) * every)
         self.chunk = -(-chunk // every) * every
         (self.compiled, self._pc, self._pt), self.compile_time = _compiled(b, self.chunk, True, None)
@@ -655,7 +661,7 @@ def _result(sc, carry, log, wall, compile_time, b, Result):
 
 def simulate(sc: Scenario, *, controller=None, allocation=None, reference=None, cables=None, attitude=None,
              progress: Callable[[float], None] | None = None, sink=None, out: str | Path | None = None,
-             keep_rows: bool | None = None, chunks: int = 10):
+             keep_rows: bool | None = None, chunks: int | None = None):
     """Run a scenario. Returns a :class:`slung.Result`.
 
     Parameters
@@ -683,6 +689,9 @@ def simulate(sc: Scenario, *, controller=None, allocation=None, reference=None, 
         unless ``keep_rows=True``. Figures need the rows: ``Result.save`` writes them.
     keep_rows : bool, optional
         Keep the rows in the result (default: yes, unless ``out`` is given).
+    chunks : int, optional
+        Compiled calls the run is cut into (progress, ``sink`` and row groups come per call).
+        Default: at most 10, each of at least 10 000 control steps.
     """
     runner = Runner(sc, controller=controller, allocation=allocation, reference=reference, cables=cables,
                     attitude=attitude, chunks=chunks)
