@@ -228,3 +228,49 @@ def test_bad_input_is_reported():
         plotting.figures(df[["t", "load_x"]])
     with pytest.raises(ValueError, match="no rows"):
         plotting.figures(df.iloc[:0])
+
+
+def _write_parquet(df, path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    pq.write_table(pa.Table.from_pandas(df, preserve_index=False), path)
+
+
+def test_figure_worker_draws_the_same_bytes_in_a_second_process(tmp_path):
+    """Half of the figures drawn by a FigureWorker (a real second process, reading the rows
+    from Parquet) are byte for byte the files this process draws."""
+    df = spiral_log(3)
+    _write_parquet(df, tmp_path / "trajectory.parquet")
+    alone = plotting.save_figures(df, tmp_path / "alone", dpi=60, title="t")
+    with plotting.FigureWorker() as w:
+        pid = w._proc.pid
+        shared = plotting.save_figures(df, tmp_path / "shared", dpi=60, title="t", worker=w,
+                                       parquet=tmp_path / "trajectory.parquet")
+        assert w._proc.returncode == 0  # the worker ran its job and exited
+    assert pid != os.getpid()
+    assert [p.name for p in shared] == [p.name for p in alone]
+    for a, b in zip(alone, shared):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_figure_worker_that_died_is_replaced_by_this_process(tmp_path):
+    df = spiral_log(2)
+    _write_parquet(df, tmp_path / "trajectory.parquet")
+    w = plotting.FigureWorker()
+    w._proc.kill()
+    w._proc.wait()
+    paths = plotting.save_figures(df, tmp_path / "figs", dpi=60, worker=w, parquet=tmp_path / "trajectory.parquet")
+    assert len(paths) == 6 and all(p.read_bytes()[:8] == PNG_MAGIC for p in paths)
+    # a worker whose job fails (rows it cannot read) is also covered
+    w2 = plotting.FigureWorker()
+    paths = plotting.save_figures(df, tmp_path / "figs2", dpi=60, worker=w2, parquet=tmp_path / "missing.parquet")
+    assert w2._proc.returncode != 0
+    assert all(p.read_bytes()[:8] == PNG_MAGIC for p in paths)
+    w2.close()
+
+
+def test_unused_figure_worker_exits_on_close():
+    w = plotting.FigureWorker()
+    w.close()
+    assert w._proc.returncode == 0

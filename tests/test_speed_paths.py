@@ -170,3 +170,43 @@ import slung._jaxsetup as j; print(j.applied['xla_option'])
     for k in a.files:
         atol = 1e-9 if k.endswith("_impulse") else 1e-12
         np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=atol, err_msg=k)
+
+
+# ------------------------------------------------------------------------------ one trace per program
+
+def test_runner_traces_the_step_once_and_a_second_runner_not_at_all(monkeypatch):
+    """The row layout is read off the trace that compiles the program: a Runner traces the
+    step once, and another Runner of the same program (new data) does not trace it."""
+    import slung._simulate as S
+
+    calls = []
+    real = S._row_and_step
+
+    def counting(b, on_row=None):
+        one = real(b, on_row)
+
+        def wrapped(*a):
+            calls.append(1)
+            return one(*a)
+
+        return wrapped
+
+    monkeypatch.setattr(S, "_row_and_step", counting)
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.013, "load.mass": 0.3123})
+    r = S.Runner(sc)
+    assert len(calls) == 1
+    res = r.run()
+    assert res.log.t.shape == (13,) and res.status == "ok"
+    S.Runner(sc.updated(**{"load.mass": 0.35}))
+    assert len(calls) == 1
+
+
+def test_one_piece_run_hands_back_rows_without_a_copy_and_equal_to_two_pieces():
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.05})
+    one, two = slung.simulate(sc), slung.simulate(sc, chunks=2)
+    for a, b in zip(jax.tree_util.tree_leaves(one.log), jax.tree_util.tree_leaves(two.log)):
+        assert np.array_equal(a, b)
+    assert not one.log.state.x_L.flags.writeable  # a view of the program's own output
+    timing = ("wall_time", "compile_time", "real_time_factor", "steps_per_s")
+    assert {k: v for k, v in one.metrics.items() if k not in timing} == \
+        {k: v for k, v in two.metrics.items() if k not in timing}

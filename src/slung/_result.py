@@ -90,6 +90,13 @@ def _empty_log(n: int):
     return Log(z(), st, z(n), z(n, 3), z(n), z(n), z(), z(), z(), z(3), z(n, 3), z(n, 3), z(n), ())
 
 
+#: Parquet writer options for trajectories: no dictionary encoding. Float columns of a run have
+#: few repeated values, so pyarrow builds each dictionary only to drop it; without it a 20 s
+#: paper-smooth trajectory writes in 0.02 s instead of 0.11-0.15 s, and is 18 % smaller (14.0 MB
+#: against 17.1 MB, snappy either way).
+PARQUET_OPTIONS = {"use_dictionary": False}
+
+
 class TrajectoryWriter:
     """Append rows to a trajectory.parquet file as they come, one row group per chunk.
 
@@ -99,6 +106,8 @@ class TrajectoryWriter:
     """
 
     def __init__(self, path: str | Path, scenario: Scenario):
+        import pyarrow.parquet  # noqa: F401  (imported here, before the run, not inside its timing)
+
         self.path = Path(path)
         self.scenario = scenario
         self._writer = None
@@ -110,7 +119,7 @@ class TrajectoryWriter:
 
         table = arrow_table(columns(log, self.scenario))
         if self._writer is None:
-            self._writer = pq.ParquetWriter(self.path, table.schema)
+            self._writer = pq.ParquetWriter(self.path, table.schema, **PARQUET_OPTIONS)
         self._writer.write_table(table)
         self.rows += table.num_rows
 
@@ -119,7 +128,8 @@ class TrajectoryWriter:
         if self._writer is None:
             import pyarrow.parquet as pq
 
-            pq.write_table(arrow_table(columns(_empty_log(self.scenario.team.n), self.scenario)), self.path)
+            pq.write_table(arrow_table(columns(_empty_log(self.scenario.team.n), self.scenario)), self.path,
+                           **PARQUET_OPTIONS)
         else:
             self._writer.close()
             self._writer = None
@@ -292,19 +302,21 @@ class Result:
 
         return figures(self.to_pandas(), title=self.scenario.name)
 
-    def save(self, directory: str | Path, plots: bool = True, trajectory: bool = True) -> Path:
+    def save(self, directory: str | Path, plots: bool = True, trajectory: bool = True,
+             figure_worker=None) -> Path:
         """Write trajectory.parquet, metrics.json, config.toml and figures/ into ``directory``.
 
         A run that kept no rows writes metrics.json and config.toml only (stream its rows with
         ``simulate(sc, out=directory)`` instead). ``trajectory=False`` leaves an existing
-        trajectory.parquet alone."""
+        trajectory.parquet alone. ``figure_worker`` (a started :class:`slung.plotting.FigureWorker`)
+        draws half of the figures in a second process from the trajectory.parquet there."""
         import pyarrow.parquet as pq
 
         out = Path(directory)
         out.mkdir(parents=True, exist_ok=True)
         cols = self.columns() if self.log is not None and (trajectory or plots) else None
         if trajectory and cols is not None:
-            pq.write_table(arrow_table(cols), out / "trajectory.parquet")
+            pq.write_table(arrow_table(cols), out / "trajectory.parquet", **PARQUET_OPTIONS)
         (out / "metrics.json").write_text(json.dumps(_clean(self.metrics), indent=2) + "\n")
         (out / "config.toml").write_text(self.scenario.to_toml())
         if plots and cols is not None:
@@ -312,7 +324,9 @@ class Result:
 
             from .plotting import save_figures
 
-            save_figures(pd.DataFrame(cols), out / "figures", title=self.scenario.name)
+            pq_path = out / "trajectory.parquet"
+            save_figures(pd.DataFrame(cols), out / "figures", title=self.scenario.name, worker=figure_worker,
+                         parquet=pq_path if figure_worker is not None and pq_path.exists() else None)
         return out
 
 

@@ -59,7 +59,7 @@ STATUS = ("ok", "diverged", "lcp_failed", "event_limit")
 OK, DIVERGED, LCP_FAILED, EVENT_LIMIT = range(4)
 SLACK_TOL = 1e-9  # N: a tension at or below this counts as slack
 _ROW_BYTES = 64 * 2**20  # rows held on the device per chunk, at most
-_MIN_CHUNK = 10_000  # control steps per compiled call, at least (unless the run is shorter)
+_MIN_CHUNK = 20_000  # control steps per compiled call, at least (unless the run is shorter)
 
 
 class Log(NamedTuple):
@@ -254,8 +254,12 @@ def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cab
 
 # ---------------------------------------------------------------------------------- the step
 
-def _row_and_step(b: Built):
-    """``one(carry, k, trial) -> (carry, row, row_finite)``: one control period."""
+def _row_and_step(b: Built, on_row=None):
+    """``one(carry, k, trial) -> (carry, row, flat_row, valid)``: one control period.
+
+    ``on_row``, when given, is called with the row (a :class:`Log` of tracers) as the step is
+    traced: how the compiled program tells its caller the row layout without a second trace.
+    """
     dt, sub = b.dt, b.substeps
     h = dt / sub
     controller, reference = b.controller, b.reference
@@ -288,6 +292,8 @@ def _row_and_step(b: Built):
         s2, P, ev, corr, ok, lim = jax.lax.fori_loop(1, sub, sub_step, init) if sub > 1 else init
         row = Log(t, s, u.f, u.tau, T_row, P, ev, corr, ok, out.x_Ld, out.x_id, out.t_d,
                   jnp.linalg.norm(out.t_d, axis=-1), out.extra, None if world is None else wrow)
+        if on_row is not None:
+            on_row(row)
         # One flat float vector per row: a single write per step instead of one per field,
         # and one finiteness check.
         flat = _flatten(row)
@@ -359,15 +365,16 @@ def _accumulate(a: Acc, r: Log, p: Params, sp: SimParams, valid) -> Acc:
     return jax.tree_util.tree_map(lambda x, y: jnp.where(valid, x, y), new, a)
 
 
-def make_chunk(b: Built, chunk: int, *, rows: bool = True):
+def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None):
     """A pure function advancing ``chunk`` control steps from step ``k0``.
 
     ``run_chunk(carry, trial, k0) -> (carry, flat_rows, valid)`` with ``carry = (state, memory,
     Flags, Acc)``; ``flat_rows`` (chunk / log_every, D) are the kept rows, flattened in the
     layout of :func:`row_layout`, and ``valid`` (chunk / log_every,) marks the real ones. With
-    ``rows=False`` only the carry comes back (metrics, no rows).
+    ``rows=False`` only the carry comes back (metrics, no rows). ``on_row`` is passed to
+    :func:`_row_and_step`.
     """
-    one = _row_and_step(b)
+    one = _row_and_step(b, on_row)
     every = b.log_every
 
     def body(c, k, tr):
@@ -431,13 +438,20 @@ class Packer:
         return int(self.offsets[path])
 
 
+def _layout_of(row):
+    leaves, treedef = jax.tree_util.tree_flatten(row)
+    return treedef, [(tuple(jnp.shape(x)), jnp.result_type(x)) for x in leaves]
+
+
 def row_layout(b: Built):
-    """The row pytree's structure and leaf shapes, from ``jax.eval_shape`` of one step."""
-    one = _row_and_step(b)
-    carry = _carry0(b)
-    shapes = jax.eval_shape(lambda c, tr: one(c, jnp.asarray(0), tr)[1], carry, b.trial())
-    leaves, treedef = jax.tree_util.tree_flatten(shapes)
-    return treedef, [(x.shape, x.dtype) for x in leaves]
+    """The row pytree's structure and leaf shapes (from a trace of one step, kept per program)."""
+    key = _layout_key(b)
+    if key not in _LAYOUTS:
+        seen = []
+        one = _row_and_step(b, seen.append)
+        jax.eval_shape(lambda c, tr: one(c, jnp.asarray(0), tr)[1], _carry0(b), b.trial())
+        _LAYOUTS[key] = _layout_of(seen[0])
+    return _LAYOUTS[key]
 
 
 def unpack_rows(flat: np.ndarray, layout) -> Log:
@@ -472,11 +486,26 @@ def _carry0(b: Built):
 
 _PROGRAMS: "OrderedDict[tuple, Any]" = OrderedDict()
 _PROGRAM_CACHE = 16
+# Row layouts by static parts and shapes: tracing a 3-UAV step costs about 0.6 s, so a layout
+# is read off the trace that compiles the program (or one eval_shape), never traced again.
+_LAYOUTS: dict = {}
 
 
-def _compiled(b: Built, chunk: int, rows: bool, batch: int | None):
-    """The compiled chunk program, shared by every run with the same static parts and shapes."""
+def _layout_key(b: Built):
+    tree = (_carry0(b), b.trial())
+    return (b.static, jax.tree_util.tree_structure(tree),
+            tuple((np.shape(x), jnp.result_type(x)) for x in jax.tree_util.tree_leaves(tree)))
+
+
+def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None):
+    """The compiled chunk program, shared by every run with the same static parts and shapes.
+
+    Returns ``((program, carry packer, trial packer), compile seconds)``. ``fits(layout)``, when
+    given, is asked after the trace whether ``chunk`` suits the row layout; if not, nothing is
+    compiled and ``(None, 0.0)`` comes back (the layout is then known to :func:`row_layout`).
+    """
     carry, tr = _carry0(b), b.trial()
+    lkey = _layout_key(b)
     if batch is not None:
         carry, tr = (jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + jnp.shape(x)), v)
                      for v in (carry, tr))
@@ -486,7 +515,8 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None):
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key], 0.0
-    chunk_fn = make_chunk(b, chunk, rows=rows)
+    seen = []
+    chunk_fn = make_chunk(b, chunk, rows=rows, on_row=seen.append)
     pc, pt = Packer(_carry0(b)), Packer(b.trial())
 
     def run_chunk(c, t, k0):  # the name is the persistent cache entry's
@@ -495,7 +525,11 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None):
 
     fn = run_chunk if batch is None else jax.vmap(run_chunk, in_axes=(0, 0, None))
     t0 = time.perf_counter()
-    prog = compile_lowered(jax.jit(fn).lower(pc.pack(carry), pt.pack(tr), jnp.asarray(0)))
+    lowered = jax.jit(fn).lower(pc.pack(carry), pt.pack(tr), jnp.asarray(0))
+    _LAYOUTS.setdefault(lkey, _layout_of(seen[0]))
+    if fits is not None and not fits(_LAYOUTS[lkey]):
+        return None, 0.0
+    prog = compile_lowered(lowered)
     dt = time.perf_counter() - t0
     _PROGRAMS[key] = (prog, pc, pt)
     while len(_PROGRAMS) > _PROGRAM_CACHE:
@@ -519,20 +553,36 @@ class Runner:
         self.plugins = dict(controller=controller, allocation=allocation, reference=reference, cables=cables,
                             attitude=attitude)
         self.built = b = build(sc, **self.plugins)
-        self.layout = row_layout(b)
-        row_bytes = 8 * sum(int(np.prod(s)) for s, _ in self.layout[1])
         every = b.log_every
         # By default at most 10 pieces (progress, streaming, early stop) of at least _MIN_CHUNK steps:
         # a call costs about a millisecond more than its steps (measured: 2000-step pieces ran 15 %
-        # slower than 10 000-step ones); ``chunks`` asks for that many pieces instead. Never more
-        # rows on the device than _ROW_BYTES.
+        # slower than 10 000-step ones), and a run of one piece hands its rows back without the
+        # copy that joins pieces (20 s of paper-smooth: 4.9 against 5.3 us per step in two pieces);
+        # ``chunks`` asks for that many pieces instead. Never more rows on the device than _ROW_BYTES.
         if chunks is None:
-            chunk = min(b.n_steps, max(_MIN_CHUNK, -(-b.n_steps // 10)))
+            want = min(b.n_steps, max(_MIN_CHUNK, -(-b.n_steps // 10)))
         else:
-            chunk = max(1, -(-b.n_steps // max(1, int(chunks))))
-        chunk = min(chunk, max(1, _ROW_BYTES // row_bytes) * every)
-        self.chunk = -(-chunk // every) * every
-        (self.compiled, self._pc, self._pt), self.compile_time = _compiled(b, self.chunk, True, None)
+            want = max(1, -(-b.n_steps // max(1, int(chunks))))
+
+        def chunk_for(layout):
+            chunk = want
+            if layout is not None:
+                row_bytes = 8 * sum(int(np.prod(s)) for s, _ in layout[1])
+                chunk = min(chunk, max(1, _ROW_BYTES // row_bytes) * every)
+            return -(-chunk // every) * every
+
+        # The row layout comes from the trace that compiles the program (one trace, not two); in the
+        # rare case that the rows of the wanted piece exceed _ROW_BYTES, the piece shrinks and the
+        # program is traced again.
+        known = _LAYOUTS.get(_layout_key(b))
+        self.chunk = chunk_for(known)
+        prog, self.compile_time = _compiled(b, self.chunk, True, None,
+                                            fits=lambda layout: chunk_for(layout) == self.chunk)
+        if prog is None:
+            self.chunk = chunk_for(_LAYOUTS[_layout_key(b)])
+            prog, self.compile_time = _compiled(b, self.chunk, True, None)
+        self.compiled, self._pc, self._pt = prog
+        self.layout = _LAYOUTS[_layout_key(b)]
         # where the packed carry holds Flags.halted (checked after every chunk)
         self._halted = self._pc.index(len(jax.tree_util.tree_leaves(_carry0(b)[:2])) + 2)
 
@@ -571,7 +621,7 @@ class Runner:
         t_start = time.perf_counter()
         n_chunks = -(-b.n_steps // self.chunk)
         for c in range(n_chunks):
-            carry, flat, valid = self.compiled(carry, tr, jnp.asarray(c * self.chunk))
+            carry, flat, valid = self.compiled(carry, tr, np.asarray(c * self.chunk))
             if sink is not None or keep_rows:
                 rows = _valid_rows(flat, valid)
                 if sink is not None and len(rows):
@@ -580,11 +630,14 @@ class Runner:
                     kept.append(rows)
             if progress is not None:
                 progress(min(1.0, (c + 1) * self.chunk / b.n_steps))
-            if bool(carry[self._halted] != 0):
+            # numpy, not jax: indexing the device array would compile a gather (0.07 s once per process)
+            if np.asarray(carry)[self._halted] != 0:
                 break
         carry = self._pc.unpack(np.asarray(carry))
-        # The kept chunks are joined as flat (T, D) blocks (one copy, writable) and split into fields once.
-        log = unpack_rows(np.concatenate(kept), self.layout) if keep_rows and kept else None
+        # The kept chunks are joined as flat (T, D) blocks (one copy) and split into fields once; a run of
+        # one piece hands back the device's own buffer (no copy; its float fields are read-only views).
+        log = unpack_rows(kept[0] if len(kept) == 1 else np.concatenate(kept), self.layout) \
+            if keep_rows and kept else None
         wall = time.perf_counter() - t_start
         return _result(scenario or self.scenario, carry, log, wall, self.compile_time, b, Result)
 
@@ -632,7 +685,7 @@ class Runner:
         t_start = time.perf_counter()
         n_chunks = -(-n_steps // self.chunk)
         for c in range(n_chunks):
-            carry, flat, valid = prog(carry, tr, jnp.asarray(c * self.chunk))
+            carry, flat, valid = prog(carry, tr, np.asarray(c * self.chunk))
             if keep_rows:
                 fl, v = np.asarray(flat), np.asarray(valid)
                 for i in range(B):
@@ -691,7 +744,7 @@ def simulate(sc: Scenario, *, controller=None, allocation=None, reference=None, 
         Keep the rows in the result (default: yes, unless ``out`` is given).
     chunks : int, optional
         Compiled calls the run is cut into (progress, ``sink`` and row groups come per call).
-        Default: at most 10, each of at least 10 000 control steps.
+        Default: at most 10, each of at least 20 000 control steps.
     """
     runner = Runner(sc, controller=controller, allocation=allocation, reference=reference, cables=cables,
                     attitude=attitude, chunks=chunks)

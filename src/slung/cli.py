@@ -194,9 +194,19 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_ca
     out = staged.target
     for note in staged.notes:
         click.echo(f"note: {note}", err=True)
+    worker = None
     try:
         from ._simulate import simulate
 
+        if not no_plots:
+            from .plotting import FigureWorker
+
+            # started now, so that its imports overlap the compile and the run; without it (a
+            # process that cannot start) this process draws every figure
+            try:
+                worker = FigureWorker()
+            except OSError:
+                worker = None
         steps = int(round(sc.sim.duration / sc.sim.control_dt))
         click.echo(f"slung: {sc.name}, n = {sc.team.n}, {sc.sim.duration:g} s at "
                    f"{1 / sc.sim.control_dt:g} Hz ({steps} steps)", err=True)
@@ -211,7 +221,7 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_ca
                     # rows stream into the staging directory chunk by chunk; the figures need them in memory
                     result = simulate(sc, progress=on_progress, out=staged.path, keep_rows=not no_plots)
                 if not no_plots:
-                    result.save(staged.path, plots=True, trajectory=False)
+                    result.save(staged.path, plots=True, trajectory=False, figure_worker=worker)
                 if video:
                     from .video import render
 
@@ -223,6 +233,9 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_ca
     except BaseException:
         staged.abort()
         raise
+    finally:
+        if worker is not None:
+            worker.close()
     _summary(result, out)
     if result.status != "ok":
         sys.exit(EXIT_DIVERGED)

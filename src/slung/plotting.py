@@ -38,7 +38,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
     from matplotlib.figure import Figure
 
-__all__ = ["FIGURE_FILES", "figures", "save_figures"]
+__all__ = ["FIGURE_FILES", "FigureWorker", "figures", "save_figures"]
 
 #: File name of each figure written by :func:`save_figures`, in the paper's order.
 FIGURE_FILES: dict[str, str] = {
@@ -450,7 +450,8 @@ def figures(df: pd.DataFrame, title: str | None = None, *, max_points: int = 400
 
 def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
                  title: str | None = None, max_points: int = 4000,
-                 max_uavs: int = 12) -> list[Path]:
+                 max_uavs: int = 12, worker: FigureWorker | None = None,
+                 parquet: str | Path | None = None) -> list[Path]:
     """Write the six figures of a run as PNG files.
 
     Parameters
@@ -464,6 +465,12 @@ def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
         Resolution of the PNG files, dots per inch.
     title, max_points, max_uavs
         As for :func:`figures`.
+    worker : FigureWorker, optional
+        A started :class:`FigureWorker`: it draws half of the figures from ``parquet`` (the
+        same rows as ``df``, written to disk) while this process draws the others. The files
+        are the same bytes either way; if the worker fails, this process draws its figures too.
+    parquet : path, optional
+        The run's trajectory.parquet, for ``worker``.
 
     Returns
     -------
@@ -474,13 +481,125 @@ def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
     """
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
-    figs = figures(df, title=title, max_points=max_points, max_uavs=max_uavs)
-    paths = []
-    for key, name in FIGURE_FILES.items():
-        fig = figs.pop(key)
-        path = out / name
-        # zlib level 1 instead of 6: half the savefig time here for files about 10 % larger
-        fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
-        fig.clear()  # release the artists; the figure is not registered with pyplot
-        paths.append(path)
-    return paths
+    run = _Run(df, max_points=max_points, max_uavs=max_uavs)
+    keys = list(FIGURE_FILES)
+    theirs: list[str] = []
+    if worker is not None and parquet is not None and worker.submit(
+            parquet, out, _WORKER_KEYS, dpi=dpi, title=title, max_points=max_points, max_uavs=max_uavs):
+        theirs = list(_WORKER_KEYS)
+    for key in keys:
+        if key not in theirs:
+            _save_one(run, key, out, dpi, title)
+    if theirs and not worker.wait():
+        for key in theirs:  # the worker failed: draw its figures here
+            _save_one(run, key, out, dpi, title)
+    return [out / FIGURE_FILES[k] for k in keys]
+
+
+def _save_one(run: _Run, key: str, out: Path, dpi: int, title: str | None) -> None:
+    fig = _BUILDERS[key](run, title)
+    # zlib level 1 instead of 6: half the savefig time here for files about 10 % larger
+    fig.savefig(out / FIGURE_FILES[key], dpi=dpi, pil_kwargs={"compress_level": 1})
+    fig.clear()  # release the artists; the figure is not registered with pyplot
+
+
+# --------------------------------------------------------------------------------------------
+# A second process for figures
+# --------------------------------------------------------------------------------------------
+
+#: The figures a :class:`FigureWorker` draws (about half of the drawing time: 1.3 of 2.8 s for a
+#: 20 s paper-smooth run, measured one by one).
+_WORKER_KEYS = ("uav_quaternions", "tensions", "control_inputs", "trajectories")
+
+# The worker loads this file by path, not as ``slung.plotting``: importing the package would
+# import jax (about 0.7 s) for nothing. It imports what drawing needs, then waits for one job.
+_BOOT = r"""
+import importlib.util, json, sys
+import numpy, pandas, pyarrow.parquet as pq, matplotlib
+matplotlib.use("Agg")
+import matplotlib.figure, matplotlib.backends.backend_agg
+spec = importlib.util.spec_from_file_location("_slung_plotting", sys.argv[1])
+mod = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(mod)
+line = sys.stdin.readline()
+if not line.strip():
+    sys.exit(0)
+job = json.loads(line)
+df = pq.read_table(job["parquet"]).to_pandas()
+run = mod._Run(df, max_points=job["max_points"], max_uavs=job["max_uavs"])
+from pathlib import Path
+for key in job["keys"]:
+    mod._save_one(run, key, Path(job["directory"]), job["dpi"], job["title"])
+sys.stdout.write("done\n")
+"""
+
+
+class FigureWorker:
+    """A separate process, started ahead of time, that draws some of a run's figures.
+
+    Drawing is single-threaded Python (matplotlib holds the GIL), so a second process is what
+    uses a second core. Starting it costs an interpreter and the imports of numpy, pandas,
+    pyarrow and matplotlib (about a second), which is why it is started before the run, not
+    when the figures are due: ``slung run`` starts one when it will write figures and hands it
+    to :func:`save_figures`. A worker takes one job; :meth:`close` ends an unused one.
+    """
+
+    def __init__(self) -> None:
+        import subprocess
+        import sys
+
+        self._proc = subprocess.Popen([sys.executable, "-c", _BOOT, str(Path(__file__).resolve())],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True)
+        self._busy = False
+
+    def submit(self, parquet, directory, keys, *, dpi, title, max_points, max_uavs) -> bool:
+        """Hand over one job; False if the worker is gone or already has one."""
+        import json
+
+        if self._busy or self._proc.poll() is not None:
+            return False
+        job = {"parquet": str(Path(parquet).resolve()), "directory": str(Path(directory).resolve()),
+               "keys": list(keys), "dpi": int(dpi), "title": title, "max_points": int(max_points),
+               "max_uavs": int(max_uavs)}
+        try:
+            self._proc.stdin.write(json.dumps(job) + "\n")
+            self._proc.stdin.flush()
+        except OSError:
+            return False
+        self._busy = True
+        return True
+
+    def wait(self, timeout: float = 300.0) -> bool:
+        """Whether the submitted job finished and wrote its figures."""
+        import subprocess
+
+        try:
+            outs, _ = self._proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.communicate()
+            return False
+        return self._proc.returncode == 0 and outs.strip() == "done"
+
+    def close(self) -> None:
+        """End the worker (without a job it exits; with one it is stopped)."""
+        if self._proc.poll() is None:
+            if not self._busy:
+                try:
+                    self._proc.stdin.close()
+                except OSError:
+                    pass
+                try:
+                    self._proc.wait(timeout=5)
+                    return
+                except Exception:
+                    pass
+            self._proc.kill()
+            self._proc.wait()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
