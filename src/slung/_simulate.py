@@ -59,7 +59,7 @@ STATUS = ("ok", "diverged", "lcp_failed", "event_limit")
 OK, DIVERGED, LCP_FAILED, EVENT_LIMIT = range(4)
 SLACK_TOL = 1e-9  # N: a tension at or below this counts as slack
 _ROW_BYTES = 64 * 2**20  # rows held on the device per chunk, at most
-_MIN_CHUNK = 20_000  # control steps per compiled call, at least (unless the run is shorter)
+_MIN_CHUNK = 10_000  # control steps per compiled call, at least (unless the run is shorter)
 
 
 class Log(NamedTuple):
@@ -557,7 +557,8 @@ class Runner:
         # By default at most 10 pieces (progress, streaming, early stop) of at least _MIN_CHUNK steps:
         # a call costs about a millisecond more than its steps (measured: 2000-step pieces ran 15 %
         # slower than 10 000-step ones), and a run of one piece hands its rows back without the
-        # copy that joins pieces (20 s of paper-smooth: 4.9 against 5.3 us per step in two pieces);
+        # copy that joins pieces. Not longer pieces: a run that stops computes the rest of its piece
+        # (measured with 20 000: the 20 s printed paper case, stopped at 4.0 s, took 2.4x as long);
         # ``chunks`` asks for that many pieces instead. Never more rows on the device than _ROW_BYTES.
         if chunks is None:
             want = min(b.n_steps, max(_MIN_CHUNK, -(-b.n_steps // 10)))
@@ -744,7 +745,7 @@ def simulate(sc: Scenario, *, controller=None, allocation=None, reference=None, 
         Keep the rows in the result (default: yes, unless ``out`` is given).
     chunks : int, optional
         Compiled calls the run is cut into (progress, ``sink`` and row groups come per call).
-        Default: at most 10, each of at least 20 000 control steps.
+        Default: at most 10, each of at least 10 000 control steps.
     """
     runner = Runner(sc, controller=controller, allocation=allocation, reference=reference, cables=cables,
                     attitude=attitude, chunks=chunks)
