@@ -62,6 +62,10 @@ def main():
     work = Path(tempfile.mkdtemp(prefix="slung-bench-startup-"))
     base_env = {k: v for k, v in os.environ.items() if k not in ("SLUNG_NO_CACHE", "JAX_COMPILATION_CACHE_DIR")}
     base_env.setdefault("MPLBACKEND", "Agg")
+    # matplotlib keeps its font list under $XDG_CACHE_HOME too; a user's is built once, on the first
+    # figure ever, so it lives apart from the per-round compilation cache and is built before timing
+    base_env["MPLCONFIGDIR"] = str(work / "matplotlib")
+    subprocess.run([sys.executable, "-c", "import matplotlib.font_manager"], env=base_env, check=True)
     cases = ["import jax", "import slung.cli", "first", "second", "second+figures", "no-cache"]
     wall = {c: [] for c in cases}
     reported = {c: [] for c in cases[2:]}
