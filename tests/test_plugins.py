@@ -34,8 +34,8 @@ def test_rows_bit_identical_to_before_the_plugin_refactor(name):
         assert np.array_equal(np.asarray(v)[:200], ref[f"{name}/dist_{k}"]), k
 
 
-def test_log_layout_comes_from_eval_shape():
-    """The row log is a typed Log whose leaves have the shapes eval_shape gives for one step."""
+def test_log_layout_comes_from_the_traced_step():
+    """The row log is a typed Log whose leaves have the shapes of one traced step's row."""
     r = slung.simulate(_short(T=0.01))
     assert isinstance(r.log, slung.Log)
     assert r.log.state.x.shape == (10, 3, 3) and r.log.f.shape == (10, 3) and r.log.x_Ld.shape == (10, 3)

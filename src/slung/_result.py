@@ -309,7 +309,7 @@ class Result:
         A run that kept no rows writes metrics.json and config.toml only (stream its rows with
         ``simulate(sc, out=directory)`` instead). ``trajectory=False`` leaves an existing
         trajectory.parquet alone. ``figure_worker`` (a started :class:`slung.plotting.FigureWorker`)
-        draws half of the figures in a second process from the trajectory.parquet there."""
+        draws four of the figures in a second process from the trajectory.parquet there."""
         import pyarrow.parquet as pq
 
         out = Path(directory)

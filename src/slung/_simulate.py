@@ -65,8 +65,8 @@ _MIN_CHUNK = 10_000  # control steps per compiled call, at least (unless the run
 class Log(NamedTuple):
     """The logged rows: one per kept control step (leading axis time), SI units.
 
-    One row of the scan has the same fields without the time axis; its layout comes from
-    ``jax.eval_shape`` of the step. Inputs are the ones applied over the step that starts at
+    One row of the scan has the same fields without the time axis; its layout is read off the
+    trace that compiles the step. Inputs are the ones applied over the step that starts at
     that row; ``T`` the tensions at the row's state and inputs.
     """
 
@@ -370,7 +370,7 @@ def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None):
 
     ``run_chunk(carry, trial, k0) -> (carry, flat_rows, valid)`` with ``carry = (state, memory,
     Flags, Acc)``; ``flat_rows`` (chunk / log_every, D) are the kept rows, flattened in the
-    layout of :func:`row_layout`, and ``valid`` (chunk / log_every,) marks the real ones. With
+    layout of ``Runner.layout`` (the row's tree structure and leaf shapes), and ``valid`` (chunk / log_every,) marks the real ones. With
     ``rows=False`` only the carry comes back (metrics, no rows). ``on_row`` is passed to
     :func:`_row_and_step`.
     """
@@ -443,17 +443,6 @@ def _layout_of(row):
     return treedef, [(tuple(jnp.shape(x)), jnp.result_type(x)) for x in leaves]
 
 
-def row_layout(b: Built):
-    """The row pytree's structure and leaf shapes (from a trace of one step, kept per program)."""
-    key = _layout_key(b)
-    if key not in _LAYOUTS:
-        seen = []
-        one = _row_and_step(b, seen.append)
-        jax.eval_shape(lambda c, tr: one(c, jnp.asarray(0), tr)[1], _carry0(b), b.trial())
-        _LAYOUTS[key] = _layout_of(seen[0])
-    return _LAYOUTS[key]
-
-
 def unpack_rows(flat: np.ndarray, layout) -> Log:
     """Split stacked flat rows (T, D) back into a :class:`Log` with a leading time axis.
 
@@ -487,12 +476,13 @@ def _carry0(b: Built):
 _PROGRAMS: "OrderedDict[tuple, Any]" = OrderedDict()
 _PROGRAM_CACHE = 16
 # Row layouts by static parts and shapes: tracing a 3-UAV step costs about 0.6 s, so a layout
-# is read off the trace that compiles the program (or one eval_shape), never traced again.
+# is read off the trace that compiles the program, never traced again.
 _LAYOUTS: dict = {}
 
 
-def _layout_key(b: Built):
-    tree = (_carry0(b), b.trial())
+def _layout_key(b: Built, tree=None):
+    """The key of ``b``'s row layout; ``tree`` is ``(_carry0(b), b.trial())`` when already built."""
+    tree = (_carry0(b), b.trial()) if tree is None else tree
     return (b.static, jax.tree_util.tree_structure(tree),
             tuple((np.shape(x), jnp.result_type(x)) for x in jax.tree_util.tree_leaves(tree)))
 
@@ -502,10 +492,10 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None):
 
     Returns ``((program, carry packer, trial packer), compile seconds)``. ``fits(layout)``, when
     given, is asked after the trace whether ``chunk`` suits the row layout; if not, nothing is
-    compiled and ``(None, 0.0)`` comes back (the layout is then known to :func:`row_layout`).
+    compiled and ``(None, 0.0)`` comes back (the layout is then in ``_LAYOUTS``).
     """
     carry, tr = _carry0(b), b.trial()
-    lkey = _layout_key(b)
+    lkey = _layout_key(b, (carry, tr))
     if batch is not None:
         carry, tr = (jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + jnp.shape(x)), v)
                      for v in (carry, tr))
@@ -575,15 +565,15 @@ class Runner:
         # The row layout comes from the trace that compiles the program (one trace, not two); in the
         # rare case that the rows of the wanted piece exceed _ROW_BYTES, the piece shrinks and the
         # program is traced again.
-        known = _LAYOUTS.get(_layout_key(b))
-        self.chunk = chunk_for(known)
+        lkey = _layout_key(b)
+        self.chunk = chunk_for(_LAYOUTS.get(lkey))
         prog, self.compile_time = _compiled(b, self.chunk, True, None,
                                             fits=lambda layout: chunk_for(layout) == self.chunk)
         if prog is None:
-            self.chunk = chunk_for(_LAYOUTS[_layout_key(b)])
+            self.chunk = chunk_for(_LAYOUTS[lkey])
             prog, self.compile_time = _compiled(b, self.chunk, True, None)
         self.compiled, self._pc, self._pt = prog
-        self.layout = _LAYOUTS[_layout_key(b)]
+        self.layout = _LAYOUTS[lkey]
         # where the packed carry holds Flags.halted (checked after every chunk)
         self._halted = self._pc.index(len(jax.tree_util.tree_leaves(_carry0(b)[:2])) + 2)
 

@@ -466,7 +466,7 @@ def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
     title, max_points, max_uavs
         As for :func:`figures`.
     worker : FigureWorker, optional
-        A started :class:`FigureWorker`: it draws half of the figures from ``parquet`` (the
+        A started :class:`FigureWorker`: it draws four of the figures from ``parquet`` (the
         same rows as ``df``, written to disk) while this process draws the others. The files
         are the same bytes either way; if the worker fails, this process draws its figures too.
     parquet : path, optional
@@ -507,8 +507,9 @@ def _save_one(run: _Run, key: str, out: Path, dpi: int, title: str | None) -> No
 # A second process for figures
 # --------------------------------------------------------------------------------------------
 
-#: The figures a :class:`FigureWorker` draws (about half of the drawing time: 1.3 of 2.8 s for a
-#: 20 s paper-smooth run, measured one by one).
+#: The figures a :class:`FigureWorker` draws: four of six, because the main process also imports
+#: pandas and matplotlib and builds the DataFrame before it draws (a 20 s paper-smooth run with
+#: figures: 4.82-5.15 s with these four, 5.38-5.41 s with three).
 _WORKER_KEYS = ("uav_quaternions", "tensions", "control_inputs", "trajectories")
 
 # The worker loads this file by path, not as ``slung.plotting``: importing the package would
