@@ -12,7 +12,8 @@ from slung import allocation
 from slung.control import ControlOut, Hierarchical, PAPER
 from slung.dynamics import Inputs
 
-DATA = Path(__file__).parent / "data" / "rows_before_plugins.npz"
+DATA = Path(__file__).parent / "data" / "rows_reference.npz"  # tests/data/record_rows.py
+FIRST = Path(__file__).parent / "data" / "rows_before_plugins.npz"
 
 
 def _short(name="paper-smooth", T=0.2, **changes):
@@ -20,18 +21,39 @@ def _short(name="paper-smooth", T=0.2, **changes):
 
 
 @pytest.mark.parametrize("name", ["paper-smooth", "paper"])
-def test_rows_bit_identical_to_before_the_plugin_refactor(name):
-    """With every new option at its default, the first 200 rows (and the certification signals)
-    equal those recorded before the simulator was opened up, bit for bit."""
+def test_rows_bit_identical_to_the_recorded_reference(name):
+    """With every option at its default, the first 200 rows (and the certification signals)
+    equal the recorded reference rows bit for bit."""
     ref = np.load(DATA)
+    r = slung.simulate(_short(name))
+    cols = r.columns()
+    recorded = [k.split("/", 1)[1] for k in ref.files if k.startswith(name + "/") and "/dist_" not in k]
+    assert len(recorded) == 101 and set(recorded) == set(cols)
+    for k in recorded:
+        assert np.array_equal(np.asarray(cols[k])[:200], ref[f"{name}/{k}"]), k
+    for k, v in r.disturbances().items():
+        assert np.array_equal(np.asarray(v)[:200], ref[f"{name}/dist_{k}"]), k
+
+
+@pytest.mark.parametrize("name", ["paper-smooth", "paper"])
+def test_rows_match_the_first_opened_simulator_to_rounding(name):
+    """The rows recorded before the simulator was opened up still hold to rounding. They were bit
+    for bit until the projection and impulse passes of a plant step became one loop (one compiled
+    LCP instead of three), which moved rounding: measured worst, 1e-13 relative in torques and
+    6.6e-12 N s in ``paper``'s located taut impulses (1e-7 of their largest). Tolerance: 1e-12 of
+    each column's largest value, plus 1e-10 N s on impulses and 1e-15 elsewhere."""
+    ref = np.load(FIRST)
     r = slung.simulate(_short(name))
     cols = r.columns()
     recorded = [k.split("/", 1)[1] for k in ref.files if k.startswith(name + "/") and "/dist_" not in k]
     assert len(recorded) == 100
     for k in recorded:
-        assert np.array_equal(np.asarray(cols[k])[:200], ref[f"{name}/{k}"]), k
+        a, b = np.asarray(cols[k])[:200].astype(float), ref[f"{name}/{k}"].astype(float)
+        atol = 1e-10 if k.endswith("_impulse") else 1e-15
+        assert np.all(np.abs(a - b) <= 1e-12 * np.max(np.abs(b)) + atol), (k, np.max(np.abs(a - b)))
     for k, v in r.disturbances().items():
-        assert np.array_equal(np.asarray(v)[:200], ref[f"{name}/dist_{k}"]), k
+        b = ref[f"{name}/dist_{k}"]
+        assert np.all(np.abs(np.asarray(v)[:200] - b) <= 1e-12 * np.max(np.abs(b)) + 1e-15), k
 
 
 def test_log_layout_comes_from_the_traced_step():

@@ -361,11 +361,11 @@ def test_controller_model_error_changes_only_the_controller():
 
 
 def test_effects_off_give_the_recorded_rows_bit_for_bit():
-    """Every world section present at its default: no stage is built and the rows equal the ones
-    recorded before the world stage existed, bit for bit."""
+    """Every world section present at its default: no stage is built and the rows equal the
+    recorded reference rows (taken with no world stage), bit for bit."""
     from pathlib import Path
 
-    ref = np.load(Path(__file__).parent / "data" / "rows_before_plugins.npz")
+    ref = np.load(Path(__file__).parent / "data" / "rows_reference.npz")
     for name in ("paper-smooth", "paper"):
         keys = [k.split("/", 1)[1] for k in ref.files if k.startswith(name + "/") and "/dist_" not in k]
         n_rows = ref[f"{name}/t"].size

@@ -390,9 +390,10 @@ def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None):
             if not rows:
                 c = jax.lax.fori_loop(0, every, lambda j, c_: body(c_, kb + j, tr)[0], c)
                 return c, None
-            c, (r0, v0) = body(c, kb, tr)
-            c = jax.lax.fori_loop(1, every, lambda j, c_: body(c_, kb + j, tr)[0], c)
-            return c, (r0, v0)
+            # One loop over the block's steps, keeping the first row: the step is compiled once
+            # (peeling the row step off the loop compiled it twice, 14 s instead of 6 s).
+            c, (fl, va) = jax.lax.scan(lambda c_, j: body(c_, kb + j, tr), c, jnp.arange(every))
+            return c, (fl[0], va[0])
 
         return _split(jax.lax.scan(block, carry, k0 + every * jnp.arange(chunk // every)))
 

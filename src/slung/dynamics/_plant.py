@@ -212,6 +212,42 @@ def project(s: State, p: Params, iters: int = 2):
     return s._replace(x=x, x_L=x_L, q=q), corr
 
 
+def settle(s: State, p: Params, iters: int = 2):
+    """:func:`project` and then :func:`impulse` on the cables at length: ``(state, correction, P, ok)``.
+
+    When the cable model solves its projection and impulse problems with its tension LCP (the
+    built-in models do), the ``iters`` projection passes and the impulse run as one loop of
+    ``iters + 1`` passes, so the compiled step holds one copy of that LCP instead of three
+    (each copy cost about 0.5 s of XLA compile). The arithmetic is that of the two functions.
+    """
+    cable = type(p.cable)
+    if cable.projection is not CableModel.projection or cable.impulse is not CableModel.impulse:
+        s1, corr = project(s, p, iters)
+        s1, P, ok = impulse(s1, p, at_length(s1, p))
+        return s1, corr, P, ok
+
+    def one(j, c):
+        x, v, x_L, v_L, _, _ = c
+        d = x_L - x
+        r = jnp.linalg.norm(d, axis=-1)
+        alpha = d / r[:, None]
+        moving = j == iters  # the last pass is the impulse on the (projected) cables at length
+        K = jnp.where(moving, p.cable.at_length(r, p.L), True)
+        rhs = jnp.where(moving, jnp.sum(alpha * (v_L - v), axis=-1), r - p.L)
+        z, ok = p.cable.tensions(p.m, p.m_L, alpha, rhs, K)
+        dz = (z / p.m)[:, None] * alpha
+        dzL = colsum(z, alpha) / p.m_L
+        x, x_L = jnp.where(moving, x, x + dz), jnp.where(moving, x_L, x_L - dzL)
+        v, v_L = jnp.where(moving, v + dz, v), jnp.where(moving, v_L - dzL, v_L)
+        return x, v, x_L, v_L, z, ok
+
+    x, v, x_L, v_L, P, ok = jax.lax.fori_loop(
+        0, iters + 1, one, (s.x, s.v, s.x_L, s.v_L, jnp.zeros_like(p.L), jnp.array(True)))
+    corr = jnp.maximum(jnp.max(jnp.abs(x - s.x)), jnp.max(jnp.abs(x_L - s.x_L)))
+    q = s.q / jnp.linalg.norm(s.q, axis=-1, keepdims=True)
+    return s._replace(x=x, v=v, x_L=x_L, v_L=v_L, q=q), corr, P, ok
+
+
 def _hermite(x0, v0, x1, v1, th, h):
     h00 = 2 * th**3 - 3 * th**2 + 1
     h10 = th**3 - 2 * th**2 + th
@@ -266,8 +302,7 @@ def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
         crossing = jnp.any(slack & (r1 > p.L)) & full
         locate = crossing & (ev < _MAX_EVENTS)
         th = _event_fraction(s_, tr, p, slack, h_try, locate)
-        s_acc, c_ = project(tr, p)
-        s_acc, P, ok_i = impulse(s_acc, p, at_length(s_acc, p))
+        s_acc, c_, P, ok_i = settle(tr, p)
         acc = ~locate
         pick = lambda a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(acc, x, y), a, b)
         h_left2 = jnp.where(acc, h_left - h_try, h_left)
