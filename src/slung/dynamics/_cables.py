@@ -80,22 +80,24 @@ def solve_lcp(m, m_L, alpha, b, K, max_iter=None, bilateral: bool = False):
         bad_out = (s == 0) & K & (w < -tol)
         return bad_in | bad_out
 
+    # Pass 0 solves on the first guess s0 (the candidates with b > 0); pass j > 0 pivots. The
+    # guess is solved inside the loop, so the compiled program holds one copy of the solve.
+    s0 = Kf * (b > 0)
+
     def body(carry):
         s, z, bad, it = carry
         block = jnp.where(bad, 1.0 - s, s)
         last = jnp.max(jnp.where(bad, jnp.arange(n), -1))
         murty = jnp.where(jnp.arange(n) == last, 1.0 - s, s)
-        s = jnp.where(it < _BLOCK_ITERS, block, murty) * Kf
+        s = jnp.where(it == 0, s0, jnp.where(it <= _BLOCK_ITERS, block, murty) * Kf)
         z = solve_active(m, m_L, alpha, b, s)
         return s, z, infeasible(s, z), it + 1
 
     def cond(carry):
         _, _, bad, it = carry
-        return jnp.any(bad) & (it < max_iter)
+        return (it == 0) | (jnp.any(bad) & (it <= max_iter))
 
-    s0 = Kf * (b > 0)
-    z0 = solve_active(m, m_L, alpha, b, s0)
-    s, z, bad, _ = jax.lax.while_loop(cond, body, (s0, z0, infeasible(s0, z0), 0))
+    s, z, bad, _ = jax.lax.while_loop(cond, body, (s0, jnp.zeros_like(b), jnp.ones_like(K), 0))
     return jnp.maximum(z, 0.0) * Kf, ~jnp.any(bad)
 
 
