@@ -210,3 +210,25 @@ def test_one_piece_run_hands_back_rows_without_a_copy_and_equal_to_two_pieces():
     timing = ("wall_time", "compile_time", "real_time_factor", "steps_per_s")
     assert {k: v for k, v in one.metrics.items() if k not in timing} == \
         {k: v for k, v in two.metrics.items() if k not in timing}
+
+
+@pytest.mark.parametrize("changes", [{}, {"sim.substeps": 3}, {"sim.log_every": 7}])
+def test_the_program_holds_one_plant_step_and_two_cable_solves(monkeypatch, changes):
+    """The compiled program traces the plant step once (sub-steps and the steps between kept
+    rows run in loops, not as peeled copies), and the step solves its cable problems with two
+    copies of the active-set solve: the vector field's tension LCP, and one LCP shared by the
+    projection passes and the impulse (each copy cost about 0.5 s of XLA compile)."""
+    import slung._simulate as S
+    from slung.dynamics import _cables
+
+    steps, solves = [], []
+    real_step, real_solve = S.step, _cables.solve_active
+    monkeypatch.setattr(S, "step", lambda *a: (steps.append(1), real_step(*a))[1])
+    monkeypatch.setattr(_cables, "solve_active", lambda *a: (solves.append(1), real_solve(*a))[1])
+    monkeypatch.setattr(S, "_PROGRAMS", type(S._PROGRAMS)())  # compile here, whatever ran before
+    monkeypatch.setattr(S, "_LAYOUTS", {})
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.021, "load.mass": 0.2917, **changes})
+    r = S.Runner(sc)
+    assert (len(steps), len(solves)) == (1, 2)
+    res = r.run()
+    assert res.status == "ok" and res.log.t.shape == (21 // changes.get("sim.log_every", 1),)

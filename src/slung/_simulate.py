@@ -278,18 +278,22 @@ def _row_and_step(b: Built, on_row=None):
         # World stage after it: rotors and motor lag, thrust loss, wind and drag, released cables.
         if world is not None:
             u, pp, ws2, wrow = world.act(k, t, s, u, pp, wctx, ws, tr.world)
-        # The first sub-step returns the tensions at the row's state and inputs.
-        s1, info = step(s, u, pp, h)
-        T_row = info.tension
-
-        def sub_step(_, c):
-            s_, P, ev, corr, ok, lim = c
+        # The first sub-step returns the tensions at the row's state and inputs. Every sub-step
+        # runs in one loop, so the plant is compiled once whatever the number of sub-steps.
+        def sub_step(j, c):
+            s_, T, P, ev, corr, ok, lim = c
             s_, info = step(s_, u, pp, h)
-            return (s_, P + info.impulse, ev + info.events, jnp.maximum(corr, info.correction), ok & info.lcp_ok,
-                    lim | info.event_limit)
+            return (s_, jnp.where(j == 0, info.tension, T), P + info.impulse, ev + info.events,
+                    jnp.maximum(corr, info.correction), ok & info.lcp_ok, lim | info.event_limit)
 
-        init = (s1, info.impulse, info.events, info.correction, info.lcp_ok, info.event_limit)
-        s2, P, ev, corr, ok, lim = jax.lax.fori_loop(1, sub, sub_step, init) if sub > 1 else init
+        if sub == 1:
+            s2, info = step(s, u, pp, h)
+            T_row, P, ev, corr, ok, lim = (info.tension, info.impulse, info.events, info.correction,
+                                           info.lcp_ok, info.event_limit)
+        else:
+            z = jnp.zeros_like(pp.L)
+            init = (s, z, z, jnp.array(0), jnp.array(0.0), jnp.array(True), jnp.array(False))
+            s2, T_row, P, ev, corr, ok, lim = jax.lax.fori_loop(0, sub, sub_step, init)
         row = Log(t, s, u.f, u.tau, T_row, P, ev, corr, ok, out.x_Ld, out.x_id, out.t_d,
                   jnp.linalg.norm(out.t_d, axis=-1), out.extra, None if world is None else wrow)
         if on_row is not None:
