@@ -209,3 +209,35 @@ def test_rigid_cables_push_and_agree_with_pull_only_while_taut():
     b = run_plant(s, level_weight_thrust(p), pr, 1e-3, 500)[0]
     for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=1e-9)
+
+
+@pytest.mark.parametrize("override", [False, True])
+def test_settle_is_projection_then_impulse(override):
+    """settle (the projection passes and the impulse in one loop) gives what project and then
+    impulse on the cables at length give, to 1e-13 (m, m/s, N s); a cable model that overrides
+    its projection takes the two functions themselves. The state has one cable
+    over length and extending (it takes an impulse), one at length, one slack (none)."""
+    from slung.dynamics import PullOnly, impulse, project, settle
+
+    calls = []
+
+    class Own(PullOnly):
+        def projection(self, m, m_L, alpha, gap, K):
+            calls.append(1)
+            return self.tensions(m, m_L, alpha, gap, K)
+
+    s, p = cone(3, np.pi / 6)
+    if override:
+        p = Params(p.m, p.J, p.L, p.m_L, p.g, cable=Own())
+    d = s.x_L - s.x
+    x = s.x.at[0].add(-1e-4 * d[0]).at[2].add(0.05 * d[2])  # cable 1 over length, cable 3 slack
+    s = s._replace(x=x, v=jnp.array([[0.2, -0.1, 0.3], [0.0, 0.1, 0.4], [0.0, 0.0, 0.0]]),
+                   v_L=jnp.array([0.1, 0.0, -0.2]))
+    s1, corr1, P1, ok1 = jax.jit(settle)(s, p)
+    assert len(calls) == (2 if override else 0)  # the overridden projection is the one used
+    ref = jax.jit(lambda s_: project(s_, p))(s)
+    s2, P2, ok2 = jax.jit(lambda s_: impulse(s_, p, at_length(s_, p)))(ref[0])
+    assert bool(ok1) and bool(ok2) and float(P2[0]) > 0 and float(P2[2]) == 0 and float(ref[1]) > 1e-5
+    tol = 1e-13
+    for a, b in zip(jax.tree_util.tree_leaves((s1, corr1, P1)), jax.tree_util.tree_leaves((s2, ref[1], P2))):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=tol)

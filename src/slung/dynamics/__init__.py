@@ -14,6 +14,7 @@ from ._plant import (
     momentum,
     project,
     rk4,
+    settle,
     step,
     tensions,
     vector_field,
@@ -21,7 +22,7 @@ from ._plant import (
 
 __all__ = [
     "CableModel", "PULL_ONLY", "PullOnly", "RIGID", "Rigid", "Inputs", "Params", "State", "StepInfo", "apply_M", "at_length", "energy", "geometry",
-    "impulse", "inputs", "momentum", "project", "rk4", "solve_active", "solve_lcp", "step",
+    "impulse", "inputs", "momentum", "project", "rk4", "settle", "solve_active", "solve_lcp", "step",
     "tensions", "vector_field",
 ]
 
