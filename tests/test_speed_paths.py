@@ -99,26 +99,60 @@ def _cli_run(tmp_path, out, *extra, env):
 
 
 def test_no_cache_flag_second_run_and_a_corrupt_entry(tmp_path):
-    """--no-cache writes no entry; a plain run writes its program; after every entry is
-    overwritten with garbage, the next run still succeeds with the same metrics, says so on
-    one line, and replaces the bad entry so the run after it reads the cache again."""
+    """--no-cache keeps nothing; a plain run keeps its program; after the program file is
+    overwritten with garbage, the next run still succeeds with the same metrics, says so on one
+    line and keeps the program again, so the run after it reads it without complaint."""
     env = _env(tmp_path)
-    cache = tmp_path / "xdg" / "slung" / "jax"
+    programs = tmp_path / "xdg" / "slung" / "programs"
     m0, _ = _cli_run(tmp_path, tmp_path / "r0", "--no-cache", env=env)
-    assert not cache.exists() or not list(cache.glob("jit_run_chunk-*-cache"))
+    assert not programs.exists() or not list(programs.glob("*.program"))
     m1, _ = _cli_run(tmp_path, tmp_path / "r1", env=env)
-    entries = list(cache.glob("jit_run_chunk-*-cache"))
-    assert len(entries) == 1
-    for p in cache.glob("*-cache"):
-        p.write_bytes(b"\x00not a compiled program" * 10)
+    (f,) = programs.glob("*.program")
+    f.write_bytes(b"\x00not a compiled program" * 10)
     m2, err = _cli_run(tmp_path, tmp_path / "r2", env=env)
-    assert "Traceback" not in err and "could not be read; compiled afresh" in err
-    assert not list(cache.glob("jit_run_chunk-*-cache"))  # removed, to be written again
+    assert "Traceback" not in err and "compiled program in the cache could not be read" in err
+    assert f.stat().st_size > 10000  # kept again
     m3, err3 = _cli_run(tmp_path, tmp_path / "r3", env=env)
-    assert "could not be read" not in err3 and len(list(cache.glob("jit_run_chunk-*-cache"))) == 1
+    assert "could not be read" not in err3
     for m in (m1, m2, m3):
         for k in ("load_error", "tension", "thrust", "status"):
             assert m[k] == m0[k], k
+
+
+_PLUGIN_RUN = """
+import slung
+def split(F, team):  # a user's allocation: its program is left to jax's cache
+    return slung.allocation.min_norm(F, team)
+r = slung.simulate(slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.05}), allocation=split)
+print(r.status, repr(r.metrics["load_error"]))
+"""
+
+
+def test_a_corrupt_jax_cache_entry_is_removed_and_written_again(tmp_path):
+    """A program slung does not keep itself (a user's allocation) goes through jax's cache: an
+    entry overwritten with garbage costs one compile, a one-line warning and the entry's removal;
+    the next run writes it again and reads it without complaint, with the same result."""
+    env = _env(tmp_path)
+    cache = tmp_path / "xdg" / "slung" / "jax"
+
+    def run():
+        p = subprocess.run([sys.executable, "-W", "always", "-c", _PLUGIN_RUN], env=env, capture_output=True,
+                           text=True, timeout=600)
+        assert p.returncode == 0 and "Traceback" not in p.stderr, p.stderr[-3000:]
+        return p.stdout.strip().splitlines()[-1], p.stderr
+
+    out1, _ = run()
+    assert out1.startswith("ok") and len(list(cache.glob("jit_run_chunk-*-cache"))) == 1
+    assert not list((tmp_path / "xdg" / "slung" / "programs").glob("*.program"))
+    for p in cache.glob("*-cache"):
+        p.write_bytes(b"\x00not a compiled program" * 10)
+    out2, err2 = run()
+    assert out2 == out1 and "could not be read; compiled afresh" in err2
+    assert not list(cache.glob("jit_run_chunk-*-cache"))  # removed, to be written again
+    out3, err3 = run()
+    out4, err4 = run()
+    assert out3 == out4 == out1 and "could not be read" not in err3 + err4
+    assert len(list(cache.glob("jit_run_chunk-*-cache"))) == 1
 
 
 # ------------------------------------------------------------------------------ imports and files
@@ -192,6 +226,7 @@ def test_runner_traces_the_step_once_and_a_second_runner_not_at_all(monkeypatch)
         return wrapped
 
     monkeypatch.setattr(S, "_row_and_step", counting)
+    monkeypatch.setattr(S._program_cache, "path_for", lambda *a: None)  # trace, whatever is on disk
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.013, "load.mass": 0.3123})
     r = S.Runner(sc)
     assert len(calls) == 1
@@ -227,8 +262,81 @@ def test_the_program_holds_one_plant_step_and_two_cable_solves(monkeypatch, chan
     monkeypatch.setattr(_cables, "solve_active", lambda *a: (solves.append(1), real_solve(*a))[1])
     monkeypatch.setattr(S, "_PROGRAMS", type(S._PROGRAMS)())  # compile here, whatever ran before
     monkeypatch.setattr(S, "_LAYOUTS", {})
+    monkeypatch.setattr(S._program_cache, "path_for", lambda *a: None)
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.021, "load.mass": 0.2917, **changes})
     r = S.Runner(sc)
     assert (len(steps), len(solves)) == (1, 2)
     res = r.run()
     assert res.status == "ok" and res.log.t.shape == (21 // changes.get("sim.log_every", 1),)
+
+
+
+# ------------------------------------------------------------------------------ programs without a trace
+
+_TRACED = """
+import json, sys
+import numpy as np
+import slung, slung._simulate as S
+calls = []
+real = S._row_and_step
+S._row_and_step = lambda b, on_row=None: (calls.append(1), real(b, on_row))[1]
+r = slung.simulate(slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.031}))
+np.savez(sys.argv[1], **{k: np.asarray(v) for k, v in r.columns().items()})
+print(json.dumps({"traces": len(calls), "compile": r.metrics["compile_time"], "status": r.status}))
+"""
+
+
+def _traced_run(tmp_path, name, env):
+    p = subprocess.run([sys.executable, "-c", _TRACED, str(tmp_path / name)], env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout.strip().splitlines()[-1]), np.load(tmp_path / f"{name}.npz"), p.stderr
+
+
+def test_a_second_process_loads_the_program_without_tracing(tmp_path):
+    """The first process traces and compiles and keeps the program; the next one traces nothing,
+    and its rows equal the first one's bit for bit. After the program file is overwritten with
+    garbage, a run says so on one line, traces again with the same rows and writes the file
+    again; with SLUNG_NO_CACHE=1 nothing is kept."""
+    env = _env(tmp_path)
+    programs = tmp_path / "xdg" / "slung" / "programs"
+    a, rows_a, _ = _traced_run(tmp_path, "a", env)
+    assert a["traces"] == 1 and a["status"] == "ok" and len(list(programs.glob("*.program"))) == 1
+    b, rows_b, _ = _traced_run(tmp_path, "b", env)
+    assert b["traces"] == 0 and b["status"] == "ok" and b["compile"] < a["compile"]
+    for k in rows_a.files:
+        assert np.array_equal(rows_a[k], rows_b[k]), k
+    (f,) = programs.glob("*.program")
+    f.write_bytes(b"\x00not a program" * 100)
+    c, rows_c, err = _traced_run(tmp_path, "c", env)
+    assert c["traces"] == 1 and "compiled program in the cache could not be read" in err and "Traceback" not in err
+    assert all(np.array_equal(rows_a[k], rows_c[k]) for k in rows_a.files)
+    d, _, err_d = _traced_run(tmp_path, "d", env)
+    assert d["traces"] == 0 and "could not be read" not in err_d
+    env_off = _env(tmp_path / "off", SLUNG_NO_CACHE="1")
+    e, _, _ = _traced_run(tmp_path, "e", env_off)
+    assert e["traces"] == 1 and not (tmp_path / "off" / "xdg" / "slung" / "programs").exists()
+
+
+def _user_allocation(F, team):
+    return slung.allocation.min_norm(F, team)
+
+
+def test_program_files_name_slungs_own_parts_only():
+    """A program is kept under a name that changes with every static part, and only when every
+    static part is slung's own: a user's allocation (its code is not slung's) is never kept."""
+    from slung import _program_cache as pcache
+    from slung._simulate import build
+
+    sc = slung.scenarios.get("paper-smooth")
+    assert pcache.directory() is not None  # this session's own cache directory
+
+    def name(b):
+        return pcache.path_for(b.static, 100, True, None, "tree", [((3,), "float64")])
+
+    base = name(build(sc))
+    assert base is not None and base == name(build(sc.updated(**{"load.mass": 0.3})))  # data is not static
+    assert name(build(sc.updated(**{"allocation.method": "min-norm"}))) not in (None, base)
+    assert name(build(sc.updated(**{"sim.control_dt": 0.002}))) not in (None, base)
+    assert name(build(sc, allocation=_user_allocation)) is None
+    assert pcache.path_for(build(sc).static, 200, True, None, "tree", [((3,), "float64")]) != base

@@ -23,6 +23,8 @@ Two things, both only defaults that the user can override:
    ``SLUNG_NO_CACHE=1`` (``slung run --no-cache`` sets that), and left alone when the user has
    configured jax's own cache (``JAX_COMPILATION_CACHE_DIR``). A corrupt or unreadable entry is
    not fatal: jax warns, compiles afresh and writes the entry again.
+   A run's own chunk program is kept by :mod:`slung._program_cache` instead, which also
+   spares the trace; jax's cache serves the programs that slung does not keep (plug-ins).
 
 Both are applied by :func:`configure`, which ``import slung`` calls; calling it again is
 harmless. When jax's backend had already started before slung was imported, the XLA option
@@ -31,6 +33,7 @@ cannot take effect any more; slung then runs without it (results differ only by 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shlex
 import sys
@@ -137,6 +140,28 @@ def _reset_jax_cache() -> None:
         compilation_cache.reset_cache()
     except (ImportError, AttributeError):  # pragma: no cover - a jax without it
         pass
+
+
+@contextlib.contextmanager
+def jax_cache_off():
+    """Compile without jax's persistent cache inside the block (restored after it).
+
+    For programs that slung keeps itself (:mod:`slung._program_cache`): an executable that jax
+    read from its cache does not serialise whole (measured: the re-loaded program failed at run
+    time with ``NOT_FOUND: Function ... not found``), so slung keeps only fresh compiles.
+    """
+    import jax
+
+    if not jax.config.jax_enable_compilation_cache:
+        yield
+        return
+    jax.config.update("jax_enable_compilation_cache", False)
+    _reset_jax_cache()
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_compilation_cache", True)
+        _reset_jax_cache()
 
 
 class CacheWarning(UserWarning):

@@ -46,9 +46,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _program_cache
 from . import world as _world
 from ._config import ConfigError, Scenario
-from ._jaxsetup import compile_lowered
+from ._jaxsetup import compile_lowered, jax_cache_off
 from ._registry import ALLOCATIONS, ATTITUDE_LAWS, CABLE_MODELS, CONTROLLERS
 from .control import ControlOut, paper_params, zero_memory
 from .dynamics import Params, State, step
@@ -510,26 +511,42 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None):
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key], 0.0
+    pc, pt = Packer(_carry0(b)), Packer(b.trial())
+    t0 = time.perf_counter()
+    disk = _program_cache.path_for(b.static, chunk, rows, batch, struct, shapes)
+    hit = _program_cache.load(disk)
+    if hit is not None:  # compiled before, in this or another process: nothing is traced
+        _LAYOUTS.setdefault(lkey, hit[1])
+        if fits is not None and not fits(_LAYOUTS[lkey]):
+            return None, 0.0
+        return _keep(key, (hit[0], pc, pt)), time.perf_counter() - t0
     seen = []
     chunk_fn = make_chunk(b, chunk, rows=rows, on_row=seen.append)
-    pc, pt = Packer(_carry0(b)), Packer(b.trial())
 
     def run_chunk(c, t, k0):  # the name is the persistent cache entry's
         c2, flat, valid = chunk_fn(pc.unpack(c, jnp), pt.unpack(t, jnp), k0)
         return pc.pack(c2, jnp), flat, valid
 
     fn = run_chunk if batch is None else jax.vmap(run_chunk, in_axes=(0, 0, None))
-    t0 = time.perf_counter()
     lowered = jax.jit(fn).lower(pc.pack(carry), pt.pack(tr), jnp.asarray(0))
     _LAYOUTS.setdefault(lkey, _layout_of(seen[0]))
     if fits is not None and not fits(_LAYOUTS[lkey]):
         return None, 0.0
-    prog = compile_lowered(lowered)
+    if disk is None:
+        prog = compile_lowered(lowered)
+    else:  # a program slung keeps is compiled afresh (see _jaxsetup.jax_cache_off)
+        with jax_cache_off():
+            prog = compile_lowered(lowered)
     dt = time.perf_counter() - t0
-    _PROGRAMS[key] = (prog, pc, pt)
+    _program_cache.save(disk, prog, _LAYOUTS[lkey])
+    return _keep(key, (prog, pc, pt)), dt
+
+
+def _keep(key, entry):
+    _PROGRAMS[key] = entry
     while len(_PROGRAMS) > _PROGRAM_CACHE:
         _PROGRAMS.popitem(last=False)
-    return (prog, pc, pt), dt
+    return entry
 
 
 class Runner:
