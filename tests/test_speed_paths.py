@@ -339,4 +339,9 @@ def test_program_files_name_slungs_own_parts_only():
     assert name(build(sc.updated(**{"allocation.method": "min-norm"}))) not in (None, base)
     assert name(build(sc.updated(**{"sim.control_dt": 0.002}))) not in (None, base)
     assert name(build(sc, allocation=_user_allocation)) is None
+    assert pcache.path_for((3, jax.jit(_user_allocation)), 100, True, None, "tree", []) is None  # jax's own object
+    def worlds():  # scenarios with a world stage, built afresh: the same names each time
+        return [pcache._ident(build(slung.scenarios.get(n)).static) for n in ("paper-gusty", "ring-failure")]
+
+    assert worlds() == worlds()
     assert pcache.path_for(build(sc).static, 200, True, None, "tree", [((3,), "float64")]) != base

@@ -8,9 +8,10 @@ Two things, both only defaults that the user can override:
    launches. ``xla_cpu_small_while_loop_byte_threshold`` lets XLA compile a loop whose buffers
    are under the threshold into the surrounding kernel instead. slung sets it to
    :data:`SMALL_WHILE_LOOP_BYTES`, which covers the scan of a small team (the paper's n = 3).
-   Large teams still have their inner loops inlined and compile far more slowly with it
-   (measured at n = 300: 12x the compile time for 0.55x the step's CPU time), so for large
-   teams run with ``SLUNG_XLA_DEFAULTS=0``. The option is process-wide and slung's import
+   Large teams used to compile far more slowly with it (n = 300: 12x the compile time for
+   0.55x the step's CPU time); since the step holds one copy of each cable solve, n = 300
+   measured 1.35x the compile time for 0.51x the step, so the option is on for every team
+   (``SLUNG_XLA_DEFAULTS=0`` turns it off). The option is process-wide and slung's import
    already starts jax's backend, so it cannot be chosen per team size. The option is
    read when the backend starts, so it must be in ``XLA_FLAGS`` before the first jax
    computation; :func:`configure` appends it to the environment variable only when the user's
@@ -42,7 +43,8 @@ from pathlib import Path
 #: Byte threshold for XLA:CPU's small-while-loop inlining.
 #: The scan of a chunk holds its stacked rows; 2000 rows of a 3-UAV run are about 3 MB. Measured
 #: with it (CPU time per step, on/off): n = 3 about 0.2x, n = 30 about 0.46x with 1.4x the
-#: compile time, n = 300 about 0.55x with 12x the compile time (its inner loops are inlined).
+#: compile time, n = 300 about 0.51x with 1.35x the compile time (0.55x with 12x before the
+#: step held one copy of each cable solve).
 SMALL_WHILE_LOOP_BYTES = 32 * 2**20
 
 _OPTION = "xla_cpu_small_while_loop_byte_threshold"

@@ -64,6 +64,8 @@ def _ident(x) -> str:
             a = np.asarray(x)
         except Exception as e:  # noqa: BLE001 - a tracer or other non-array
             raise _Foreign(type(x).__name__) from e
+        if a.dtype == object:  # not an array of numbers (a function, a container of objects)
+            raise _Foreign(type(x).__name__)
         return f"array({a.dtype},{a.shape},{hashlib.sha256(a.tobytes()).hexdigest()})"
     if isinstance(x, functools.partial):
         return f"partial({_ident(x.func)},{_ident(x.args)},{_ident(x.keywords)})"
