@@ -20,6 +20,7 @@ exactly when slung manages jax's cache (not with ``SLUNG_NO_CACHE=1``, ``slung r
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -159,17 +160,15 @@ def save(path: Path | None, program, layout) -> None:
     """Keep ``program`` and its row layout at ``path`` (written whole, then renamed into place)."""
     if path is None:
         return
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
         from jax.experimental import serialize_executable
 
         payload, in_tree, out_tree = serialize_executable.serialize(program)
         blob = pickle.dumps((_FORMAT, payload, in_tree, out_tree, layout))
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
         tmp.write_bytes(blob)
         os.replace(tmp, path)
     except Exception:  # noqa: BLE001 - a program that cannot be kept only costs the next trace
-        try:
-            tmp.unlink()  # type: ignore[possibly-undefined]
-        except (OSError, NameError):
-            pass
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)

@@ -188,9 +188,20 @@ def impulse(s: State, p: Params, K):
     """
     _, alpha, _, rdot = geometry(s)
     P, ok = p.cable.impulse(p.m, p.m_L, alpha, rdot, K)
-    v = s.v + (P / p.m)[:, None] * alpha
-    v_L = s.v_L - colsum(P, alpha) / p.m_L
-    return s._replace(v=v, v_L=v_L), P, ok
+    dv, dv_L = _spread(P, alpha, p)
+    return s._replace(v=s.v + dv, v_L=s.v_L - dv_L), P, ok
+
+
+def _spread(z, alpha, p: Params):
+    """What cable quantities z (n,) along alpha do to the UAVs (n, 3) and, with the opposite sign,
+    to the load (3,): z_i alpha_i / m_i and sum z_i alpha_i / m_L."""
+    return (z / p.m)[:, None] * alpha, colsum(z, alpha) / p.m_L
+
+
+def _projected(s: State, x, x_L):
+    """The largest position change from s to (x, x_L), and s's quaternions renormalised."""
+    corr = jnp.maximum(jnp.max(jnp.abs(x - s.x)), jnp.max(jnp.abs(x_L - s.x_L)))
+    return corr, s.q / jnp.linalg.norm(s.q, axis=-1, keepdims=True)
 
 
 def project(s: State, p: Params, iters: int = 2):
@@ -205,10 +216,9 @@ def project(s: State, p: Params, iters: int = 2):
         r = jnp.linalg.norm(d, axis=-1)
         alpha = d / r[:, None]
         lam, _ = p.cable.projection(p.m, p.m_L, alpha, r - p.L, K)
-        x = x + (lam / p.m)[:, None] * alpha
-        x_L = x_L - colsum(lam, alpha) / p.m_L
-    corr = jnp.maximum(jnp.max(jnp.abs(x - s.x)), jnp.max(jnp.abs(x_L - s.x_L)))
-    q = s.q / jnp.linalg.norm(s.q, axis=-1, keepdims=True)
+        dx, dx_L = _spread(lam, alpha, p)
+        x, x_L = x + dx, x_L - dx_L
+    corr, q = _projected(s, x, x_L)
     return s._replace(x=x, x_L=x_L, q=q), corr
 
 
@@ -235,16 +245,14 @@ def settle(s: State, p: Params, iters: int = 2):
         K = jnp.where(moving, p.cable.at_length(r, p.L), True)
         rhs = jnp.where(moving, jnp.sum(alpha * (v_L - v), axis=-1), r - p.L)
         z, ok = p.cable.tensions(p.m, p.m_L, alpha, rhs, K)
-        dz = (z / p.m)[:, None] * alpha
-        dzL = colsum(z, alpha) / p.m_L
+        dz, dzL = _spread(z, alpha, p)
         x, x_L = jnp.where(moving, x, x + dz), jnp.where(moving, x_L, x_L - dzL)
         v, v_L = jnp.where(moving, v + dz, v), jnp.where(moving, v_L - dzL, v_L)
         return x, v, x_L, v_L, z, ok
 
     x, v, x_L, v_L, P, ok = jax.lax.fori_loop(
         0, iters + 1, one, (s.x, s.v, s.x_L, s.v_L, jnp.zeros_like(p.L), jnp.array(True)))
-    corr = jnp.maximum(jnp.max(jnp.abs(x - s.x)), jnp.max(jnp.abs(x_L - s.x_L)))
-    q = s.q / jnp.linalg.norm(s.q, axis=-1, keepdims=True)
+    corr, q = _projected(s, x, x_L)
     return s._replace(x=x, v=v, x_L=x_L, v_L=v_L, q=q), corr, P, ok
 
 
