@@ -162,10 +162,16 @@ def test_closed_loop_disc_of_100_stays_taut_and_apart():
 @pytest.mark.parametrize("n", [12, 100, 101, 1000, 10_000, 1_000_000])
 def test_default_run_fits_the_output_budget(n):
     """`slung run ring --n N` (20 s) is not refused by the default 4 GB output budget: rows every
-    ring_log_every(n) steps (1 up to n = 100, 10 at n = 1000) keep it under about 0.5 GB; n <= 100
-    keeps every row."""
+    ring_log_every(n) steps (1 up to n = 100, 10 at n = 1000, twice 10^k above it, where the
+    control period halves) keep it under about 0.5 GB; n <= 100 keeps every row."""
     from slung.cli import DEFAULT_MAX_OUTPUT, output_bytes
 
     sc = slung.scenarios.get("ring", n)
-    assert sc.sim.log_every == S.ring_log_every(n) == (1 if n <= 100 else 10 ** int(np.ceil(np.log10(n / 100))))
+    fast = n > S.RING_FAST_N
+    assert sc.sim.control_dt == S.ring_control_dt(n) == (5e-4 if fast else 1e-3)
+    assert sc.sim.log_every == S.ring_log_every(n) == \
+        (1 if n <= 100 else 10 ** int(np.ceil(np.log10(n / 100))) * (2 if fast else 1))
+    # rows keep their rate: one every 10^k ms
+    assert sc.sim.log_every * sc.sim.control_dt == pytest.approx(1e-3 * (1 if n <= 100 else
+                                                                         10 ** int(np.ceil(np.log10(n / 100)))))
     assert output_bytes(sc) <= min(DEFAULT_MAX_OUTPUT, 0.5e9 * 1.01)

@@ -430,6 +430,8 @@ class Packer:
         """(..., D) float64 from the tree; leading axes (a batch) are kept."""
         leaves = jax.tree_util.tree_leaves(tree)
         lead = np.shape(leaves[0])[: np.ndim(leaves[0]) - len(self.shapes[0])]
+        if xp is np and not lead:  # one trial on the host: the same values, a third of the calls
+            return np.concatenate([np.asarray(x, dtype=float).ravel() for x in leaves])
         return xp.concatenate([xp.reshape(xp.asarray(x).astype(float), lead + (-1,)) for x in leaves], axis=-1)
 
     def unpack(self, flat, xp=np):
@@ -502,16 +504,16 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None):
     """
     carry, tr = _carry0(b), b.trial()
     lkey = _layout_key(b, (carry, tr))
-    if batch is not None:
-        carry, tr = (jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch,) + jnp.shape(x)), v)
-                     for v in (carry, tr))
+    # The key is read off the unbatched leaves (a batch adds a leading axis to each): a lookup
+    # makes no array, which for a vmap-ed call was 80 device dispatches, about 12 ms a call.
+    lead = () if batch is None else (batch,)
     struct = jax.tree_util.tree_structure((carry, tr))
-    shapes = tuple((jnp.shape(x), jnp.result_type(x)) for x in jax.tree_util.tree_leaves((carry, tr)))
+    shapes = tuple((lead + tuple(np.shape(x)), jnp.result_type(x)) for x in jax.tree_util.tree_leaves((carry, tr)))
     key = (b.static, chunk, rows, batch, struct, shapes)
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key], 0.0
-    pc, pt = Packer(_carry0(b)), Packer(b.trial())
+    pc, pt = Packer(carry), Packer(tr)
     t0 = time.perf_counter()
     disk = _program_cache.path_for(b.static, chunk, rows, batch, struct, shapes)
     hit = _program_cache.load(disk)
@@ -528,7 +530,8 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None):
         return pc.pack(c2, jnp), flat, valid
 
     fn = run_chunk if batch is None else jax.vmap(run_chunk, in_axes=(0, 0, None))
-    lowered = jax.jit(fn).lower(pc.pack(carry), pt.pack(tr), jnp.asarray(0))
+    c_in, t_in = (np.broadcast_to(v, lead + v.shape) for v in (pc.pack(carry), pt.pack(tr)))
+    lowered = jax.jit(fn).lower(c_in, t_in, jnp.asarray(0))
     _LAYOUTS.setdefault(lkey, _layout_of(seen[0]))
     if fits is not None and not fits(_LAYOUTS[lkey]):
         return None, 0.0
@@ -654,7 +657,7 @@ class Runner:
         wall = time.perf_counter() - t_start
         return _result(scenario or self.scenario, carry, log, wall, self.compile_time, b, Result)
 
-    def run_batch(self, scenarios: list, *, keep_rows: bool = False, progress=None) -> list:
+    def run_batch(self, scenarios: list, *, keep_rows: bool = False, progress=None, built: list | None = None) -> list:
         """Run trials that share this runner's static parts in one ``vmap``-ed program.
 
         Parameters
@@ -664,6 +667,10 @@ class Runner:
             docstring), not in a static one (a :class:`ConfigError` says so).
         keep_rows : bool
             Also return each trial's rows (memory grows with batch size x duration / log_every).
+        built : list, optional
+            ``slung.build`` of each scenario with this runner's plug-ins, when the caller has
+            them already (a sweep builds each trial once to group it; building costs about
+            0.3 ms a trial).
 
         Returns
         -------
@@ -682,7 +689,9 @@ class Runner:
 
         if not scenarios:
             return []
-        builts = [build(sc, **self.plugins) for sc in scenarios]
+        if built is not None and len(built) != len(scenarios):
+            raise ValueError("built: one per scenario")
+        builts = [build(sc, **self.plugins) for sc in scenarios] if built is None else list(built)
         for bi in builts:
             self._check(bi)
         B = len(builts)
@@ -705,7 +714,8 @@ class Runner:
                     kept[i].append(fl[i] if v[i].all() else fl[i][v[i]])
             if progress is not None:
                 progress(min(1.0, (c + 1) * self.chunk / n_steps))
-            if bool(np.all((np.asarray(carry[:, self._halted]) != 0) | ((c + 1) * self.chunk >= n_steps_lane))):
+            # numpy, not jax: indexing the device array dispatches a gather (about 9 ms a call)
+            if bool(np.all((np.asarray(carry)[:, self._halted] != 0) | ((c + 1) * self.chunk >= n_steps_lane))):
                 break
         carry = pc.unpack(np.asarray(carry))  # one transfer; lanes are then numpy views
         wall = time.perf_counter() - t_start

@@ -74,6 +74,12 @@ RING_PITCH = 1.05
 #: Above this many agents the ring is assembled from a validated 3-agent ring with the same
 #: scalar settings, and its per-agent lists (correct by construction) are not re-validated.
 RING_VALIDATE_N = 2000
+#: Above this many agents the ring's control period is 0.5 ms instead of 1 ms. Measured: at 1 kHz
+#: n = 1000 flies its 20 s, while n = 3000 starts a tension oscillation of period two control
+#: steps at step 18 and stops with event_limit at 0.062 s; two plant sub-steps per control step
+#: give the same tensions to 3 decimals (so it is the sampled control loop, not the
+#: integration), and at 2 kHz the 20 s run is ok (load error 0.14 mm RMS after 10 s).
+RING_FAST_N = 1000
 
 
 def _ring_capacity(k: int) -> int:
@@ -249,15 +255,24 @@ def _ring_dict(n: int, positions=None) -> dict:
         "reference": {"kind": "circle", "radius": 0.5, "period": 10.0, "climb_rate": 0.0, "warp": 3.0},
         "allocation": {"method": "min-norm", "weight": 10.0,
                        "directions": ring_directions(n).tolist() if positions else []},
-        "sim": {"duration": 20.0, "settle_time": 10.0, **({"log_every": ring_log_every(n)} if n > 100 else {})},
+        "sim": {"duration": 20.0, "settle_time": 10.0, "control_dt": ring_control_dt(n),
+                **({"log_every": ring_log_every(n)} if n > 100 else {})},
     }
+
+
+def ring_control_dt(n: int) -> float:
+    """The control period of ``ring(n)``, s: 1 ms up to RING_FAST_N agents, 0.5 ms above (see there)."""
+    return 1e-3 if n <= RING_FAST_N else 5e-4
 
 
 def ring_log_every(n: int) -> int:
     """Control steps per trajectory row of ``ring(n)``: 1 up to n = 100, then 10^ceil(log10(n / 100))
-    (n = 1000: 10, rows at 100 Hz), which keeps the 20 s trajectory (about 30 n columns) near
-    0.5 GB, inside the default output budget; the metrics still use every step."""
-    return 1 if n <= 100 else int(10 ** math.ceil(math.log10(n / 100) - 1e-12))
+    (n = 1000: 10, rows at 100 Hz), twice that above RING_FAST_N, where the control period is
+    half as long, so that rows keep their rate. This keeps the 20 s trajectory (about 30 n
+    columns) near 0.5 GB, inside the default output budget; the metrics still use every step."""
+    if n <= 100:
+        return 1
+    return int(10 ** math.ceil(math.log10(n / 100) - 1e-12)) * (1 if n <= RING_FAST_N else 2)
 
 
 def _large_ring(n: int) -> Scenario:

@@ -47,17 +47,28 @@ def _stable(x) -> str:
     return repr(x)
 
 
+_TREEDEFS: dict = {}  # tree structure -> its text (a structure's text costs more than its hash)
+
+
+def _dtype(x) -> str:
+    d = getattr(x, "dtype", None)
+    return str(d) if d is not None else str(np.asarray(x).dtype)
+
+
 def _key_static(sc: Scenario):
-    """(:func:`program_key`, the simulator's static parts) from one build of the scenario."""
+    """(:func:`program_key`, the simulator's static parts, the build) from one build of the scenario."""
     from .._simulate import build
 
     b = build(sc)
     leaves, treedef = jax.tree_util.tree_flatten((b.plant, b.control, b.state0, b.memory0))
-    shapes = [(tuple(np.shape(x)), str(np.asarray(x).dtype)) for x in leaves]
+    shapes = [(tuple(np.shape(x)), _dtype(x)) for x in leaves]
+    tree = _TREEDEFS.get(treedef)
+    if tree is None:
+        tree = _TREEDEFS.setdefault(treedef, str(treedef))
     static = b.static
-    key = json.dumps([_skeleton(sc.model_dump(exclude_none=True)), str(treedef), shapes, _stable(static)],
+    key = json.dumps([_skeleton(sc.model_dump(exclude_none=True)), tree, shapes, _stable(static)],
                      default=str)
-    return key, static
+    return key, static, b
 
 
 def program_key(sc: Scenario) -> str:
@@ -91,11 +102,15 @@ def _runner(key: str, sc: Scenario, static=None):
     return r
 
 
-def _groups(scenarios: list[Scenario]) -> list[tuple[str, object, list[int]]]:
-    """(program key, static parts, member positions) of each program, in order of first member."""
+def _groups(scenarios: list[Scenario], builts: list | None = None) -> list[tuple[str, object, list[int]]]:
+    """(program key, static parts, member positions) of each program, in order of first member.
+
+    ``builts``, when given (an empty list), receives each scenario's build, in order."""
     groups: list[tuple[str, object, list[int]]] = []
     for i, sc in enumerate(scenarios):
-        key, static = _key_static(sc)
+        key, static, b = _key_static(sc)
+        if builts is not None:
+            builts.append(b)
         for g in groups:
             if g[0] == key and g[1] == static:  # the simulator's own test, by equality
                 g[2].append(i)
@@ -130,10 +145,12 @@ def tiles(ks: list[int], tile: int) -> list[list[int | None]]:
             for d in range(depth)]
 
 
-def _run_many(runner, scs: list[Scenario], ks: list[int], tile: int, rows: bool, threads: int) -> list:
+def _run_many(runner, scs: list[Scenario], ks: list[int], tile: int, rows: bool, threads: int,
+              builts: list | None = None) -> list:
     """Results of ``scs`` (one program): ``tile``-wide vmap-ed calls, ``threads`` at a time.
 
-    ``tile = 1`` is the unbatched program of :func:`slung.simulate` (the same bits).
+    ``tile = 1`` is the unbatched program of :func:`slung.simulate` (the same bits). ``builts``
+    are the scenarios' builds when already made.
     """
     if tile == 1:
         return [runner.run(scenario=sc, keep_rows=rows) for sc in scs]
@@ -141,7 +158,9 @@ def _run_many(runner, scs: list[Scenario], ks: list[int], tile: int, rows: bool,
 
     def one(lanes):
         first = next(p for p in lanes if p is not None)
-        res = runner.run_batch([scs[first if p is None else p] for p in lanes], keep_rows=rows)
+        pos = [first if p is None else p for p in lanes]
+        res = runner.run_batch([scs[p] for p in pos], keep_rows=rows,
+                               built=None if builts is None else [builts[p] for p in pos])
         for p, r in zip(lanes, res):
             if p is not None:
                 out[p] = r
@@ -227,9 +246,11 @@ def run_group(scenarios: list[Scenario], *, ks: list[int] | None = None, tile: i
     """
     ks = list(range(len(scenarios))) if ks is None else list(ks)
     out: list[dict | None] = [None] * len(scenarios)
-    for key, static, idx in _groups(scenarios):
+    builts: list = []
+    for key, static, idx in _groups(scenarios, builts):
         runner = _runner(key, scenarios[idx[0]], static)
-        results = _run_many(runner, [scenarios[i] for i in idx], [ks[i] for i in idx], tile, certify, threads)
+        results = _run_many(runner, [scenarios[i] for i in idx], [ks[i] for i in idx], tile, certify, threads,
+                            [builts[i] for i in idx])
         for i, res in zip(idx, results):
             d = {"status": res.status, "t_fail": res.t_fail, **flatten(res.metrics)}
             if certify:
