@@ -69,8 +69,19 @@ def _child(case: str):
         "us_per_step_cpu": statistics.median(cpus) / max(done, 1) * 1e6,
         "real_time_factor": (done * sc.sim.control_dt) / statistics.median(walls),
         "taut_events": int(r.acc.events),
+        # XLA's static count for the compiled chunk, each loop body counted once: about one step
+        "xla_flops": _cost(runner, "flops"), "xla_bytes_accessed": _cost(runner, "bytes accessed"),
     }
     print(json.dumps(out))
+
+
+def _cost(runner, key):
+    try:
+        ca = runner.compiled.cost_analysis()
+        ca = ca[0] if isinstance(ca, list) else ca
+        return float(ca[key])
+    except Exception:  # noqa: BLE001 - a figure for the report, not a requirement
+        return None
 
 
 def _spawn(case: str, xla: bool, repeats: int) -> dict:

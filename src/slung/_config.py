@@ -542,8 +542,12 @@ class Scenario(_Strict):
                 if not isinstance(node, dict):
                     head = ".".join(keys[: depth + 1])
                     raise ConfigError(f"{path}: {head} is a value, not a table (set {head} as a whole)")
-            node[keys[-1]] = value
-        return validate_scenario(data)
+            try:
+                node[keys[-1]] = _plain(value, str(path), len(keys))
+            except (OverflowError, RecursionError) as err:
+                raise ConfigError(f"{path}: a value cannot be used ({type(err).__name__}: {err})") from None
+        # model_dump gives plain lists and numbers already: only the changed values need _plain
+        return _validate_plain(data)
 
 
 def _collapse_arrays(text: str, width: int = 100) -> str:
@@ -674,8 +678,17 @@ def validate_scenario(data: dict) -> Scenario:
     if not isinstance(data, dict):
         raise ConfigError(f"scenario: must be a table of fields (got {type(data).__name__})")
     try:
+        plain = _plain(data)
+    except (OverflowError, RecursionError) as err:
+        raise ConfigError(f"scenario: a value cannot be used ({type(err).__name__}: {err})") from None
+    return _validate_plain(plain)
+
+
+def _validate_plain(data: dict) -> Scenario:
+    """:func:`validate_scenario` of a dict already made of plain lists and numbers."""
+    try:
         with np.errstate(all="ignore"):  # overflow in a norm of huge inputs: the checks see inf and say so
-            return Scenario.model_validate(_plain(data))
+            return Scenario.model_validate(data)
     except ValidationError as err:
         raise ConfigError(_format_error(err)) from None
     except (OverflowError, RecursionError) as err:  # an integer too large for a float, deep nesting

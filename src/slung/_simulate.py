@@ -601,6 +601,12 @@ class Runner:
         self.layout = _LAYOUTS[lkey]
         # where the packed carry holds Flags.halted (checked after every chunk)
         self._halted = self._pc.index(len(jax.tree_util.tree_leaves(_carry0(b)[:2])) + 2)
+        self._batched: set = set()  # (width, keep_rows) of the batched programs this runner has run
+
+    def batch_compiled(self, width: int, keep_rows: bool = False) -> bool:
+        """Whether :meth:`run_batch` of ``width`` trials has run here, so that its program is
+        compiled (callers that run batches in threads start them together only then)."""
+        return (width, bool(keep_rows)) in self._batched
 
     def _check(self, b: Built):
         if b.static != self.built.static:
@@ -698,6 +704,7 @@ class Runner:
         if B == 1:
             return [self.run(scenario=scenarios[0], keep_rows=keep_rows, progress=progress)]
         (prog, pc, pt), ct = _compiled(self.built, self.chunk, keep_rows, B)
+        self._batched.add((B, bool(keep_rows)))
         # packed on the host, one (B, D) array each: one transfer
         tr = jax.device_put(np.stack([pt.pack(bi.trial()) for bi in builts]))
         carry = jax.device_put(np.stack([pc.pack(_carry0(bi)) for bi in builts]))

@@ -168,14 +168,16 @@ def _run_many(runner, scs: list[Scenario], ks: list[int], tile: int, rows: bool,
     work = tiles(ks, tile)
     if not work:
         return out
-    one(work[0])  # compiles the program (once per process), alone
+    if not runner.batch_compiled(tile, rows):
+        one(work[0])  # compiles the program (once per process), alone
+        work = work[1:]
     if threads > 1 and len(work) > 1:
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(min(threads, len(work) - 1)) as pool:
-            list(pool.map(one, work[1:]))  # XLA releases the GIL while it runs
+        with ThreadPoolExecutor(min(threads, len(work))) as pool:
+            list(pool.map(one, work))  # XLA releases the GIL while it runs
     else:
-        for lanes in work[1:]:
+        for lanes in work:
             one(lanes)
     return out
 
