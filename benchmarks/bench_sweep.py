@@ -2,6 +2,7 @@
 
     python benchmarks/bench_sweep.py                 # B = 1, 16, 64, 256, 1024 (and 4096 with --big)
     python benchmarks/bench_sweep.py --dask 10000    # only: 10^4 short trials, local against 2 workers
+    python benchmarks/bench_sweep.py --program 0,8,32,64   # only: the compiled program, no host work
 
 System-steps per second = control steps x trials / wall time of the batched run after
 compilation; compilation is timed apart. The trials are paper-smooth (n = 3) with +-10 % UAV
@@ -81,6 +82,46 @@ def batch_rates(sizes, duration: float, repeats: int, tile: int, threads: int) -
     return out
 
 
+def program_rates(widths, duration: float, repeats: int) -> dict:
+    """The compiled chunk program alone, no host work: microseconds per lane and step.
+
+    Width 0 is the unbatched program; width B the B-wide vmap-ed one, every lane the same
+    trial. Best of ``repeats`` calls of one chunk, the programs called in turn (so that a
+    drifting machine falls on every width alike).
+    """
+    import jax
+    import numpy as np
+
+    from slung._simulate import _carry0, _compiled
+
+    sc = _trials(1, duration)[0]
+    from slung.sweep._execute import _runner, program_key
+
+    runner = _runner(program_key(sc), sc)
+    b = runner.built
+    progs = {}
+    for B in widths:
+        (prog, pc, pt), ct = _compiled(b, runner.chunk, False, None if B == 0 else B)
+        c, t = pc.pack(_carry0(b)), pt.pack(b.trial())
+        if B:
+            c, t = np.stack([c] * B), np.stack([t] * B)
+        c, t = jax.device_put(c), jax.device_put(t)
+        jax.block_until_ready(prog(c, t, np.asarray(0)))
+        progs[B] = (prog, c, t, ct)
+    best = {B: float("inf") for B in widths}
+    for _ in range(repeats):
+        for B, (prog, c, t, _) in progs.items():
+            t0 = time.perf_counter()
+            jax.block_until_ready(prog(c, t, np.asarray(0)))
+            best[B] = min(best[B], (time.perf_counter() - t0) / runner.chunk / max(B, 1) * 1e6)
+    out = {"chunk": runner.chunk, "rows": []}
+    for B in widths:
+        out["rows"].append({"B": B, "us_per_lane_step": best[B], "compile_s": progs[B][3]})
+        print(f"program alone, {'unbatched' if B == 0 else f'B = {B:4d}'}: {best[B]:.2f} us per lane and step "
+              f"(compile {progs[B][3]:.1f} s)", flush=True)
+    return out
+
+
 def dask_overhead(n: int, duration: float, workers: int, part_size: int) -> dict:
     """Wall time of one n-trial sweep in this process against the same sweep on a LocalCluster.
 
@@ -131,7 +172,10 @@ def main(argv=None):
     ap.add_argument("--part-size", type=int, default=500, help="trials per part (one Dask task), --dask")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--tile", type=int, default=32)
-    ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--threads", type=int, default=(os.cpu_count() or 1) + 1, help="as a sweep: cores + 1")
+    ap.add_argument("--program", default="", metavar="WIDTHS",
+                    help="only the compiled program at these widths (0 = unbatched), e.g. 0,8,32,64 "
+                         "(writes sweep_program.json)")
     ap.add_argument("--out", default=None, help="results JSON (default results/sweep.json, sweep_dask.json)")
     a = ap.parse_args(argv)
     import slung  # noqa: F401  (x64)
@@ -141,6 +185,14 @@ def main(argv=None):
     if a.dask:
         res = {"machine": machine, "dask": dask_overhead(a.dask, a.dask_duration, a.workers, a.part_size)}
         path = Path(a.out or Path(__file__).with_name("results") / "sweep_dask.json")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(res, indent=2) + "\n")
+        print(f"wrote {path}")
+        return
+    if a.program:
+        widths = [int(x) for x in a.program.split(",")]
+        res = {"machine": machine, "program": program_rates(widths, a.duration, max(a.repeats, 5))}
+        path = Path(a.out or Path(__file__).with_name("results") / "sweep_program.json")
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(res, indent=2) + "\n")
         print(f"wrote {path}")

@@ -601,7 +601,9 @@ class Runner:
         self.layout = _LAYOUTS[lkey]
         # where the packed carry holds Flags.halted (checked after every chunk)
         self._halted = self._pc.index(len(jax.tree_util.tree_leaves(_carry0(b)[:2])) + 2)
-        self._batched: set = set()  # (width, keep_rows) of the batched programs this runner has run
+        # (width, keep_rows) -> the batched program this runner has run (a lookup in _PROGRAMS
+        # reads the shapes of about 80 leaves, 3.6 ms a call)
+        self._batched: dict = {}
 
     def batch_compiled(self, width: int, keep_rows: bool = False) -> bool:
         """Whether :meth:`run_batch` of ``width`` trials has run here, so that its program is
@@ -703,8 +705,13 @@ class Runner:
         B = len(builts)
         if B == 1:
             return [self.run(scenario=scenarios[0], keep_rows=keep_rows, progress=progress)]
-        (prog, pc, pt), ct = _compiled(self.built, self.chunk, keep_rows, B)
-        self._batched.add((B, bool(keep_rows)))
+        entry = self._batched.get((B, bool(keep_rows)))
+        if entry is None:
+            entry, ct = _compiled(self.built, self.chunk, keep_rows, B)
+            self._batched[(B, bool(keep_rows))] = entry
+        else:
+            ct = 0.0
+        prog, pc, pt = entry
         # packed on the host, one (B, D) array each: one transfer
         tr = jax.device_put(np.stack([pt.pack(bi.trial()) for bi in builts]))
         carry = jax.device_put(np.stack([pc.pack(_carry0(bi)) for bi in builts]))

@@ -232,7 +232,7 @@ def run_group(scenarios: list[Scenario], *, ks: list[int] | None = None, tile: i
     tile : int
         Lanes per compiled call; 1 runs each trial in the unbatched program of ``slung.simulate``.
     threads : int
-        Calls in flight at once (one per core is the most that helps).
+        Calls in flight at once (a sweep uses one more than the cores, so that host work overlaps).
     certify : bool
         Add ``cert.status``, ``cert.load_bound`` (m) and ``cert.size`` from :mod:`slung.certify`
         with each run's own disturbance bounds (after ``sim.settle_time``); needs the rows.

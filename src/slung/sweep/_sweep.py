@@ -133,7 +133,10 @@ def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: i
                     cur = []
                 cur.append(p)
             units += [cur] if cur else []
-            threads = os.cpu_count() or 1
+            # one call more than the cores, so that a call's host work (packing, results) overlaps
+            # the other calls' programs: 32-lane tiles, B = 1024, 3 threads 4.9e5 system-steps/s
+            # against 4.5e5 with 2 on 2 cores (benchmarks/bench_sweep.py --threads)
+            threads = (os.cpu_count() or 1) + 1
             for unit in units:
                 for p, df, traj in run_parts(spec, unit, threads):
                     done(p, df, traj)
