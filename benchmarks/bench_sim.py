@@ -2,6 +2,7 @@
 
     python benchmarks/bench_sim.py [--out benchmarks/results/sim.json] [--repeats 5] [--rounds 2]
                                    [--sizes 3,30,300,3000] [--cases paper-smooth,paper-smooth-every10,paper]
+                                   [--cost]
 
 Each case runs in a fresh process (so that compile time is a first compile: the persistent
 cache is off), once with slung's XLA loop option (the default) and once without it
@@ -70,22 +71,27 @@ def _child(case: str):
         "real_time_factor": (done * sc.sim.control_dt) / statistics.median(walls),
         "taut_events": int(r.acc.events),
         # XLA's static count for the compiled chunk, each loop body counted once: about one step
-        "xla_flops": _cost(runner, "flops"), "xla_bytes_accessed": _cost(runner, "bytes accessed"),
+        "xla_flops": _cost(runner.compiled, "flops"), "xla_bytes_accessed": _cost(runner.compiled, "bytes accessed"),
     }
+    if os.environ.get("BENCH_COST") == "1":  # --cost: the same chunk without rows, compiled apart
+        from slung._simulate import _compiled
+
+        (prog, _, _), _ = _compiled(runner.built, runner.chunk, False, None)
+        out["xla_no_rows"] = {"flops": _cost(prog, "flops"), "bytes_accessed": _cost(prog, "bytes accessed")}
     print(json.dumps(out))
 
 
-def _cost(runner, key):
+def _cost(compiled, key):
     try:
-        ca = runner.compiled.cost_analysis()
+        ca = compiled.cost_analysis()
         ca = ca[0] if isinstance(ca, list) else ca
         return float(ca[key])
     except Exception:  # noqa: BLE001 - a figure for the report, not a requirement
         return None
 
 
-def _spawn(case: str, xla: bool, repeats: int) -> dict:
-    env = dict(os.environ, BENCH_REPEATS=str(repeats))
+def _spawn(case: str, xla: bool, repeats: int, cost: bool = False) -> dict:
+    env = dict(os.environ, BENCH_REPEATS=str(repeats), BENCH_COST="1" if cost else "0")
     env.pop("XLA_FLAGS", None)
     if not xla:
         env["SLUNG_XLA_DEFAULTS"] = "0"
@@ -102,6 +108,8 @@ def main():
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--sizes", default="3,30,300,3000")
     ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--cost", action="store_true",
+                    help="also XLA's cost analysis of the step without rows (a second compile per case)")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -120,7 +128,7 @@ def main():
         for _ in range(args.rounds):
             for key in ("on", "off"):
                 r = _spawn(case, key == "on", args.repeats if not case.startswith("ring") else
-                           max(1, args.repeats // 2))
+                           max(1, args.repeats // 2), args.cost and key == "on")
                 rows[key].append(r)
                 print(f"{case:22s} {key:>6s} {r['compile_s']:9.2f} {r['run_s']['median'] * 1e3:8.1f} "
                       f"{r['us_per_step']:8.2f} {r['us_per_step_cpu']:11.2f} {r['real_time_factor']:11.0f} "

@@ -116,9 +116,17 @@ def program_rates(widths, duration: float, repeats: int) -> dict:
             best[B] = min(best[B], (time.perf_counter() - t0) / runner.chunk / max(B, 1) * 1e6)
     out = {"chunk": runner.chunk, "rows": []}
     for B in widths:
-        out["rows"].append({"B": B, "us_per_lane_step": best[B], "compile_s": progs[B][3]})
+        try:  # XLA's static count of the chunk program, each loop body once: about one step, all lanes
+            ca = progs[B][0].cost_analysis()
+            ca = ca[0] if isinstance(ca, list) else ca
+            flops, nbytes = float(ca["flops"]) / max(B, 1), float(ca["bytes accessed"]) / max(B, 1)
+        except Exception:  # noqa: BLE001 - a program read from slung's cache may not say
+            flops = nbytes = None
+        out["rows"].append({"B": B, "us_per_lane_step": best[B], "compile_s": progs[B][3],
+                            "xla_flops_per_lane": flops, "xla_bytes_per_lane": nbytes})
+        cost = "" if flops is None else f"; XLA counts {flops:.3g} flops and {nbytes:.3g} bytes per lane and step"
         print(f"program alone, {'unbatched' if B == 0 else f'B = {B:4d}'}: {best[B]:.2f} us per lane and step "
-              f"(compile {progs[B][3]:.1f} s)", flush=True)
+              f"(compile {progs[B][3]:.1f} s{cost})", flush=True)
     return out
 
 
@@ -178,6 +186,8 @@ def main(argv=None):
                          "(writes sweep_program.json)")
     ap.add_argument("--out", default=None, help="results JSON (default results/sweep.json, sweep_dask.json)")
     a = ap.parse_args(argv)
+    if a.program:  # compile afresh: a program read from slung's cache does not give XLA's cost analysis
+        os.environ["SLUNG_NO_CACHE"] = "1"
     import slung  # noqa: F401  (x64)
 
     machine = {"cpus": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0],
