@@ -76,9 +76,10 @@ RING_PITCH = 1.05
 RING_VALIDATE_N = 2000
 #: Above this many agents the ring's control period is 0.5 ms instead of 1 ms. Measured: at 1 kHz
 #: n = 1000 flies its 20 s, while n = 3000 starts a tension oscillation of period two control
-#: steps at step 18 and stops with event_limit at 0.062 s; two plant sub-steps per control step
+#: steps at step 18 and stops with event_limit at 0.060 s; two plant sub-steps per control step
 #: give the same tensions to 3 decimals (so it is the sampled control loop, not the
-#: integration), and at 2 kHz the 20 s run is ok (load error 0.14 mm RMS after 10 s).
+#: integration), and at 2 kHz the 20 s run is ok (load error 0.14 mm RMS after 10 s). The
+#: oscillation starts between n = 1400 and 1450 (benchmarks/ring_control_rate.py).
 RING_FAST_N = 1000
 
 
