@@ -136,6 +136,24 @@ def test_batch_of_one_equals_simulate():
             assert got[k] == v, k
 
 
+def test_run_batch_with_the_callers_builds_gives_the_same_results():
+    """A sweep hands run_batch the builds it made to group the trials; the results are the same
+    bits, a wrong number of builds is refused, and the runner remembers the width it compiled."""
+    from slung.sweep._execute import _runner, program_key
+
+    spec = load_spec(_spec())
+    scs = [trial(spec, k).scenario for k in range(4)]
+    runner = _runner(program_key(scs[0]), scs[0])
+    plain = runner.run_batch(scs)
+    given = runner.run_batch(scs, built=[slung.build(sc) for sc in scs])
+    text = lambda rs: [json.dumps(flatten(r.metrics), sort_keys=True) for r in rs]  # noqa: E731 (NaN-safe)
+    assert text(given) == text(plain) and len(set(text(plain))) == 4  # four different trials
+    assert runner.batch_compiled(4) and not runner.batch_compiled(4, keep_rows=True)
+    assert not runner.batch_compiled(5)
+    with pytest.raises(ValueError, match="built: one per scenario"):
+        runner.run_batch(scs, built=[slung.build(sc) for sc in scs[:3]])
+
+
 def test_a_diverging_trial_does_not_disturb_its_batch():
     # K_d dt / J_xx = 60 * 1e-3 / 0.0232 = 2.6 > 2: the discrete attitude loop is unstable
     spec = load_spec(_spec(grid={"gains.attitude.kd": [[16.0] * 3, [60.0] * 3]}, random={}, trials=1))
