@@ -94,9 +94,9 @@ def program_rates(widths, duration: float, repeats: int) -> dict:
 
     from slung._simulate import _carry0, _compiled
 
-    sc = _trials(1, duration)[0]
     from slung.sweep._execute import _runner, program_key
 
+    sc = _trials(1, duration)[0]
     runner = _runner(program_key(sc), sc)
     b = runner.built
     progs = {}
@@ -180,7 +180,7 @@ def main(argv=None):
     ap.add_argument("--part-size", type=int, default=500, help="trials per part (one Dask task), --dask")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--tile", type=int, default=32)
-    ap.add_argument("--threads", type=int, default=(os.cpu_count() or 1) + 1, help="as a sweep: cores + 1")
+    ap.add_argument("--threads", type=int, default=None, help="calls at a time (default: as a sweep, cores + 1)")
     ap.add_argument("--program", default="", metavar="WIDTHS",
                     help="only the compiled program at these widths (0 = unbatched), e.g. 0,8,32,64 "
                          "(writes sweep_program.json)")
@@ -189,6 +189,9 @@ def main(argv=None):
     if a.program:  # compile afresh: a program read from slung's cache does not give XLA's cost analysis
         os.environ["SLUNG_NO_CACHE"] = "1"
     import slung  # noqa: F401  (x64)
+    from slung.sweep._execute import local_threads
+
+    a.threads = local_threads() if a.threads is None else a.threads
 
     machine = {"cpus": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0],
                "xla_flags": os.environ.get("XLA_FLAGS", "")}

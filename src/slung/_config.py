@@ -542,10 +542,7 @@ class Scenario(_Strict):
                 if not isinstance(node, dict):
                     head = ".".join(keys[: depth + 1])
                     raise ConfigError(f"{path}: {head} is a value, not a table (set {head} as a whole)")
-            try:
-                node[keys[-1]] = _plain(value, str(path), len(keys))
-            except (OverflowError, RecursionError) as err:
-                raise ConfigError(f"{path}: a value cannot be used ({type(err).__name__}: {err})") from None
+            node[keys[-1]] = _plain(value, str(path), len(keys))
         # model_dump gives plain lists and numbers already: only the changed values need _plain
         return _validate_plain(data)
 
@@ -677,11 +674,7 @@ def validate_scenario(data: dict) -> Scenario:
     """
     if not isinstance(data, dict):
         raise ConfigError(f"scenario: must be a table of fields (got {type(data).__name__})")
-    try:
-        plain = _plain(data)
-    except (OverflowError, RecursionError) as err:
-        raise ConfigError(f"scenario: a value cannot be used ({type(err).__name__}: {err})") from None
-    return _validate_plain(plain)
+    return _validate_plain(_plain(data))  # _plain stops at 16 levels with a ConfigError
 
 
 def _validate_plain(data: dict) -> Scenario:

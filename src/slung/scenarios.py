@@ -267,13 +267,14 @@ def ring_control_dt(n: int) -> float:
 
 
 def ring_log_every(n: int) -> int:
-    """Control steps per trajectory row of ``ring(n)``: 1 up to n = 100, then 10^ceil(log10(n / 100))
-    (n = 1000: 10, rows at 100 Hz), twice that above RING_FAST_N, where the control period is
-    half as long, so that rows keep their rate. This keeps the 20 s trajectory (about 30 n
-    columns) near 0.5 GB, inside the default output budget; the metrics still use every step."""
+    """Control steps per trajectory row of ``ring(n)``: every step up to n = 100, then one row
+    every 10^ceil(log10(n / 100)) ms (n = 1000: 10 steps, rows at 100 Hz) at the control period
+    of :func:`ring_control_dt`. This keeps the 20 s trajectory (about 30 n columns) near 0.5 GB,
+    inside the default output budget; the metrics still use every step."""
     if n <= 100:
         return 1
-    return int(10 ** math.ceil(math.log10(n / 100) - 1e-12)) * (1 if n <= RING_FAST_N else 2)
+    row_ms = 10 ** math.ceil(math.log10(n / 100) - 1e-12)
+    return int(round(row_ms * 1e-3 / ring_control_dt(n)))
 
 
 def _large_ring(n: int) -> Scenario:

@@ -337,6 +337,13 @@ def _typed(df):
     return df
 
 
+def local_threads() -> int:
+    """Calls in flight in one process: one more than the cores, so that a call's host work
+    (packing, results) overlaps the other calls' programs (32-lane tiles, B = 1024: 4.9e5
+    system-steps/s with 3 threads against 4.5e5 with 2 on 2 cores, ``bench_sweep.py --threads``)."""
+    return (os.cpu_count() or 1) + 1
+
+
 def default_batch(spec: Spec) -> int:
     """Trials in flight at once when not given: two tiles per core (enough to keep every core
     busy; more would only lose more work to a kill), within a quarter of the free memory (rows

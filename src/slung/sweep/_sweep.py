@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import contextlib
-import os
 import uuid
 from pathlib import Path
 
 from .._config import ConfigError
 from . import _storage
-from ._execute import default_batch, run_part, run_parts
+from ._execute import default_batch, local_threads, run_part, run_parts
 from ._spec import Spec, load_spec
 
 
@@ -133,10 +132,7 @@ def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: i
                     cur = []
                 cur.append(p)
             units += [cur] if cur else []
-            # one call more than the cores, so that a call's host work (packing, results) overlaps
-            # the other calls' programs: 32-lane tiles, B = 1024, 3 threads 4.9e5 system-steps/s
-            # against 4.5e5 with 2 on 2 cores (benchmarks/bench_sweep.py --threads)
-            threads = (os.cpu_count() or 1) + 1
+            threads = local_threads()
             for unit in units:
                 for p, df, traj in run_parts(spec, unit, threads):
                     done(p, df, traj)
