@@ -69,6 +69,27 @@ def _nth(f, t, k):
     return f(t)
 
 
+@pytest.mark.parametrize("warp", [0.0, 4.0, 0.37])
+def test_spiral_closed_form_derivatives_match_forward_mode(warp):
+    """The spiral's closed-form derivatives (Faa di Bruno through the time warp) equal four nested
+    jvp of the spiral itself: to 1e-12 of each order's largest magnitude, on a grid that
+    crosses the end of the warp, and at t = 0 and t = T_w exactly."""
+    from slung.reference import derivatives, reference_derivatives, spiral, spiral_params
+
+    p = spiral_params((0.3, -0.2, 1.0), 1.3, 5.0, 0.1, warp)
+    ts = np.concatenate([np.linspace(0.0, 12.0, 241), [warp, warp - 1e-9, warp + 1e-9]])
+    ts = ts[ts >= 0]
+    closed = np.stack([np.asarray(reference_derivatives(spiral, t, p)) for t in ts])
+    auto = np.stack([np.asarray(derivatives(lambda tt: spiral(tt, p), t, 4)) for t in ts])
+    scale = np.max(np.abs(auto), axis=(0, 2), keepdims=True)
+    assert np.all(scale > 1e-3)
+    np.testing.assert_allclose(closed / scale, auto / scale, rtol=0, atol=1e-12)
+    # a reference without its own closed form goes by forward mode
+    plain = lambda t, q: spiral(t, q)
+    np.testing.assert_array_equal(np.asarray(reference_derivatives(plain, 1.7, p)),
+                                  np.asarray(derivatives(lambda tt: spiral(tt, p), 1.7, 4)))
+
+
 def test_controller_derivatives_match_finite_differences():
     """dalpha_id, ddalpha_id, dx_id and Omega_id, with the accelerations supplied, match central
     differences of the controller's own outputs along a smooth trajectory (rel 1e-6)."""

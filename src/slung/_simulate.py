@@ -3,7 +3,7 @@
 The step function is built once from the configuration and jitted; a step never branches on
 Python values. Each control period reads top to bottom:
 
-1. the reference plug-in gives x_Ld and four derivatives (forward mode);
+1. the reference plug-in gives x_Ld and four derivatives (its closed form, else forward mode);
 2. the controller plug-in maps (t, measured state, reference, params, memory) to inputs
    (zero-order hold over the period) and a :class:`ControlOut`;
 3. the plant advances ``sim.substeps`` RK4 steps with cable events resolved (cable model
@@ -53,7 +53,7 @@ from ._jaxsetup import compile_lowered, jax_cache_off
 from ._registry import ALLOCATIONS, ATTITUDE_LAWS, CABLE_MODELS, CONTROLLERS
 from .control import ControlOut, paper_params, zero_memory
 from .dynamics import Params, State, step
-from .reference import derivatives
+from .reference import reference_derivatives
 from .reference import from_scenario as _reference_from_scenario
 
 STATUS = ("ok", "diverged", "lcp_failed", "event_limit")
@@ -270,7 +270,7 @@ def _row_and_step(b: Built, on_row=None):
         s, mem, fl, acc = carry[:4]
         pp, cp, sp = tr.plant, tr.control, tr.sim
         t = k * dt
-        ref = derivatives(lambda tt: reference(tt, tr.ref), t, 4)  # x_Ld .. 4th derivative, (5, 3)
+        ref = reference_derivatives(reference, t, tr.ref)  # x_Ld .. 4th derivative, (5, 3)
         # World stage before the controller: what it measures (noise, latency), whom it may allocate to.
         if world is not None:
             s_ctrl, alloc_live, wctx, ws = world.sense(k, t, s, carry[4], tr.world)

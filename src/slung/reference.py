@@ -2,7 +2,11 @@
 
 A reference is a pure function ``(t, params) -> x_Ld`` (shape (3,), m), ``params`` a pytree. Derivatives up to the fourth
 (snap) come from forward-mode autodiff, so the controller can build its feed-forward and the
-model-based derivatives of its virtual controls without differencing.
+model-based derivatives of its virtual controls without differencing. A reference that knows its
+derivatives in closed form says so with an attribute ``fn.derivatives(t, params) -> (5, 3)``
+(:func:`reference_derivatives` then uses it); the built-in spiral does, because four nested
+``jvp`` of its sines and time warp are a sizeable part of the compiled step (measured: 0.2-0.7 s
+of a 3.3-4.4 s first compile).
 """
 
 from __future__ import annotations
@@ -41,11 +45,66 @@ def time_warp(t, T_w):
     return jnp.where(T_w > 0, warped, t)
 
 
+def _time_warp_derivatives(t, T_w):
+    """[s, ds/dt, ..., d^4 s/dt^4] of :func:`time_warp` at t, shape (5,): the septic smoothstep
+    and its derivatives inside [0, T_w), [t - T_w/2, 1, 0, 0, 0] after it."""
+    Tw = jnp.maximum(T_w, 1e-12)
+    u = jnp.clip(t / Tw, 0.0, 1.0)
+    inside = (T_w > 0) & (t < Tw)
+    d = jnp.stack([
+        Tw * (7 * u**5 - 14 * u**6 + 10 * u**7 - 2.5 * u**8),
+        35 * u**4 - 84 * u**5 + 70 * u**6 - 20 * u**7,
+        (140 * u**3 - 420 * u**4 + 420 * u**5 - 140 * u**6) / Tw,
+        (420 * u**2 - 1680 * u**3 + 2100 * u**4 - 840 * u**5) / Tw**2,
+        (840 * u - 5040 * u**2 + 8400 * u**3 - 4200 * u**4) / Tw**3,
+    ])
+    after = jnp.stack([jnp.where(T_w > 0, t - 0.5 * Tw, t), 1.0, 0.0, 0.0, 0.0])
+    return jnp.where(inside, d, after)
+
+
+def spiral_derivatives(t, p: SpiralParams):
+    """[x_Ld, dx_Ld, ..., d^4 x_Ld] of :func:`spiral` at t, shape (5, 3), in closed form.
+
+    With phi = w s(t) and a_k = d^k phi / dt^k, the k-th derivative of e^{i phi} is
+    e^{i phi} B_k(i a_1, ..., i a_k) (Faa di Bruno; B_k the complete Bell polynomials:
+    B_1 = a_1, B_2 = a_1^2 + a_2, B_3 = a_1^3 + 3 a_1 a_2 + a_3,
+    B_4 = a_1^4 + 6 a_1^2 a_2 + 4 a_1 a_3 + 3 a_2^2 + a_4); cos and sin are its real and
+    imaginary parts. Agrees with forward-mode autodiff of :func:`spiral` to rounding
+    (``tests/test_control.py``).
+    """
+    t = jnp.asarray(t, dtype=float)
+    s = _time_warp_derivatives(t, p.warp)
+    a = p.omega * s
+    c, sn = jnp.cos(a[0]), jnp.sin(a[0])
+    a1, a2, a3, a4 = a[1], a[2], a[3], a[4]
+    # (real, imaginary) parts of B_k(i a_1, ..., i a_k)
+    bell = [(1.0, 0.0), (0.0, a1), (-a1**2, a2), (-3 * a1 * a2, a3 - a1**3),
+            (a1**4 - 4 * a1 * a3 - 3 * a2**2, a4 - 6 * a1**2 * a2)]
+    rows = []
+    for k, (re, im) in enumerate(bell):
+        cos_k, sin_k = c * re - sn * im, sn * re + c * im  # d^k/dt^k of cos phi, sin phi
+        rows.append(jnp.stack([p.radius * ((k == 0) - cos_k), p.radius * sin_k, p.climb * s[k]])
+                    + (p.center if k == 0 else 0.0))
+    return jnp.stack(rows)
+
+
 def spiral(t, p: SpiralParams):
     """x_Ld(t) = c + [r (1 - cos w s), r sin w s, climb s], s = time_warp(t) (`eq:traj`)."""
     s = time_warp(t, p.warp)
     ws = p.omega * s
     return p.center + jnp.stack([p.radius * (1 - jnp.cos(ws)), p.radius * jnp.sin(ws), p.climb * s])
+
+
+spiral.derivatives = spiral_derivatives
+
+
+def reference_derivatives(fn, t, params):
+    """[x_Ld, ..., d^4 x_Ld] of the reference ``fn(t, params)`` at t, shape (5, 3): its own
+    closed form ``fn.derivatives`` where it has one, else forward-mode autodiff."""
+    closed = getattr(fn, "derivatives", None)
+    if closed is not None:
+        return closed(t, params)
+    return derivatives(lambda tt: fn(tt, params), t, 4)
 
 
 def derivatives(ref, t, order: int = 4):
