@@ -247,6 +247,39 @@ def test_one_piece_run_hands_back_rows_without_a_copy_and_equal_to_two_pieces():
         {k: v for k, v in two.metrics.items() if k not in timing}
 
 
+def _same_run(a, b):
+    for x, y in zip(jax.tree_util.tree_leaves(a.log), jax.tree_util.tree_leaves(b.log)):
+        assert np.array_equal(x, y)
+    timing = ("wall_time", "compile_time", "real_time_factor", "steps_per_s")
+    assert {k: v for k, v in a.metrics.items() if k not in timing} == \
+        {k: v for k, v in b.metrics.items() if k not in timing}
+    assert (a.status, a.t_fail) == (b.status, b.t_fail)
+
+
+def test_a_piece_longer_than_the_run_ends_with_the_run():
+    """A run longer than 10 000 steps gets one piece rounded up to a multiple of 10 000; the
+    program stops at the run's last step, so its rows (a view of the program's output) and
+    metrics are those of a piece of exactly the run's length, bit for bit."""
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 10.5})
+    from slung._simulate import Runner
+
+    assert Runner(sc).chunk == 20_000 and Runner(sc, chunks=1).chunk == 10_500
+    a, b = slung.simulate(sc), slung.simulate(sc, chunks=1)
+    assert a.log.t.shape == (10_500,) and a.status == "ok"
+    assert not a.log.state.x_L.flags.writeable  # the valid rows come first: a view, not a copy
+    _same_run(a, b)
+
+
+def test_a_run_that_halts_inside_its_piece_equals_one_cut_in_pieces():
+    """The printed case stops (event_limit) at 4.024 s: in one 6000-step piece, the program ends
+    at the halt; in three pieces the halt falls in the third. Same rows, metrics, status and
+    time, bit for bit."""
+    sc = slung.scenarios.get("paper").updated(**{"sim.duration": 6.0})
+    a, b = slung.simulate(sc), slung.simulate(sc, chunks=3)
+    assert a.status == "event_limit" and a.t_fail == pytest.approx(4.024)
+    _same_run(a, b)
+
+
 @pytest.mark.parametrize("changes", [{}, {"sim.substeps": 3}, {"sim.log_every": 7}])
 def test_the_program_holds_one_plant_step_and_two_cable_solves(monkeypatch, changes):
     """The compiled program traces the plant step once (sub-steps and the steps between kept

@@ -60,7 +60,7 @@ STATUS = ("ok", "diverged", "lcp_failed", "event_limit")
 OK, DIVERGED, LCP_FAILED, EVENT_LIMIT = range(4)
 SLACK_TOL = 1e-9  # N: a tension at or below this counts as slack
 _ROW_BYTES = 64 * 2**20  # rows held on the device per chunk, at most
-_MIN_CHUNK = 10_000  # control steps per compiled call, at least (unless the run is shorter)
+_MIN_CHUNK = 10_000  # a longer run's piece is a multiple of it; a batched piece has at least as many (or the whole run)
 
 
 class Log(NamedTuple):
@@ -370,7 +370,7 @@ def _accumulate(a: Acc, r: Log, p: Params, sp: SimParams, valid) -> Acc:
     return jax.tree_util.tree_map(lambda x, y: jnp.where(valid, x, y), new, a)
 
 
-def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None):
+def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None, stop_early: bool = False):
     """A pure function advancing ``chunk`` control steps from step ``k0``.
 
     ``run_chunk(carry, trial, k0) -> (carry, flat_rows, valid)`` with ``carry = (state, memory,
@@ -378,6 +378,13 @@ def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None):
     layout of ``Runner.layout`` (the row's tree structure and leaf shapes), and ``valid`` (chunk / log_every,) marks the real ones. With
     ``rows=False`` only the carry comes back (metrics, no rows). ``on_row`` is passed to
     :func:`_row_and_step`.
+
+    ``stop_early`` (unbatched programs) runs the steps in a ``while_loop`` that ends when the
+    run has halted or reached its ``n_steps``, instead of a ``scan`` over all ``chunk`` steps:
+    a piece may then be as long as the whole run, and a run that stops, or ends inside the
+    piece, computes nothing after that (its remaining rows are not ``valid``). The steps are the
+    same; under ``vmap`` a per-lane loop condition would become a select over the whole carry
+    at every step, so batched programs keep the ``scan``.
     """
     one = _row_and_step(b, on_row)
     every = b.log_every
@@ -386,21 +393,48 @@ def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None):
         c, _, flat, valid = one(c, k, tr)
         return c, ((flat, valid) if rows else None)
 
-    def run_chunk(carry, tr: Trial, k0):
+    def block(c, kb, tr):
+        """Steps kb .. kb + every - 1; the first one's (flat row, valid) when ``rows``."""
         if every == 1:
+            return body(c, kb, tr)
+        if not rows:
+            return jax.lax.fori_loop(0, every, lambda j, c_: body(c_, kb + j, tr)[0], c), None
+        # One loop over the block's steps, keeping the first row: the step is compiled once
+        # (peeling the row step off the loop compiled it twice, 14 s instead of 6 s).
+        c, (fl, va) = jax.lax.scan(lambda c_, j: body(c_, kb + j, tr), c, jnp.arange(every))
+        return c, (fl[0], va[0])
+
+    R = chunk // every  # kept rows (blocks) per piece
+
+    def run_chunk(carry, tr: Trial, k0):
+        if not stop_early:
             # Parameters are closed over, not carried: loop invariants, never copied per step.
-            return _split(jax.lax.scan(lambda c, k: body(c, k, tr), carry, k0 + jnp.arange(chunk)))
+            return _split(jax.lax.scan(lambda c, kb: block(c, kb, tr), carry, k0 + every * jnp.arange(R)))
+        # The block is traced once, to a jaxpr whose output shapes size the row buffers; the
+        # loop body evaluates that jaxpr (a second Python trace of the step cost 0.1 s).
+        traced = jax.make_jaxpr(lambda c, kb: block(c, kb, tr), return_shape=True)
+        closed, shapes = traced(carry, k0)
+        out_tree = jax.tree_util.tree_structure(shapes)
+        run_block = lambda c, kb: jax.tree_util.tree_unflatten(
+            out_tree, jax.core.eval_jaxpr(closed.jaxpr, closed.consts, *jax.tree_util.tree_leaves((c, kb))))
 
-        def block(c, kb):
+        def more(st):
+            i, c = st[0], st[1]
+            return (i < R) & ~c[2].halted & (k0 + every * i < tr.sim.n_steps)
+
+        def advance(st):
+            i, c = st[0], st[1]
+            c, kept = run_block(c, k0 + every * i)
             if not rows:
-                c = jax.lax.fori_loop(0, every, lambda j, c_: body(c_, kb + j, tr)[0], c)
-                return c, None
-            # One loop over the block's steps, keeping the first row: the step is compiled once
-            # (peeling the row step off the loop compiled it twice, 14 s instead of 6 s).
-            c, (fl, va) = jax.lax.scan(lambda c_, j: body(c_, kb + j, tr), c, jnp.arange(every))
-            return c, (fl[0], va[0])
+                return i + 1, c
+            return (i + 1, c, st[2].at[i].set(kept[0]), st[3].at[i].set(kept[1]))
 
-        return _split(jax.lax.scan(block, carry, k0 + every * jnp.arange(chunk // every)))
+        init = (jnp.asarray(0), carry)
+        if rows:
+            flat_shape = shapes[1][0]
+            init += (jnp.zeros((R,) + flat_shape.shape, flat_shape.dtype), jnp.zeros(R, bool))
+        out = jax.lax.while_loop(more, advance, init)
+        return (out[1],) + ((out[2], out[3]) if rows else (None, None))
 
     return run_chunk
 
@@ -466,9 +500,11 @@ def unpack_rows(flat: np.ndarray, layout) -> Log:
 
 
 def _valid_rows(flat, valid) -> np.ndarray:
-    """The real rows of one chunk's output, (T, D), without a copy when all of them are."""
+    """The real rows of one chunk's output, (T, D), without a copy when they come first (a run's
+    rows are valid up to its end or halt, and not after)."""
     flat, v = np.asarray(flat), np.asarray(valid)
-    return flat if v.all() else flat[v]
+    m = int(np.count_nonzero(v))
+    return flat[:m] if v[:m].all() else flat[v]
 
 
 def _carry0(b: Built):
@@ -523,7 +559,7 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None):
             return None, 0.0
         return _keep(key, (hit[0], pc, pt)), time.perf_counter() - t0
     seen = []
-    chunk_fn = make_chunk(b, chunk, rows=rows, on_row=seen.append)
+    chunk_fn = make_chunk(b, chunk, rows=rows, on_row=seen.append, stop_early=batch is None)
 
     def run_chunk(c, t, k0):  # the name is the persistent cache entry's
         c2, flat, valid = chunk_fn(pc.unpack(c, jnp), pt.unpack(t, jnp), k0)
@@ -569,14 +605,16 @@ class Runner:
                             attitude=attitude)
         self.built = b = build(sc, **self.plugins)
         every = b.log_every
-        # By default at most 10 pieces (progress, streaming, early stop) of at least _MIN_CHUNK steps:
-        # a call costs about a millisecond more than its steps (measured: 2000-step pieces ran 15 %
-        # slower than 10 000-step ones), and a run of one piece hands its rows back without the
-        # copy that joins pieces. Not longer pieces: a run that stops computes the rest of its piece
-        # (measured with 20 000: the 20 s printed paper case, stopped at 4.0 s, took 2.4x as long);
-        # ``chunks`` asks for that many pieces instead. Never more rows on the device than _ROW_BYTES.
+        # By default as few pieces as the rows allow: the unbatched program stops at the run's end
+        # or its halt (``make_chunk(stop_early=True)``), so a long piece costs nothing after them,
+        # and one piece hands its rows back without the copy that joins pieces (measured: 20 s of
+        # paper-smooth in one piece, 4.1-4.6 against 4.6-4.9 us per step in two). A run longer than
+        # _MIN_CHUNK steps is rounded up to a multiple of it, so that runs of similar lengths share
+        # one compiled program (a piece's rows are zeroed on the device, so not further). Never
+        # more rows on the device than _ROW_BYTES; ``chunks`` asks for that many pieces instead
+        # (progress and ``sink`` come once a piece).
         if chunks is None:
-            want = min(b.n_steps, max(_MIN_CHUNK, -(-b.n_steps // 10)))
+            want = b.n_steps if b.n_steps <= _MIN_CHUNK else -(-b.n_steps // _MIN_CHUNK) * _MIN_CHUNK
         else:
             want = max(1, -(-b.n_steps // max(1, int(chunks))))
 
@@ -597,6 +635,11 @@ class Runner:
         if prog is None:
             self.chunk = chunk_for(_LAYOUTS[lkey])
             prog, self.compile_time = _compiled(b, self.chunk, True, None)
+        # A batched program scans every step of its piece (see make_chunk), so its pieces stay at
+        # most a tenth of the run (of at least _MIN_CHUNK steps): early stops waste less, and a
+        # batch's kept rows (B pieces) stay bounded.
+        short = -(-min(b.n_steps, max(_MIN_CHUNK, -(-b.n_steps // 10))) // every) * every
+        self.batch_chunk = min(self.chunk, short)
         self.compiled, self._pc, self._pt = prog
         self.layout = _LAYOUTS[lkey]
         # where the packed carry holds Flags.halted (checked after every chunk)
@@ -707,7 +750,7 @@ class Runner:
             return [self.run(scenario=scenarios[0], keep_rows=keep_rows, progress=progress)]
         entry = self._batched.get((B, bool(keep_rows)))
         if entry is None:
-            entry, ct = _compiled(self.built, self.chunk, keep_rows, B)
+            entry, ct = _compiled(self.built, self.batch_chunk, keep_rows, B)
             self._batched[(B, bool(keep_rows))] = entry
         else:
             ct = 0.0
@@ -719,17 +762,17 @@ class Runner:
         n_steps_lane = np.array([bi.n_steps for bi in builts])
         kept = [[] for _ in range(B)]
         t_start = time.perf_counter()
-        n_chunks = -(-n_steps // self.chunk)
+        n_chunks = -(-n_steps // self.batch_chunk)
         for c in range(n_chunks):
-            carry, flat, valid = prog(carry, tr, np.asarray(c * self.chunk))
+            carry, flat, valid = prog(carry, tr, np.asarray(c * self.batch_chunk))
             if keep_rows:
                 fl, v = np.asarray(flat), np.asarray(valid)
                 for i in range(B):
                     kept[i].append(fl[i] if v[i].all() else fl[i][v[i]])
             if progress is not None:
-                progress(min(1.0, (c + 1) * self.chunk / n_steps))
+                progress(min(1.0, (c + 1) * self.batch_chunk / n_steps))
             # numpy, not jax: indexing the device array dispatches a gather (about 9 ms a call)
-            if bool(np.all((np.asarray(carry)[:, self._halted] != 0) | ((c + 1) * self.chunk >= n_steps_lane))):
+            if bool(np.all((np.asarray(carry)[:, self._halted] != 0) | ((c + 1) * self.batch_chunk >= n_steps_lane))):
                 break
         carry = pc.unpack(np.asarray(carry))  # one transfer; lanes are then numpy views
         wall = time.perf_counter() - t_start
@@ -781,7 +824,8 @@ def simulate(sc: Scenario, *, controller=None, allocation=None, reference=None, 
         Keep the rows in the result (default: yes, unless ``out`` is given).
     chunks : int, optional
         Compiled calls the run is cut into (progress, ``sink`` and row groups come per call).
-        Default: at most 10, each of at least 10 000 control steps.
+        Default: as few as 64 MiB of rows per call allow (one call for up to about 45 000 rows
+        of a 3-UAV team); a call ends early when the run ends or halts.
     """
     runner = Runner(sc, controller=controller, allocation=allocation, reference=reference, cables=cables,
                     attitude=attitude, chunks=chunks)
