@@ -92,8 +92,8 @@ def program_rates(widths, duration: float, repeats: int) -> dict:
     import jax
     import numpy as np
 
+    from bench_sim import _cost  # benchmarks/ is this script's own directory
     from slung._simulate import _carry0, _compiled
-
     from slung.sweep._execute import _runner, program_key
 
     sc = _trials(1, duration)[0]
@@ -116,12 +116,9 @@ def program_rates(widths, duration: float, repeats: int) -> dict:
             best[B] = min(best[B], (time.perf_counter() - t0) / runner.chunk / max(B, 1) * 1e6)
     out = {"chunk": runner.chunk, "rows": []}
     for B in widths:
-        try:  # XLA's static count of the chunk program, each loop body once: about one step, all lanes
-            ca = progs[B][0].cost_analysis()
-            ca = ca[0] if isinstance(ca, list) else ca
-            flops, nbytes = float(ca["flops"]) / max(B, 1), float(ca["bytes accessed"]) / max(B, 1)
-        except Exception:  # noqa: BLE001 - a program read from slung's cache may not say
-            flops = nbytes = None
+        # XLA's static count of the chunk program, each loop body once: about one step, all lanes
+        flops, nbytes = (_cost(progs[B][0], k) for k in ("flops", "bytes accessed"))
+        flops, nbytes = (None, None) if None in (flops, nbytes) else (flops / max(B, 1), nbytes / max(B, 1))
         out["rows"].append({"B": B, "us_per_lane_step": best[B], "compile_s": progs[B][3],
                             "xla_flops_per_lane": flops, "xla_bytes_per_lane": nbytes})
         cost = "" if flops is None else f"; XLA counts {flops:.3g} flops and {nbytes:.3g} bytes per lane and step"

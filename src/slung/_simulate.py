@@ -768,7 +768,7 @@ class Runner:
             if keep_rows:
                 fl, v = np.asarray(flat), np.asarray(valid)
                 for i in range(B):
-                    kept[i].append(fl[i] if v[i].all() else fl[i][v[i]])
+                    kept[i].append(_valid_rows(fl[i], v[i]))
             if progress is not None:
                 progress(min(1.0, (c + 1) * self.batch_chunk / n_steps))
             # numpy, not jax: indexing the device array dispatches a gather (about 9 ms a call)
