@@ -3,6 +3,7 @@
     python benchmarks/bench_sweep.py                 # B = 1, 16, 64, 256, 1024 (and 4096 with --big)
     python benchmarks/bench_sweep.py --dask 10000    # only: 10^4 short trials, local against 2 workers
     python benchmarks/bench_sweep.py --program 0,8,32,64   # only: the compiled program, no host work
+    python benchmarks/bench_sweep.py --plant 32,64         # only: the plant step, vmap against lane-last
 
 System-steps per second = control steps x trials / wall time of the batched run after
 compilation; compilation is timed apart. The trials are paper-smooth (n = 3) with +-10 % UAV
@@ -127,6 +128,58 @@ def program_rates(widths, duration: float, repeats: int) -> dict:
     return out
 
 
+def plant_rates(widths, repeats: int, steps: int = 200) -> dict:
+    """The plant step alone at each width: ``jax.vmap(slung.dynamics.step)`` (lanes first) against
+    the lane-last step that batched programs run (``slung.dynamics._lanes``), in ns per lane and
+    step. Every lane starts from paper-smooth's initial state with the controller's first inputs
+    held (``steps`` steps, all cables taut), lane masses +-1 %; best of ``repeats`` calls, the two
+    programs called in turn."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import slung
+    from slung.dynamics import Params, _lanes, step
+    from slung.reference import reference_derivatives
+
+    sc = slung.scenarios.get("paper-smooth")
+    b = slung.build(sc)
+    tr = b.trial()
+    u, _, _ = b.controller(0.0, b.state0, reference_derivatives(b.reference, 0.0, tr.ref), tr.control, b.memory0)
+    h = b.dt
+    out = {"steps": steps, "rows": []}
+    for B in widths:
+        bc = lambda x: np.broadcast_to(np.asarray(x), (B,) + np.shape(x)).copy()  # noqa: E731
+        S, U = jax.tree_util.tree_map(bc, b.state0), jax.tree_util.tree_map(bc, u)
+        p = b.plant
+        m = np.asarray(p.m)[None] * (1 + 0.01 * np.random.default_rng(0).uniform(-1, 1, (B, p.m.shape[0])))
+        P = Params(m, bc(p.J), bc(p.L), bc(p.m_L), bc(p.g), p.cable)
+        first = jax.jit(lambda s, u_, pp: jax.lax.fori_loop(
+            0, steps, lambda i, s_: jax.vmap(lambda a, c, d: step(a, c, d, h)[0])(s_, u_, pp), s))
+        last = jax.jit(lambda s, u_, pp: jax.lax.fori_loop(0, steps, lambda i, s_: _lanes.step(s_, u_, pp, h)[0], s))
+        progs = {}
+        for name, f, args in (("vmap", first, (S, U, P)), ("lane_last", last, _lanes.to_lanes((S, U, P)))):
+            t0 = time.perf_counter()
+            c = f.lower(*args).compile()
+            progs[name] = (c, args, time.perf_counter() - t0)
+            jax.block_until_ready(c(*args))
+        best = {k: float("inf") for k in progs}
+        for _ in range(repeats):
+            for k, (c, args, _) in progs.items():
+                t0 = time.perf_counter()
+                jax.block_until_ready(c(*args))
+                best[k] = min(best[k], (time.perf_counter() - t0) / steps / B * 1e9)
+        a, z = progs["vmap"][0](*progs["vmap"][1]), _lanes.from_lanes(progs["lane_last"][0](*progs["lane_last"][1]))
+        diff = max(float(jnp.max(jnp.abs(x - y))) for x, y in zip(jax.tree_util.tree_leaves(a),
+                                                                  jax.tree_util.tree_leaves(z)))
+        row = {"B": B, "vmap_ns": best["vmap"], "lane_last_ns": best["lane_last"],
+               "compile_s": {k: v[2] for k, v in progs.items()}, "max_abs_difference": diff}
+        out["rows"].append(row)
+        print(f"plant step, B = {B:4d}: vmap {best['vmap']:.0f} ns, lane-last {best['lane_last']:.0f} ns per lane "
+              f"and step ({best['lane_last'] / best['vmap']:.2f}x; states agree to {diff:.1e})", flush=True)
+    return out
+
+
 def dask_overhead(n: int, duration: float, workers: int, part_size: int) -> dict:
     """Wall time of one n-trial sweep in this process against the same sweep on a LocalCluster.
 
@@ -181,9 +234,11 @@ def main(argv=None):
     ap.add_argument("--program", default="", metavar="WIDTHS",
                     help="only the compiled program at these widths (0 = unbatched), e.g. 0,8,32,64 "
                          "(writes sweep_program.json)")
+    ap.add_argument("--plant", default="", metavar="WIDTHS",
+                    help="only the plant step, vmap against lane-last, at these widths (writes sweep_plant.json)")
     ap.add_argument("--out", default=None, help="results JSON (default results/sweep.json, sweep_dask.json)")
     a = ap.parse_args(argv)
-    if a.program:  # compile afresh: a program read from slung's cache does not give XLA's cost analysis
+    if a.program or a.plant:  # compile afresh: a program read from slung's cache does not give XLA's cost analysis
         os.environ["SLUNG_NO_CACHE"] = "1"
     import slung  # noqa: F401  (x64)
     from slung.sweep._execute import local_threads
@@ -195,6 +250,13 @@ def main(argv=None):
     if a.dask:
         res = {"machine": machine, "dask": dask_overhead(a.dask, a.dask_duration, a.workers, a.part_size)}
         path = Path(a.out or Path(__file__).with_name("results") / "sweep_dask.json")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(res, indent=2) + "\n")
+        print(f"wrote {path}")
+        return
+    if a.plant:
+        res = {"machine": machine, "plant": plant_rates([int(x) for x in a.plant.split(",")], max(a.repeats, 10))}
+        path = Path(a.out or Path(__file__).with_name("results") / "sweep_plant.json")
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(res, indent=2) + "\n")
         print(f"wrote {path}")

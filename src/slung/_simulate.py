@@ -255,16 +255,78 @@ def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cab
 
 # ---------------------------------------------------------------------------------- the step
 
-def _row_and_step(b: Built, on_row=None):
+def _plant_period(s, u, pp, h, sub, stepper=None):
+    """The plant over one control period: ``sub`` steps of h s with the inputs held.
+
+    Returns ``(state, T_row, impulse, events, correction, lcp_ok, event_limit)``; T_row is the
+    first sub-step's tensions (at the row's state and inputs). Every sub-step runs in one loop,
+    so the plant is compiled once whatever the number of sub-steps. ``stepper`` is
+    :func:`slung.dynamics.step` (default) or the lane-last step, whose every field has a last
+    lane axis (``lead`` below).
+    """
+    stepper = step if stepper is None else stepper
+    if sub == 1:
+        s2, info = stepper(s, u, pp, h)
+        return s2, info.tension, info.impulse, info.events, info.correction, info.lcp_ok, info.event_limit
+
+    def sub_step(j, c):
+        s_, T, P, ev, corr, ok, lim = c
+        s_, info = stepper(s_, u, pp, h)
+        return (s_, jnp.where(j == 0, info.tension, T), P + info.impulse, ev + info.events,
+                jnp.maximum(corr, info.correction), ok & info.lcp_ok, lim | info.event_limit)
+
+    z, lead = jnp.zeros_like(pp.L), jnp.shape(pp.m_L)
+    init = (s, z, z, jnp.zeros(lead, int), jnp.zeros(lead), jnp.ones(lead, bool), jnp.zeros(lead, bool))
+    return jax.lax.fori_loop(0, sub, sub_step, init)
+
+
+def _lane_last_plant(h, sub):
+    """``plant(s, u, pp)``: :func:`_plant_period`, which under ``vmap`` runs lane-last.
+
+    A batched program (``jax.vmap`` of the chunk) puts the lanes first, and XLA's CPU code then
+    works on strided (B, n, 3) rows. This plant's batching rule moves the lanes last instead and
+    runs :func:`slung.dynamics._lanes.step` (the same equations and loops, on contiguous
+    B-wide rows), then moves them back: measured 0.5-0.6 against 1.0 us per lane and plant step
+    at 32 and 64 lanes (``benchmarks/bench_sweep.py --plant``). Unbatched it is the plain
+    :func:`_plant_period`. Only for the built-in cable models (``_lanes.supports``).
+    """
+    from .dynamics import _lanes
+
+    @jax.custom_batching.custom_vmap
+    def plant(s, u, pp):
+        return _plant_period(s, u, pp, h, sub)
+
+    @plant.def_vmap
+    def _rule(axis_size, in_batched, s, u, pp):
+        full = jax.tree_util.tree_map(
+            lambda x, bt: x if bt else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x)), (s, u, pp),
+            tuple(in_batched))
+        out = _plant_period(*_lanes.to_lanes(full), h, sub, stepper=_lanes.step)
+        out = _lanes.from_lanes(out)
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    return plant
+
+
+def _row_and_step(b: Built, on_row=None, lanes: bool = False):
     """``one(carry, k, trial) -> (carry, row, flat_row, valid)``: one control period.
 
     ``on_row``, when given, is called with the row (a :class:`Log` of tracers) as the step is
     traced: how the compiled program tells its caller the row layout without a second trace.
+    ``lanes`` (batched programs): the plant runs lane-last under ``vmap`` (:func:`_lane_last_plant`)
+    when its cable model has that form, and the row's finiteness is checked leaf by leaf
+    (:func:`_finite`).
     """
     dt, sub = b.dt, b.substeps
     h = dt / sub
     controller, reference = b.controller, b.reference
     world = b.world
+    from .dynamics import _lanes
+
+    if lanes and _lanes.supports(b.plant.cable):
+        plant = _lane_last_plant(h, sub)
+    else:
+        plant = lambda s, u, pp: _plant_period(s, u, pp, h, sub)  # noqa: E731
 
     def one(carry, k, tr: Trial):
         s, mem, fl, acc = carry[:4]
@@ -279,22 +341,7 @@ def _row_and_step(b: Built, on_row=None):
         # World stage after it: rotors and motor lag, thrust loss, wind and drag, released cables.
         if world is not None:
             u, pp, ws2, wrow = world.act(k, t, s, u, pp, wctx, ws, tr.world)
-        # The first sub-step returns the tensions at the row's state and inputs. Every sub-step
-        # runs in one loop, so the plant is compiled once whatever the number of sub-steps.
-        def sub_step(j, c):
-            s_, T, P, ev, corr, ok, lim = c
-            s_, info = step(s_, u, pp, h)
-            return (s_, jnp.where(j == 0, info.tension, T), P + info.impulse, ev + info.events,
-                    jnp.maximum(corr, info.correction), ok & info.lcp_ok, lim | info.event_limit)
-
-        if sub == 1:
-            s2, info = step(s, u, pp, h)
-            T_row, P, ev, corr, ok, lim = (info.tension, info.impulse, info.events, info.correction,
-                                           info.lcp_ok, info.event_limit)
-        else:
-            z = jnp.zeros_like(pp.L)
-            init = (s, z, z, jnp.array(0), jnp.array(0.0), jnp.array(True), jnp.array(False))
-            s2, T_row, P, ev, corr, ok, lim = jax.lax.fori_loop(0, sub, sub_step, init)
+        s2, T_row, P, ev, corr, ok, lim = plant(s, u, pp)
         row = Log(t, s, u.f, u.tau, T_row, P, ev, corr, ok, out.x_Ld, out.x_id, out.t_d,
                   jnp.linalg.norm(out.t_d, axis=-1), out.extra, None if world is None else wrow)
         if on_row is not None:
@@ -302,7 +349,7 @@ def _row_and_step(b: Built, on_row=None):
         # One flat float vector per row: a single write per step instead of one per field,
         # and one finiteness check.
         flat = _flatten(row)
-        row_finite = jnp.all(jnp.isfinite(flat))
+        row_finite = _finite(row) if lanes else jnp.all(jnp.isfinite(flat))
 
         # NaN and inf fail the comparison too, so one bound check covers them.
         biggest = jnp.max(jnp.stack([jnp.max(jnp.abs(x)) for x in jax.tree_util.tree_leaves(s2)]))
@@ -325,6 +372,16 @@ def _row_and_step(b: Built, on_row=None):
         return (keep(s2, s), keep(mem2, mem), fl2, acc2, keep(ws2, ws)), row, flat, valid
 
     return one
+
+
+def _finite(row):
+    """Whether every value of the row is finite, leaf by leaf, for batched programs: under ``vmap``
+    the flat row's join of about 40 leaves into one (B, D) block is costly, and a program that
+    keeps no rows then needs no join at all (64 lanes: 1.47-1.59 against 1.58-1.92 us per lane
+    and step, interleaved). The unbatched program checks its flat row, which it returns anyway
+    (per leaf, its compile took 4.0-4.8 against 3.3-3.5 s)."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(row)
+                              if jnp.issubdtype(x.dtype, jnp.inexact)]))
 
 
 def _flatten(row):
@@ -370,7 +427,8 @@ def _accumulate(a: Acc, r: Log, p: Params, sp: SimParams, valid) -> Acc:
     return jax.tree_util.tree_map(lambda x, y: jnp.where(valid, x, y), new, a)
 
 
-def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None, stop_early: bool = False):
+def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None, stop_early: bool = False,
+               lanes: bool = False):
     """A pure function advancing ``chunk`` control steps from step ``k0``.
 
     ``run_chunk(carry, trial, k0) -> (carry, flat_rows, valid)`` with ``carry = (state, memory,
@@ -386,7 +444,7 @@ def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None, stop_ear
     same; under ``vmap`` a per-lane loop condition would become a select over the whole carry
     at every step, so batched programs keep the ``scan``.
     """
-    one = _row_and_step(b, on_row)
+    one = _row_and_step(b, on_row) if not lanes else _row_and_step(b, on_row, lanes=True)
     every = b.log_every
 
     def body(c, k, tr):
@@ -559,7 +617,8 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None):
             return None, 0.0
         return _keep(key, (hit[0], pc, pt)), time.perf_counter() - t0
     seen = []
-    chunk_fn = make_chunk(b, chunk, rows=rows, on_row=seen.append, stop_early=batch is None)
+    chunk_fn = make_chunk(b, chunk, rows=rows, on_row=seen.append, stop_early=batch is None,
+                          lanes=batch is not None)
 
     def run_chunk(c, t, k0):  # the name is the persistent cache entry's
         c2, flat, valid = chunk_fn(pc.unpack(c, jnp), pt.unpack(t, jnp), k0)
