@@ -100,3 +100,82 @@ def test_a_users_cable_model_runs_batched_under_vmap(monkeypatch):
         assert a.status == b.status == "ok"
         np.testing.assert_allclose(a.metrics["load_error"]["all"]["max"], b.metrics["load_error"]["all"]["max"],
                                    rtol=1e-9)
+
+
+# ------------------------------------------------------------------------------ the controller
+@pytest.mark.parametrize("changes", [
+    {},
+    {"allocation.method": "min-norm"},
+    {"gains.attitude.rate_error": "frame-consistent", "controller.load_sign": "printed",
+     "gains.uav.alpha_rate_term": False},
+])
+def test_lane_last_controller_equals_the_vmapped_one(changes):
+    """Every output of the lane-last hierarchical controller (inputs, memory, the logged signals)
+    equals the vmap-ed controller to 1e-12 of its largest value, on states of a run, per-lane
+    masses and integrator memories."""
+    from slung.control import _lanes as lanes_control
+    from slung.reference import reference_derivatives
+
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.3, **changes})
+    log = slung.simulate(sc).log
+    b = slung.build(sc)
+    tr = b.trial()
+    assert lanes_control.supports(b.controller)
+    idx = np.arange(0, 300, 10)
+    B = len(idx)
+    S = jax.tree_util.tree_map(lambda x: np.asarray(x)[idx], log.state)
+    rng = np.random.default_rng(5)
+    bc = lambda x: np.broadcast_to(np.asarray(x), (B,) + np.shape(x)).copy()  # noqa: E731
+    cp = jax.tree_util.tree_map(bc, tr.control)
+    cp = cp._replace(m=cp.m * (1 + 0.02 * rng.standard_normal(cp.m.shape)))
+    mem = jax.tree_util.tree_map(lambda x: 0.01 * rng.standard_normal((B,) + np.shape(x)), b.memory0)
+    t = idx * b.dt
+    ref = jax.vmap(lambda t_, r: reference_derivatives(b.reference, t_, r))(t, jax.tree_util.tree_map(bc, tr.ref))
+    want = jax.jit(jax.vmap(b.controller))(t, S, ref, cp, mem)
+    got = jax.jit(lambda *a: _lanes.from_lanes(lanes_control.control(b.controller, *_lanes.to_lanes(a))))(
+        t, S, ref, cp, mem)
+    assert jax.tree_util.tree_structure(want) == jax.tree_util.tree_structure(got)
+    for a, c in zip(jax.tree_util.tree_leaves(want), jax.tree_util.tree_leaves(got)):
+        a, c = np.asarray(a), np.asarray(c)
+        assert a.shape == c.shape
+        np.testing.assert_allclose(c, a, rtol=0, atol=1e-12 * max(1.0, float(np.max(np.abs(a)))))
+
+
+def test_only_the_built_in_composition_has_a_lane_last_controller():
+    from slung.control import _hierarchical as H
+    from slung.control import _lanes as lanes_control
+
+    assert lanes_control.supports(H.Hierarchical(allocate=slung.allocation.paper, attitude=H.QuaternionAttitude()))
+    assert not lanes_control.supports(H.Hierarchical(allocate=lambda F, team: slung.allocation.paper(F, team),
+                                                     attitude=H.QuaternionAttitude()))
+    assert not lanes_control.supports(H.Hierarchical(allocate=slung.allocation.paper,
+                                                     attitude=lambda *a: jnp.zeros((3, 3))))
+    qp = slung.build(slung.scenarios.get("paper-smooth").updated(**{"allocation.method": "qp"})).controller
+    assert not lanes_control.supports(qp)
+
+
+def test_batched_programs_run_the_controller_lane_last_unless_agents_can_fail(monkeypatch):
+    from slung.control import _lanes as lanes_control
+
+    calls = []
+    real = lanes_control.control
+    monkeypatch.setattr(lanes_control, "control", lambda *a: (calls.append(1), real(*a))[1])
+    base = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.02, "load.mass": 0.2319})
+    trials = [base, base.updated(**{"load.mass": 0.26})]
+    assert _traced_lane_steps(monkeypatch, lambda: slung.Runner(base).run_batch(trials)) > 0 and calls
+    calls.clear()
+    windy = base.updated(**{"wind.mean": [2.0, 0.0, 0.0]})
+    out = []
+    assert _traced_lane_steps(monkeypatch, lambda: out.extend(slung.Runner(windy).run_batch([windy, windy])))
+    assert calls and [o.status for o in out] == ["ok", "ok"]
+    for o in out:  # the lanes equal the single run
+        np.testing.assert_allclose(o.metrics["load_error"]["all"]["max"],
+                                   slung.simulate(windy).metrics["load_error"]["all"]["max"], rtol=1e-9)
+    calls.clear()
+    # a fault gives the allocation a live mask, which only the vmap-ed controller takes
+    failing = base.updated(**{"faults": [{"agent": 2, "time": 0.01, "kind": "release"}]})
+    out = []
+    assert _traced_lane_steps(monkeypatch, lambda: out.extend(slung.Runner(failing).run_batch([failing, failing])))
+    assert not calls and len(out) == 2
+    single = slung.simulate(failing)
+    assert [o.status for o in out] == [single.status] * 2

@@ -298,9 +298,7 @@ def _lane_last_plant(h, sub):
 
     @plant.def_vmap
     def _rule(axis_size, in_batched, s, u, pp):
-        full = jax.tree_util.tree_map(
-            lambda x, bt: x if bt else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x)), (s, u, pp),
-            tuple(in_batched))
+        full = _broadcast_lanes(axis_size, in_batched, (s, u, pp))
         out = _plant_period(*_lanes.to_lanes(full), h, sub, stepper=_lanes.step)
         out = _lanes.from_lanes(out)
         return out, jax.tree_util.tree_map(lambda _: True, out)
@@ -308,14 +306,48 @@ def _lane_last_plant(h, sub):
     return plant
 
 
+def _broadcast_lanes(axis_size, in_batched, args):
+    """A batching rule's arguments with every unbatched leaf given the batch axis (first)."""
+    return jax.tree_util.tree_map(
+        lambda x, bt: x if bt else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x)), args, tuple(in_batched))
+
+
+def _lane_last_controller(controller):
+    """``controller(t, s, ref, params, memory)``, which under ``vmap`` runs lane-last.
+
+    For the built-in hierarchical composition (``slung.control._lanes.supports``): the batching
+    rule moves the lanes last and runs :func:`slung.control._lanes.control`, the same layers on
+    contiguous B-wide rows, and moves them back. Params of another layout than the built-in
+    (a team with ``live`` agents) run the ``vmap``-ed controller instead.
+    """
+    from .control import _lanes as lanes_control
+    from .dynamics import _lanes
+
+    @jax.custom_batching.custom_vmap
+    def ctrl(t, s, ref, cp, mem):
+        return controller(t, s, ref, cp, mem)
+
+    @ctrl.def_vmap
+    def _rule(axis_size, in_batched, t, s, ref, cp, mem):
+        full = _broadcast_lanes(axis_size, in_batched, (t, s, ref, cp, mem))
+        if full[3].team.live is not None:
+            out = jax.vmap(controller)(*full)
+        else:
+            out = _lanes.from_lanes(lanes_control.control(controller, *_lanes.to_lanes(full)))
+        return out, jax.tree_util.tree_map(lambda _: True, out)
+
+    return ctrl
+
+
 def _row_and_step(b: Built, on_row=None, lanes: bool = False):
     """``one(carry, k, trial) -> (carry, row, flat_row, valid)``: one control period.
 
     ``on_row``, when given, is called with the row (a :class:`Log` of tracers) as the step is
     traced: how the compiled program tells its caller the row layout without a second trace.
-    ``lanes`` (batched programs): the plant runs lane-last under ``vmap`` (:func:`_lane_last_plant`)
-    when its cable model has that form, and the row's finiteness is checked leaf by leaf
-    (:func:`_finite`).
+    ``lanes`` (batched programs): the plant and the controller run lane-last under ``vmap``
+    (:func:`_lane_last_plant`, :func:`_lane_last_controller`) when they have that form (the
+    built-in cable models; the built-in hierarchical controller, on every agent), and
+    the row's finiteness is checked leaf by leaf (:func:`_finite`).
     """
     dt, sub = b.dt, b.substeps
     h = dt / sub
@@ -327,6 +359,10 @@ def _row_and_step(b: Built, on_row=None, lanes: bool = False):
         plant = _lane_last_plant(h, sub)
     else:
         plant = lambda s, u, pp: _plant_period(s, u, pp, h, sub)  # noqa: E731
+    from .control import _lanes as lanes_control
+
+    if lanes and lanes_control.supports(controller):
+        controller = _lane_last_controller(controller)
 
     def one(carry, k, tr: Trial):
         s, mem, fl, acc = carry[:4]
