@@ -281,6 +281,13 @@ def test_messages_are_mended():
     m = msg(**{"gains.uav.kp": [40.0, "a", 60.0]})
     assert m.startswith("gains.uav.kp: ") and "list[" not in m and "function" not in m
     assert msg(**{"team.position": [[0, 0, 1], [0, 0, "x"], [1, 1, 1]]}).startswith("team.position[1][2]: ")
+    # gains: shared or per agent, each value finite and non-negative, named by its field
+    assert msg(**{"gains.uav.kd": [[1.0, 2.0, 3.0], [1.0, -2.0, 3.0], [1.0, 2.0, 3.0]]}) == \
+        "gains.uav.kd: gains must be non-negative"
+    assert msg(**{"gains.load.ki": [1.0, float("inf"), 1.0]}) == "gains.load.ki: must be finite (got NaN or inf)"
+    assert msg(**{"gains.attitude.beta": [[0.1, 0.1, 0.1]] * 2 + [[0.1, float("nan"), 0.1]]}) in (
+        "gains.attitude.beta: must be finite (got NaN or inf)", "gains.attitude.beta: must be finite")
+    assert msg(**{"gains.geometric.k_q": -1.0}) == "gains.geometric.k_q: gains must be non-negative"
 
 
 def test_output_locations_checked_before_simulating(tmp_path):

@@ -362,3 +362,24 @@ def test_without_dask_the_dask_flags_say_so_in_one_line(tmp_path):
                        env=dict(os.environ, SLUNG_QUIET="1"))
     assert r.returncode == 2
     assert r.stderr.strip() == 'error: --workers: needs Dask, which is not installed (pip install "slung[sweep]")'
+
+
+def test_trials_built_from_one_shared_base_dump_equal_the_plain_ones_and_leave_it_unchanged():
+    """run_parts builds every trial from one dump of the base (updated_dump copies only the tables
+    on a changed path): the scenarios equal Scenario.updated's, and the dump is not modified."""
+    import copy
+
+    spec = load_spec(_spec(grid={"load.mass": [0.2, 0.25], "gains.load.kp": [[1.0, 1.0, 2.0], [2.0, 2.0, 3.0]]},
+                           random={"team.mass": {"dist": "uniform", "low": 0.9, "high": 1.1, "relative": True},
+                                   "gains.uav.kd": {"dist": "normal", "mean": 1.0, "std": 0.1,
+                                                    "relative": True}}))
+    base = spec.base.model_dump(exclude_none=True)
+    before = copy.deepcopy(base)
+    points = spec.points
+    for k in range(spec.n_trials):
+        a, b = trial(spec, k, points, base), trial(spec, k)
+        assert a.params == b.params and a.scenario == b.scenario and a.scenario is not None
+    assert base == before
+    with pytest.raises(ConfigError, match="^load.mass.x: load.mass is a value"):
+        slung._config.updated_dump(base, {"load.mass.x": 1.0})
+    assert base == before

@@ -531,20 +531,29 @@ class Scenario(_Strict):
         into a number or a list (``team.mass.0`` is refused: set ``team.mass`` whole). Raises
         :class:`ConfigError` naming the path.
         """
-        data = self.model_dump(exclude_none=True)
-        for path, value in changes.items():
-            node = data
-            keys = str(path).split(".")
-            if not all(k.strip() for k in keys):
-                raise ConfigError(f"{path or '(empty key)'}: not a field name (use a dotted path such as sim.duration)")
-            for depth, k in enumerate(keys[:-1]):
-                node = node.setdefault(k, {})
-                if not isinstance(node, dict):
-                    head = ".".join(keys[: depth + 1])
-                    raise ConfigError(f"{path}: {head} is a value, not a table (set {head} as a whole)")
-            node[keys[-1]] = _plain(value, str(path), len(keys))
-        # model_dump gives plain lists and numbers already: only the changed values need _plain
-        return _validate_plain(data)
+        return updated_dump(self.model_dump(exclude_none=True), changes, copy=False)
+
+
+def updated_dump(data: dict, changes: dict, copy: bool = True) -> "Scenario":
+    """:meth:`Scenario.updated` of a scenario's ``model_dump(exclude_none=True)``.
+
+    With ``copy`` (default) ``data`` is left as it is: only the tables on a changed path are
+    copied, so one dump serves many updates (a sweep's trials share their base's)."""
+    data = dict(data) if copy else data
+    for path, value in changes.items():
+        node = data
+        keys = str(path).split(".")
+        if not all(k.strip() for k in keys):
+            raise ConfigError(f"{path or '(empty key)'}: not a field name (use a dotted path such as sim.duration)")
+        for depth, k in enumerate(keys[:-1]):
+            child = node.get(k, {})
+            if not isinstance(child, dict):
+                head = ".".join(keys[: depth + 1])
+                raise ConfigError(f"{path}: {head} is a value, not a table (set {head} as a whole)")
+            node[k] = node = dict(child) if copy else node.setdefault(k, child)
+        node[keys[-1]] = _plain(value, str(path), len(keys))
+    # model_dump gives plain lists and numbers already: only the changed values need _plain
+    return _validate_plain(data)
 
 
 def _collapse_arrays(text: str, width: int = 100) -> str:
@@ -587,10 +596,12 @@ def _annotate(text: str, model) -> str:
 
 
 def _check_gain(name, v):
-    arr = np.asarray(v, dtype=float)
-    if not np.all(np.isfinite(arr)):
+    # v: a 3-vector or a list of 3-vectors of numbers (shapes checked before); plain Python, not
+    # numpy: a scenario has about 19 gains, and numpy's calls on 3 numbers cost 12 us each
+    flat = [y for x in v for y in (x if isinstance(x, list) else (x,))]
+    if not all(math.isfinite(y) for y in flat):
         raise ValueError(f"{name}: must be finite (got NaN or inf)")
-    if np.any(arr < 0):
+    if any(y < 0 for y in flat):
         raise ValueError(f"{name}: gains must be non-negative")
 
 

@@ -26,9 +26,12 @@ STATUSES = ("ok", "diverged", "lcp_failed", "event_limit", "invalid")
 # ---------------------------------------------------------------------- programs
 def _skeleton(x):
     """The static part of a dumped scenario: strings and booleans kept, numbers as placeholders."""
-    if isinstance(x, dict):
+    t = type(x)  # exact types first: a dump is made of them (about 190 nodes a scenario, once a trial)
+    if t is float or t is int:
+        return "#"
+    if t is dict or (t is not list and isinstance(x, dict)):
         return {k: _skeleton(v) for k, v in x.items()}
-    if isinstance(x, list):
+    if t is list or isinstance(x, list):
         return [_skeleton(v) for v in x]
     if isinstance(x, bool) or isinstance(x, str) or x is None:
         return x
@@ -50,9 +53,14 @@ def _stable(x) -> str:
 _TREEDEFS: dict = {}  # tree structure -> its text (a structure's text costs more than its hash)
 
 
+_DTYPES: dict = {}  # dtype -> its name (str(dtype) costs about 10 us, and a trial has about 33 leaves)
+
+
 def _dtype(x) -> str:
     d = getattr(x, "dtype", None)
-    return str(d) if d is not None else str(np.asarray(x).dtype)
+    d = np.asarray(x).dtype if d is None else d
+    name = _DTYPES.get(d)
+    return _DTYPES.setdefault(d, str(d)) if name is None else name
 
 
 def _key_static(sc: Scenario):
@@ -283,7 +291,8 @@ def run_parts(spec: Spec, parts: list[int], threads: int = 1) -> list:
     import pandas as pd
 
     points = spec.points
-    trials: list[Trial] = [trial(spec, k, points) for p in parts for k in spec.part_range(p)]
+    base = spec.base.model_dump(exclude_none=True)  # once, not once a trial
+    trials: list[Trial] = [trial(spec, k, points, base) for p in parts for k in spec.part_range(p)]
     runnable = [t for t in trials if t.scenario is not None]
     rows_for = None
     if spec.keep == "all":

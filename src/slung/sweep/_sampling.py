@@ -14,7 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._config import ConfigError, Scenario
+from .._config import ConfigError, Scenario, updated_dump
 from ._spec import Random, Spec, get_value
 
 
@@ -63,8 +63,12 @@ def sim_seed_field() -> bool:
     return "seed" in Sim.model_fields
 
 
-def trial(spec: Spec, k: int, points: list[dict] | None = None) -> Trial:
-    """Trial ``k`` (0 <= k < spec.n_trials) of ``spec``."""
+def trial(spec: Spec, k: int, points: list[dict] | None = None, base: dict | None = None) -> Trial:
+    """Trial ``k`` (0 <= k < spec.n_trials) of ``spec``.
+
+    ``points`` (``spec.points``) and ``base`` (``spec.base.model_dump(exclude_none=True)``), when
+    given, spare recomputing them for every trial; ``base`` is not modified.
+    """
     points = spec.points if points is None else points
     p = spec.point_of(k)
     changes = dict(points[p])
@@ -73,7 +77,7 @@ def trial(spec: Spec, k: int, points: list[dict] | None = None) -> Trial:
         params.update(_columns(key, v))
     if spec.random:
         rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(k, 0)))
-        data = None
+        data = base
         for r in spec.random:
             if r.key in changes:
                 base_value = changes[r.key]
@@ -90,6 +94,7 @@ def trial(spec: Spec, k: int, points: list[dict] | None = None) -> Trial:
     if not changes:
         return Trial(k, p, params, spec.base, None)
     try:
-        return Trial(k, p, params, spec.base.updated(**changes), None)
+        sc = spec.base.updated(**changes) if base is None else updated_dump(base, changes)
+        return Trial(k, p, params, sc, None)
     except ConfigError as err:
         return Trial(k, p, params, None, str(err))
