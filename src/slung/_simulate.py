@@ -828,8 +828,9 @@ class Runner:
         -----
         A batch of one runs this runner's own (unbatched) program, so it equals
         :func:`simulate` bit for bit. Lanes of a larger batch run the ``vmap``-ed program, which
-        XLA fuses differently: they agree with :func:`simulate` to rounding (about 1e-15
-        relative per step; the tests check 1e-9 on a short run), not bit for bit.
+        XLA fuses differently (and in which the built-in plant and controller run with the lane
+        index last, see :func:`_lane_last_plant`): they agree with :func:`simulate` to rounding
+        (about 1e-15 relative per step; the tests check 1e-9 on a short run), not bit for bit.
         """
         from ._result import Result
 
