@@ -21,6 +21,7 @@ import jax.numpy as jnp
 
 from .. import allocation as _alloc
 from ..dynamics import Inputs
+from ..dynamics._lanes import solve3
 from ._hierarchical import (ControlOut, Hierarchical, Memory, PaperSignals, QuaternionAttitude, load_law,
                             uav_law)
 
@@ -32,20 +33,6 @@ def supports(controller) -> bool:
     return (type(controller) is Hierarchical and controller.load is load_law and controller.uav is uav_law
             and controller.allocate in (_alloc.paper, _alloc.min_norm)
             and type(controller.attitude) is QuaternionAttitude)
-
-
-def _solve3(C, y):
-    """C x = y, C (3, 3, B), y (3, B), by the adjugate (``_cables._solve3``)."""
-    a, b, c = C[0, 0], C[0, 1], C[0, 2]
-    d, e, f = C[1, 0], C[1, 1], C[1, 2]
-    g, h, i = C[2, 0], C[2, 1], C[2, 2]
-    A_, B_, C_ = e * i - f * h, -(d * i - f * g), d * h - e * g
-    D_, E_, F_ = -(b * i - c * h), a * i - c * g, -(a * h - b * g)
-    G_, H_, I_ = b * f - c * e, -(a * f - c * d), a * e - b * d
-    det = a * A_ + b * B_ + c * C_
-    y0, y1, y2 = y[0], y[1], y[2]
-    return jnp.stack([A_ * y0 + D_ * y1 + G_ * y2, B_ * y0 + E_ * y1 + H_ * y2,
-                      C_ * y0 + F_ * y1 + I_ * y2]) / det
 
 
 def paper(F, team):
@@ -62,7 +49,7 @@ def min_norm(F, team):
     a = team.a
     aa = a[:, :, None] * a[:, None, :]
     Winv = (jnp.eye(3)[:, :, None] - aa) / team.weight + aa
-    lam = _solve3(jnp.sum(Winv, axis=0), F)
+    lam = solve3(jnp.sum(Winv, axis=0), F)
     return jnp.sum(Winv * lam[None, None], axis=2)
 
 

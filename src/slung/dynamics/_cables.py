@@ -38,8 +38,9 @@ def apply_M(m, m_L, alpha, z):
     return z / m + rowdot(alpha, colsum(z, alpha)) / m_L
 
 
-def _solve3(C, y):
-    """Solve a 3 x 3 system by the adjugate: fuses into surrounding code, unlike a LAPACK call."""
+def adjugate(C):
+    """The adjugate's rows and the determinant of C, read as C[i, j] (any trailing axes, such as
+    lanes): ``([[A, D, G], [B, E, H], [C, F, I]], det)``, so that C^-1 = adj / det."""
     a, b, c = C[0, 0], C[0, 1], C[0, 2]
     d, e, f = C[1, 0], C[1, 1], C[1, 2]
     g, h, i = C[2, 0], C[2, 1], C[2, 2]
@@ -47,8 +48,13 @@ def _solve3(C, y):
     D_, E_, F_ = -(b * i - c * h), a * i - c * g, -(a * h - b * g)
     G_, H_, I_ = b * f - c * e, -(a * f - c * d), a * e - b * d
     det = a * A_ + b * B_ + c * C_
-    adj = jnp.array([[A_, D_, G_], [B_, E_, H_], [C_, F_, I_]])
-    return jnp.sum(adj * y, axis=-1) / det
+    return [[A_, D_, G_], [B_, E_, H_], [C_, F_, I_]], det
+
+
+def _solve3(C, y):
+    """Solve a 3 x 3 system by the adjugate: fuses into surrounding code, unlike a LAPACK call."""
+    adj, det = adjugate(C)
+    return jnp.sum(jnp.array(adj) * y, axis=-1) / det
 
 
 def solve_active(m, m_L, alpha, b, s):

@@ -22,7 +22,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._cables import _AT_LENGTH, _BLOCK_ITERS, PullOnly, Rigid
+from ._cables import _AT_LENGTH, _BLOCK_ITERS, PullOnly, Rigid, adjugate
 from ._plant import _BISECT, _MAX_EVENTS, Inputs, Params, State, StepInfo, _hermite
 
 E3 = jnp.array([0.0, 0.0, 1.0])[:, None]  # (3, 1): broadcasts over lanes
@@ -58,18 +58,10 @@ def _norm(d):
     return jnp.sqrt(jnp.sum(d * d, axis=1))
 
 
-def _solve3(C, y):
+def solve3(C, y):
     """C z = y for C (3, 3, B), y (3, B), by the adjugate (as ``_cables._solve3``)."""
-    a, b, c = C[0, 0], C[0, 1], C[0, 2]
-    d, e, f = C[1, 0], C[1, 1], C[1, 2]
-    g, h, i = C[2, 0], C[2, 1], C[2, 2]
-    A_, B_, C_ = e * i - f * h, -(d * i - f * g), d * h - e * g
-    D_, E_, F_ = -(b * i - c * h), a * i - c * g, -(a * h - b * g)
-    G_, H_, I_ = b * f - c * e, -(a * f - c * d), a * e - b * d
-    det = a * A_ + b * B_ + c * C_
-    y0, y1, y2 = y[0], y[1], y[2]
-    return jnp.stack([A_ * y0 + D_ * y1 + G_ * y2, B_ * y0 + E_ * y1 + H_ * y2,
-                      C_ * y0 + F_ * y1 + I_ * y2]) / det
+    adj, det = adjugate(C)
+    return jnp.stack([r[0] * y[0] + r[1] * y[1] + r[2] * y[2] for r in adj]) / det
 
 
 def solve_active(m, m_L, alpha, b, s):
@@ -77,7 +69,7 @@ def solve_active(m, m_L, alpha, b, s):
     ms = m * s
     y = ms * b
     C = m_L * jnp.eye(3)[:, :, None] + jnp.sum(ms[:, None, None] * alpha[:, :, None] * alpha[:, None, :], axis=0)
-    c = _solve3(C, colsum(y, alpha))
+    c = solve3(C, colsum(y, alpha))
     return y - ms * rowdot(alpha, c)
 
 
