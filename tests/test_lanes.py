@@ -179,3 +179,23 @@ def test_batched_programs_run_the_controller_lane_last_unless_agents_can_fail(mo
     assert not calls and len(out) == 2
     single = slung.simulate(failing)
     assert [o.status for o in out] == [single.status] * 2
+
+
+@pytest.mark.parametrize("changes", [{"sim.substeps": 2}, {"sim.cables": "rigid"}, {"sim.log_every": 5}])
+def test_batched_rows_equal_single_runs_to_rounding(changes):
+    """The printed case (taut events) in a 2-lane batch with rows kept: every lane's rows equal its
+    own simulate() run to 1e-12 of each column's largest value (located taut impulses to 1e-9 N s, as
+    in test_speed_paths: the bisected event time turns a 1e-15 state difference into about 1e-11 N s),
+    and the statuses match."""
+    sc = slung.scenarios.get("paper").updated(**{"sim.duration": 0.25, **changes})
+    trials = [sc, sc.updated(**{"load.mass": 0.25})]
+    for t, o in zip(trials, slung.Runner(sc).run_batch(trials, keep_rows=True)):
+        r = slung.simulate(t)
+        assert o.status == r.status == "ok"
+        a, b = o.columns(), r.columns()
+        assert a.keys() == b.keys()
+        for k in a:
+            x, y = np.asarray(a[k], float), np.asarray(b[k], float)
+            assert x.shape == y.shape
+            atol = 1e-9 if k.endswith("_impulse") else 1e-12 * max(1.0, float(np.max(np.abs(y))))
+            np.testing.assert_allclose(x, y, rtol=0, atol=atol, err_msg=k)
