@@ -216,8 +216,8 @@ def test_runner_traces_the_step_once_and_a_second_runner_not_at_all(monkeypatch)
     calls = []
     real = S._row_and_step
 
-    def counting(b, on_row=None):
-        one = real(b, on_row)
+    def counting(b, on_row=None, lanes=False):
+        one = real(b, on_row, lanes)
 
         def wrapped(*a):
             calls.append(1)
@@ -312,7 +312,7 @@ import numpy as np
 import slung, slung._simulate as S
 calls = []
 real = S._row_and_step
-S._row_and_step = lambda b, on_row=None: (calls.append(1), real(b, on_row))[1]
+S._row_and_step = lambda b, on_row=None, lanes=False: (calls.append(1), real(b, on_row, lanes))[1]
 r = slung.simulate(slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.031}))
 np.savez(sys.argv[1], **{k: np.asarray(v) for k, v in r.columns().items()})
 print(json.dumps({"traces": len(calls), "compile": r.metrics["compile_time"], "status": r.status}))

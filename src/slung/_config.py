@@ -531,15 +531,15 @@ class Scenario(_Strict):
         into a number or a list (``team.mass.0`` is refused: set ``team.mass`` whole). Raises
         :class:`ConfigError` naming the path.
         """
-        return updated_dump(self.model_dump(exclude_none=True), changes, copy=False)
+        return updated_dump(self.model_dump(exclude_none=True), changes)
 
 
-def updated_dump(data: dict, changes: dict, copy: bool = True) -> "Scenario":
+def updated_dump(data: dict, changes: dict) -> "Scenario":
     """:meth:`Scenario.updated` of a scenario's ``model_dump(exclude_none=True)``.
 
-    With ``copy`` (default) ``data`` is left as it is: only the tables on a changed path are
-    copied, so one dump serves many updates (a sweep's trials share their base's)."""
-    data = dict(data) if copy else data
+    ``data`` is left as it is: only the tables on a changed path are copied, so one dump serves
+    many updates (a sweep's trials share their base's)."""
+    data = dict(data)
     for path, value in changes.items():
         node = data
         keys = str(path).split(".")
@@ -550,7 +550,7 @@ def updated_dump(data: dict, changes: dict, copy: bool = True) -> "Scenario":
             if not isinstance(child, dict):
                 head = ".".join(keys[: depth + 1])
                 raise ConfigError(f"{path}: {head} is a value, not a table (set {head} as a whole)")
-            node[k] = node = dict(child) if copy else node.setdefault(k, child)
+            node[k] = node = dict(child)
         node[keys[-1]] = _plain(value, str(path), len(keys))
     # model_dump gives plain lists and numbers already: only the changed values need _plain
     return _validate_plain(data)

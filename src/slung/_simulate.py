@@ -52,7 +52,9 @@ from ._config import ConfigError, Scenario
 from ._jaxsetup import compile_lowered, jax_cache_off
 from ._registry import ALLOCATIONS, ATTITUDE_LAWS, CABLE_MODELS, CONTROLLERS
 from .control import ControlOut, paper_params, zero_memory
+from .control import _lanes as control_lanes
 from .dynamics import Params, State, step
+from .dynamics import _lanes as plant_lanes
 from .reference import reference_derivatives
 from .reference import from_scenario as _reference_from_scenario
 
@@ -290,7 +292,6 @@ def _lane_last_plant(h, sub):
     at 32 and 64 lanes (``benchmarks/bench_sweep.py --plant``). Unbatched it is the plain
     :func:`_plant_period`. Only for the built-in cable models (``_lanes.supports``).
     """
-    from .dynamics import _lanes
 
     @jax.custom_batching.custom_vmap
     def plant(s, u, pp):
@@ -299,8 +300,8 @@ def _lane_last_plant(h, sub):
     @plant.def_vmap
     def _rule(axis_size, in_batched, s, u, pp):
         full = _broadcast_lanes(axis_size, in_batched, (s, u, pp))
-        out = _plant_period(*_lanes.to_lanes(full), h, sub, stepper=_lanes.step)
-        out = _lanes.from_lanes(out)
+        out = _plant_period(*plant_lanes.to_lanes(full), h, sub, stepper=plant_lanes.step)
+        out = plant_lanes.from_lanes(out)
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     return plant
@@ -320,8 +321,6 @@ def _lane_last_controller(controller):
     contiguous B-wide rows, and moves them back. Params of another layout than the built-in
     (a team with ``live`` agents) run the ``vmap``-ed controller instead.
     """
-    from .control import _lanes as lanes_control
-    from .dynamics import _lanes
 
     @jax.custom_batching.custom_vmap
     def ctrl(t, s, ref, cp, mem):
@@ -333,7 +332,7 @@ def _lane_last_controller(controller):
         if full[3].team.live is not None:
             out = jax.vmap(controller)(*full)
         else:
-            out = _lanes.from_lanes(lanes_control.control(controller, *_lanes.to_lanes(full)))
+            out = plant_lanes.from_lanes(control_lanes.control(controller, *plant_lanes.to_lanes(full)))
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     return ctrl
@@ -353,15 +352,11 @@ def _row_and_step(b: Built, on_row=None, lanes: bool = False):
     h = dt / sub
     controller, reference = b.controller, b.reference
     world = b.world
-    from .dynamics import _lanes
-
-    if lanes and _lanes.supports(b.plant.cable):
+    if lanes and plant_lanes.supports(b.plant.cable):
         plant = _lane_last_plant(h, sub)
     else:
         plant = lambda s, u, pp: _plant_period(s, u, pp, h, sub)  # noqa: E731
-    from .control import _lanes as lanes_control
-
-    if lanes and lanes_control.supports(controller):
+    if lanes and control_lanes.supports(controller):
         controller = _lane_last_controller(controller)
 
     def one(carry, k, tr: Trial):
@@ -480,7 +475,7 @@ def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None, stop_ear
     same; under ``vmap`` a per-lane loop condition would become a select over the whole carry
     at every step, so batched programs keep the ``scan``.
     """
-    one = _row_and_step(b, on_row) if not lanes else _row_and_step(b, on_row, lanes=True)
+    one = _row_and_step(b, on_row, lanes=lanes)
     every = b.log_every
 
     def body(c, k, tr):

@@ -22,8 +22,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._cables import _AT_LENGTH, _BLOCK_ITERS, PullOnly, Rigid, adjugate
-from ._plant import _BISECT, _MAX_EVENTS, Inputs, Params, State, StepInfo, _hermite
+from ._cables import _BLOCK_ITERS, PullOnly, Rigid, adjugate
+from ._plant import (_BISECT, _MAX_EVENTS, Inputs, Params, State, StepInfo, _hermite, _segment_done,
+                     _segments_left)
 
 E3 = jnp.array([0.0, 0.0, 1.0])[:, None]  # (3, 1): broadcasts over lanes
 
@@ -111,12 +112,6 @@ def solve_lcp(m, m_L, alpha, b, K, bilateral: bool):
 
 
 # ------------------------------------------------------------------ the plant, lanes last
-def _at_length(r, p: Params):
-    if p.cable.bilateral:
-        return jnp.ones_like(r, bool)
-    return r >= p.L * (1.0 - _AT_LENGTH)
-
-
 def geometry(s: State):
     d = s.x_L[None] - s.x
     r = _norm(d)
@@ -185,7 +180,7 @@ def settle(s: State, p: Params, iters: int = 2):
         r = _norm(d)
         alpha = d / r[:, None]
         moving = j == iters
-        K = jnp.where(moving, _at_length(r, p), True)
+        K = jnp.where(moving, p.cable.at_length(r, p.L), True)
         rhs = jnp.where(moving, jnp.sum(alpha * (v_L[None] - v), axis=1), r - p.L)
         z, ok = solve_lcp(p.m, p.m_L, alpha, rhs, K, p.cable.bilateral)
         dz, dzL = _spread(z, alpha, p)
@@ -230,13 +225,10 @@ def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
     B = p.m_L.shape
     h = jnp.asarray(h, float)
 
-    def going(c):
-        return (c[1] > 1e-12 * h) & (c[-2] < 2 * _MAX_EVENTS + 2)
-
     def body(c):
-        live = going(c)
-        s_, h_left, h_try, P_acc, ev, corr, ok, T0, it, missed = c
-        K = _at_length(geometry(s_)[0], p)
+        live = _segments_left(c, h)
+        s_, h_left, h_try, ev = c[0], c[1], c[2], c[4]
+        K = p.cable.at_length(geometry(s_)[0], p.L)
         tr, T, ok_t = rk4(s_, u, p, K, h_try)
         r1 = geometry(tr)[0]
         slack = ~K
@@ -244,24 +236,10 @@ def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
         crossing = jnp.any(slack & (r1 > p.L), axis=0) & full
         locate = crossing & (ev < _MAX_EVENTS)
         th = _event_fraction(s_, tr, p, slack, h_try, locate)
-        s_acc, c_, P, ok_i = settle(tr, p)
-        acc = ~locate
-        h_left2 = jnp.where(acc, h_left - h_try, h_left)
-        new = (
-            _tmap(lambda x, y: jnp.where(acc, x, y), s_acc, s_),
-            h_left2,
-            jnp.where(acc, h_left2, th * h_try),
-            P_acc + jnp.where(acc, P, 0.0),
-            ev + locate,
-            jnp.maximum(corr, jnp.where(acc, c_, 0.0)),
-            ok & ok_t & (ok_i | locate),
-            jnp.where(it == 0, T, T0),
-            it + 1,
-            missed | (crossing & ~locate),
-        )
+        new = _segment_done(c, settle(tr, p), T, ok_t, th, locate, crossing)
         return _tmap(lambda a, b: jnp.where(live, a, b), new, c)
 
     init = (s, jnp.full(B, h), jnp.full(B, h), jnp.zeros((n,) + B), jnp.zeros(B, int), jnp.zeros(B),
             jnp.ones(B, bool), jnp.zeros((n,) + B), jnp.zeros(B, int), jnp.zeros(B, bool))
-    s1, h_left, _, P, ev, corr, ok, T0, _, missed = jax.lax.while_loop(lambda c: jnp.any(going(c)), body, init)
+    s1, h_left, _, P, ev, corr, ok, T0, _, missed = jax.lax.while_loop(lambda c: jnp.any(_segments_left(c, h)), body, init)
     return s1, StepInfo(T0, P, ev, corr, ok, missed | (h_left > 1e-12 * h))

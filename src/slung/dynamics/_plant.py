@@ -289,6 +289,33 @@ def _event_fraction(s0: State, s1: State, p: Params, slack, h, locate):
     return th
 
 
+def _segment_done(c, settled, T, ok_t, th, locate, crossing):
+    """The event loop's carry after one segment (see :func:`step`): a located crossing redoes the
+    segment up to ``th`` of it; otherwise the projected, impulsed state ``settled`` is accepted.
+    Element-wise, so any trailing axes (the lanes of ``_lanes.step``) broadcast."""
+    s_, h_left, h_try, P_acc, ev, corr, ok, T0, it, missed = c
+    s_acc, c_, P, ok_i = settled
+    acc = ~locate
+    h_left2 = jnp.where(acc, h_left - h_try, h_left)
+    return (
+        jax.tree_util.tree_map(lambda x, y: jnp.where(acc, x, y), s_acc, s_),
+        h_left2,
+        jnp.where(acc, h_left2, th * h_try),
+        P_acc + jnp.where(acc, P, 0.0),
+        ev + locate,
+        jnp.maximum(corr, jnp.where(acc, c_, 0.0)),
+        ok & ok_t & (ok_i | locate),
+        jnp.where(it == 0, T, T0),
+        it + 1,
+        missed | (crossing & ~locate),
+    )
+
+
+def _segments_left(c, h):
+    """Whether the event loop goes on: time left in the step, and fewer passes than its cap."""
+    return (c[1] > 1e-12 * h) & (c[-2] < 2 * _MAX_EVENTS + 2)
+
+
 def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
     """Advance the plant by h seconds with the inputs held, resolving cable events exactly.
 
@@ -301,7 +328,7 @@ def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
     n = p.L.shape[0]
 
     def body(c):
-        s_, h_left, h_try, P_acc, ev, corr, ok, T0, it, missed = c
+        s_, h_left, h_try, ev = c[0], c[1], c[2], c[4]
         K = at_length(s_, p)
         tr, T, ok_t = rk4(s_, u, p, K, h_try, with_tension=True)
         r1, *_ = geometry(tr)
@@ -310,30 +337,12 @@ def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
         crossing = jnp.any(slack & (r1 > p.L)) & full
         locate = crossing & (ev < _MAX_EVENTS)
         th = _event_fraction(s_, tr, p, slack, h_try, locate)
-        s_acc, c_, P, ok_i = settle(tr, p)
-        acc = ~locate
-        pick = lambda a, b: jax.tree_util.tree_map(lambda x, y: jnp.where(acc, x, y), a, b)
-        h_left2 = jnp.where(acc, h_left - h_try, h_left)
-        return (
-            pick(s_acc, s_),
-            h_left2,
-            jnp.where(acc, h_left2, th * h_try),
-            P_acc + jnp.where(acc, P, 0.0),
-            ev + locate,
-            jnp.maximum(corr, jnp.where(acc, c_, 0.0)),
-            ok & ok_t & (ok_i | locate),
-            jnp.where(it == 0, T, T0),
-            it + 1,
-            missed | (crossing & ~locate),
-        )
-
-    def cond(c):
-        return (c[1] > 1e-12 * h) & (c[-2] < 2 * _MAX_EVENTS + 2)
+        return _segment_done(c, settle(tr, p), T, ok_t, th, locate, crossing)
 
     h = jnp.asarray(h, float)
     init = (s, h, h, jnp.zeros(n), jnp.array(0), jnp.array(0.0), jnp.array(True), jnp.zeros(n), jnp.array(0),
             jnp.array(False))
-    s1, h_left, _, P, ev, corr, ok, T0, _, missed = jax.lax.while_loop(cond, body, init)
+    s1, h_left, _, P, ev, corr, ok, T0, _, missed = jax.lax.while_loop(lambda c: _segments_left(c, h), body, init)
     # Time left over when the loop's cap is reached is time the step did not resolve.
     return s1, StepInfo(T0, P, ev, corr, ok, missed | (h_left > 1e-12 * h))
 

@@ -26,12 +26,12 @@ STATUSES = ("ok", "diverged", "lcp_failed", "event_limit", "invalid")
 # ---------------------------------------------------------------------- programs
 def _skeleton(x):
     """The static part of a dumped scenario: strings and booleans kept, numbers as placeholders."""
-    t = type(x)  # exact types first: a dump is made of them (about 190 nodes a scenario, once a trial)
+    t = type(x)  # numbers first, by exact type: most of a dump's 190 nodes (once a trial)
     if t is float or t is int:
         return "#"
-    if t is dict or (t is not list and isinstance(x, dict)):
+    if isinstance(x, dict):
         return {k: _skeleton(v) for k, v in x.items()}
-    if t is list or isinstance(x, list):
+    if isinstance(x, list):
         return [_skeleton(v) for v in x]
     if isinstance(x, bool) or isinstance(x, str) or x is None:
         return x
