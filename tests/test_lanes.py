@@ -140,6 +140,32 @@ def test_lane_last_controller_equals_the_vmapped_one(changes):
         assert a.shape == c.shape
         np.testing.assert_allclose(c, a, rtol=0, atol=1e-12 * max(1.0, float(np.max(np.abs(a)))))
 
+    # The finiteness flag of the logged signals, per lane: a NaN integrator memory in lane 4 reaches
+    # them (through the error state chi), an infinite body rate in lane 7 only the torque.
+    mem, S = mem._replace(int_e=np.array(mem.int_e)), S._replace(w=np.array(S.w))
+    mem.int_e[4, 1, 2] = np.nan
+    S.w[7, 0, 1] = np.inf
+    want = jax.jit(jax.vmap(b.controller))(t, S, ref, cp, mem)
+    (_, _, out), ok = jax.jit(lambda *a: _lanes.from_lanes(
+        lanes_control.control(b.controller, *_lanes.to_lanes(a), finite=True)))(t, S, ref, cp, mem)
+    expect = [all(np.isfinite(np.asarray(x)[i]).all() for x in jax.tree_util.tree_leaves(want[2])) for i in range(B)]
+    assert not expect[4] and expect[7] and sum(expect) == B - 1
+    np.testing.assert_array_equal(np.asarray(ok), expect)
+
+
+def test_all_finite_is_exact_per_lane_and_survives_overflow():
+    """``all_finite`` (one sum first, lanes one by one only when it is not finite) gives each
+    lane's own answer: a NaN or an infinity fails only its lane, and values whose sum overflows
+    are still finite."""
+    rng = np.random.default_rng(1)
+    tree = {"a": rng.standard_normal((3, 3, 8)), "b": rng.standard_normal((8,)), "c": np.arange(8)}
+    f = jax.jit(_lanes.all_finite)
+    np.testing.assert_array_equal(f(tree), np.ones(8, bool))
+    tree["a"][2, 1, 3], tree["b"][5] = np.nan, -np.inf
+    np.testing.assert_array_equal(f(tree), [i not in (3, 5) for i in range(8)])
+    big = {"a": np.full((3, 3, 8), 1e308), "b": np.full(8, 1e308)}
+    np.testing.assert_array_equal(f(big), np.ones(8, bool))
+
 
 def test_only_the_built_in_composition_has_a_lane_last_controller():
     from slung.control import _hierarchical as H
@@ -159,7 +185,7 @@ def test_batched_programs_run_the_controller_lane_last_unless_agents_can_fail(mo
 
     calls = []
     real = lanes_control.control
-    monkeypatch.setattr(lanes_control, "control", lambda *a: (calls.append(1), real(*a))[1])
+    monkeypatch.setattr(lanes_control, "control", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
     base = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.02, "load.mass": 0.2319})
     trials = [base, base.updated(**{"load.mass": 0.26})]
     assert _traced_lane_steps(monkeypatch, lambda: slung.Runner(base).run_batch(trials)) > 0 and calls

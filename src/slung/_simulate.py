@@ -324,18 +324,33 @@ def _lane_last_controller(controller):
 
     @jax.custom_batching.custom_vmap
     def ctrl(t, s, ref, cp, mem):
-        return controller(t, s, ref, cp, mem)
+        res = controller(t, s, ref, cp, mem)
+        return res, _finite(res[2])
 
     @ctrl.def_vmap
     def _rule(axis_size, in_batched, t, s, ref, cp, mem):
         full = _broadcast_lanes(axis_size, in_batched, (t, s, ref, cp, mem))
         if full[3].team.live is not None:
-            out = jax.vmap(controller)(*full)
+            res = jax.vmap(controller)(*full)
+            ok = jax.vmap(_finite)(res[2])
         else:
-            out = plant_lanes.from_lanes(control_lanes.control(controller, *plant_lanes.to_lanes(full)))
+            res, ok = control_lanes.control(controller, *plant_lanes.to_lanes(full), finite=True)
+            res = plant_lanes.from_lanes(res)
+        out = (res, ok)
         return out, jax.tree_util.tree_map(lambda _: True, out)
 
     return ctrl
+
+
+def _controller_with_check(controller):
+    """``controller(t, s, ref, params, memory) -> ((u, memory, out), finite)`` for batched
+    programs: ``finite`` says whether every value of ``out`` (the row's controller signals) is
+    finite. The built-in controller checks its signals lane-last, inside its batching rule
+    (:func:`_lane_last_controller`), so a program that keeps no rows never moves them back to
+    the lanes-first layout (nor computes the ones only the row reads)."""
+    if control_lanes.supports(controller):
+        return _lane_last_controller(controller)
+    return lambda *a: (lambda res: (res, _finite(res[2])))(controller(*a))
 
 
 def _row_and_step(b: Built, on_row=None, lanes: bool = False):
@@ -356,8 +371,8 @@ def _row_and_step(b: Built, on_row=None, lanes: bool = False):
         plant = _lane_last_plant(h, sub)
     else:
         plant = lambda s, u, pp: _plant_period(s, u, pp, h, sub)  # noqa: E731
-    if lanes and control_lanes.supports(controller):
-        controller = _lane_last_controller(controller)
+    if lanes:
+        controller = _controller_with_check(controller)
 
     def one(carry, k, tr: Trial):
         s, mem, fl, acc = carry[:4]
@@ -368,7 +383,8 @@ def _row_and_step(b: Built, on_row=None, lanes: bool = False):
         if world is not None:
             s_ctrl, alloc_live, wctx, ws = world.sense(k, t, s, carry[4], tr.world)
             cp = world.with_live(cp, alloc_live)
-        u, mem2, out = controller(t, s if world is None else s_ctrl, ref, cp, mem)
+        res = controller(t, s if world is None else s_ctrl, ref, cp, mem)
+        (u, mem2, out), out_finite = res if lanes else (res, None)
         # World stage after it: rotors and motor lag, thrust loss, wind and drag, released cables.
         if world is not None:
             u, pp, ws2, wrow = world.act(k, t, s, u, pp, wctx, ws, tr.world)
@@ -380,7 +396,10 @@ def _row_and_step(b: Built, on_row=None, lanes: bool = False):
         # One flat float vector per row: a single write per step instead of one per field,
         # and one finiteness check.
         flat = _flatten(row)
-        row_finite = _finite(row) if lanes else jnp.all(jnp.isfinite(flat))
+        # Batched: leaf by leaf, the controller's signals checked by the controller (see
+        # _controller_with_check); unbatched: the flat row, which the program returns anyway.
+        row_finite = (_finite(row._replace(x_Ld=None, x_id=None, t_d=None, extra=None)) & out_finite) if lanes \
+            else jnp.all(jnp.isfinite(flat))
 
         # NaN and inf fail the comparison too, so one bound check covers them.
         biggest = jnp.max(jnp.stack([jnp.max(jnp.abs(x)) for x in jax.tree_util.tree_leaves(s2)]))
@@ -405,14 +424,28 @@ def _row_and_step(b: Built, on_row=None, lanes: bool = False):
     return one
 
 
-def _finite(row):
-    """Whether every value of the row is finite, leaf by leaf, for batched programs: under ``vmap``
+@jax.custom_batching.custom_vmap
+def _finite(tree):
+    """Whether every value of ``tree`` is finite, leaf by leaf, for batched programs: under ``vmap``
     the flat row's join of about 40 leaves into one (B, D) block is costly, and a program that
     keeps no rows then needs no join at all (64 lanes: 1.47-1.59 against 1.58-1.92 us per lane
     and step, interleaved). The unbatched program checks its flat row, which it returns anyway
-    (per leaf, its compile took 4.0-4.8 against 3.3-3.5 s)."""
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(row)
-                              if jnp.issubdtype(x.dtype, jnp.inexact)]))
+    (per leaf, its compile took 4.0-4.8 against 3.3-3.5 s). Under ``vmap`` one sum over every
+    lane comes first, as in :func:`slung.dynamics._lanes.all_finite`."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in _inexact(tree)]))
+
+
+@_finite.def_vmap
+def _finite_rule(axis_size, in_batched, tree):
+    leaves = _inexact(_broadcast_lanes(axis_size, in_batched, (tree,))[0])
+    each = lambda: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x), axis=tuple(range(1, x.ndim)))  # noqa: E731
+                                      for x in leaves]), axis=0)
+    ok = jax.lax.cond(jnp.isfinite(sum(jnp.sum(x) for x in leaves)), lambda: jnp.ones(axis_size, bool), each)
+    return ok, True
+
+
+def _inexact(tree):
+    return [x for x in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(jnp.result_type(x), jnp.inexact)]
 
 
 def _flatten(row):

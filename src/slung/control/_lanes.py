@@ -21,7 +21,7 @@ import jax.numpy as jnp
 
 from .. import allocation as _alloc
 from ..dynamics import Inputs
-from ..dynamics._lanes import solve3
+from ..dynamics._lanes import all_finite, solve3
 from ._hierarchical import (ControlOut, Hierarchical, Memory, PaperSignals, QuaternionAttitude, load_law,
                             uav_law)
 
@@ -78,8 +78,14 @@ def _normalize_rows(t):
     return t / jnp.sqrt(jnp.sum(t * t, axis=1, keepdims=True))
 
 
-def control(ctrl: Hierarchical, t, s, ref, p, mem: Memory):
-    """One control period of ``ctrl`` (see :meth:`Hierarchical.__call__`), lanes last."""
+def control(ctrl: Hierarchical, t, s, ref, p, mem: Memory, *, finite: bool = False):
+    """One control period of ``ctrl`` (see :meth:`Hierarchical.__call__`), lanes last.
+
+    ``finite``: also return (B,) whether every value of the :class:`ControlOut` is finite,
+    ``((u, memory, out), finite)``. The error state ``chi`` is checked through the parts it
+    joins (the same answer): a program that keeps no rows then never builds it (its join,
+    lane-last, was 0.3 us of 2.3 per lane and step at 32 lanes).
+    """
     n = p.m.shape[0]
     g = p.gains
     ga = g if p.attitude is None else p.attitude  # the attitude law's gains
@@ -139,4 +145,8 @@ def control(ctrl: Hierarchical, t, s, ref, p, mem: Memory):
     new_mem = Memory(mem.int_eL + p.dt * e, mem.int_e + p.dt * e_i)
     u = Inputs(f_d, tau, jnp.zeros((n, 3) + B), jnp.zeros((3,) + B))
     extra = PaperSignals(dalpha_d, ddalpha_d, v_id, u_i, q_d, w_d, chi, jnp.zeros(B))
-    return u, new_mem, ControlOut(x_Ld, x_id, t_d, extra)
+    res = u, new_mem, ControlOut(x_Ld, x_id, t_d, extra)
+    if not finite:
+        return res
+    parts = (x_Ld, x_id, t_d, extra._replace(chi=(mem.int_eL, e, de, mem.int_e, e_i, de_i)))
+    return res, all_finite(parts)

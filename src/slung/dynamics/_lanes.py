@@ -34,6 +34,22 @@ def supports(cable) -> bool:
     return type(cable) in (PullOnly, Rigid)
 
 
+def all_finite(tree):
+    """(B,): whether every floating value of each lane of the lane-last ``tree`` is finite.
+
+    A sum with a NaN or an infinity in it is not finite, whatever the order, so a finite sum
+    of everything says every lane is finite; only otherwise (a lane that is not, or a sum that
+    overflows) are the lanes checked one by one. The per-lane check reduces over the leading
+    axes, which XLA's CPU code does slowly: one sum first was 1.83 against 2.06 us per lane and
+    step for the controller's signals at 32 lanes.
+    """
+    leaves = [x for x in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
+    B = leaves[0].shape[-1]
+    each = lambda: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x), axis=tuple(range(x.ndim - 1)))  # noqa: E731
+                                      for x in leaves]), axis=0)
+    return jax.lax.cond(jnp.isfinite(sum(jnp.sum(x) for x in leaves)), lambda: jnp.ones(B, bool), each)
+
+
 def to_lanes(tree):
     """A batch-first pytree (B, ...) as lane-last (..., B)."""
     return jax.tree_util.tree_map(lambda x: jnp.moveaxis(x, 0, -1), tree)
