@@ -590,6 +590,16 @@ class Packer:
             return np.concatenate([np.asarray(x, dtype=float).ravel() for x in leaves])
         return xp.concatenate([xp.reshape(xp.asarray(x).astype(float), lead + (-1,)) for x in leaves], axis=-1)
 
+    def pack_many(self, trees) -> np.ndarray:
+        """(B, D) float64 from B trees on the host: ``np.stack([pack(t) for t in trees])`` with
+        one conversion per leaf for the whole batch instead of one per leaf and trial (about
+        15 against 40 us a trial)."""
+        rows = [jax.tree_util.tree_leaves(t) for t in trees]
+        out = np.empty((len(rows), int(self.offsets[-1])))
+        for j, (a, b) in enumerate(zip(self.offsets[:-1], self.offsets[1:])):
+            out[:, a:b] = np.asarray([r[j] for r in rows], dtype=float).reshape(len(rows), b - a)
+        return out
+
     def unpack(self, flat, xp=np):
         """The tree from (..., D), with each leaf's own dtype."""
         lead = tuple(flat.shape[:-1])
@@ -880,8 +890,8 @@ class Runner:
             ct = 0.0
         prog, pc, pt = entry
         # packed on the host, one (B, D) array each: one transfer
-        tr = jax.device_put(np.stack([pt.pack(bi.trial()) for bi in builts]))
-        carry = jax.device_put(np.stack([pc.pack(_carry0(bi)) for bi in builts]))
+        tr = jax.device_put(pt.pack_many([bi.trial() for bi in builts]))
+        carry = jax.device_put(pc.pack_many([_carry0(bi) for bi in builts]))
         n_steps = max(bi.n_steps for bi in builts)
         n_steps_lane = np.array([bi.n_steps for bi in builts])
         kept = [[] for _ in range(B)]
@@ -901,8 +911,9 @@ class Runner:
         carry = pc.unpack(np.asarray(carry))  # one transfer; lanes are then numpy views
         wall = time.perf_counter() - t_start
         out = []
+        leaves, treedef = jax.tree_util.tree_flatten(carry)
         for i, (sc, bi) in enumerate(zip(scenarios, builts)):
-            ci = jax.tree_util.tree_map(lambda x: x[i], carry)
+            ci = jax.tree_util.tree_unflatten(treedef, [x[i] for x in leaves])
             log = unpack_rows(np.concatenate(kept[i]), self.layout) if keep_rows and kept[i] else None
             out.append(_result(sc, ci, log, wall, ct, bi, Result))
         return out
