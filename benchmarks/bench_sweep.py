@@ -4,6 +4,7 @@
     python benchmarks/bench_sweep.py --dask 10000    # only: 10^4 short trials, local against 2 workers
     python benchmarks/bench_sweep.py --program 0,8,32,64   # only: the compiled program, no host work
     python benchmarks/bench_sweep.py --plant 32,64         # only: the plant step, vmap against lane-last
+    python benchmarks/bench_sweep.py --end-to-end 1024 --duration 0.5   # only: run_parts, sampling included
 
 System-steps per second = control steps x trials / wall time of the batched run after
 compilation; compilation is timed apart. The trials are paper-smooth (n = 3) with +-10 % UAV
@@ -180,6 +181,40 @@ def plant_rates(widths, repeats: int, steps: int = 200) -> dict:
     return out
 
 
+def end_to_end(n: int, duration: float, repeats: int, threads: int) -> dict:
+    """A sweep's own work for ``n`` trials in one part, sampling to trial table (``run_parts``),
+    warm (the program compiled by a first call): system-steps per second, and the host work
+    per trial outside the program (sampling and validating, grouping and building)."""
+    from slung.sweep import load_spec
+    from slung.sweep._execute import _groups, run_parts
+    from slung.sweep._sampling import trial
+
+    spec = load_spec({"base": "paper-smooth", "trials": n, "seed": 0, "part_size": n, "set": {"sim.duration": duration},
+                      "random": {"team.mass": {"dist": "uniform", "low": 0.9, "high": 1.1, "relative": True}}})
+    steps = int(round(duration / spec.base.sim.control_dt))
+    run_parts(spec, [0], threads=threads)  # compiles
+    walls, sample, group = [], [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run_parts(spec, [0], threads=threads)
+        walls.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        points, base = spec.points, spec.base.model_dump(exclude_none=True)
+        scs = [trial(spec, k, points, base).scenario for k in range(n)]
+        t1 = time.perf_counter()
+        _groups(scs, [])
+        sample.append(t1 - t0)
+        group.append(time.perf_counter() - t1)
+    wall = statistics.median(walls)
+    out = {"trials": n, "steps": steps, "threads": threads, "wall_s": wall, "system_steps_per_s": n * steps / wall,
+           "sample_ms_per_trial": statistics.median(sample) / n * 1e3,
+           "group_and_build_ms_per_trial": statistics.median(group) / n * 1e3}
+    print(f"end to end, {n} trials of {steps} steps: {wall:.2f} s, {out['system_steps_per_s']:.3g} system-steps/s; "
+          f"per trial {wall / n * 1e3:.2f} ms, of which sampling {out['sample_ms_per_trial']:.2f} ms and grouping "
+          f"and building {out['group_and_build_ms_per_trial']:.2f} ms", flush=True)
+    return out
+
+
 def dask_overhead(n: int, duration: float, workers: int, part_size: int) -> dict:
     """Wall time of one n-trial sweep in this process against the same sweep on a LocalCluster.
 
@@ -236,6 +271,8 @@ def main(argv=None):
                          "(writes sweep_program.json)")
     ap.add_argument("--plant", default="", metavar="WIDTHS",
                     help="only the plant step, vmap against lane-last, at these widths (writes sweep_plant.json)")
+    ap.add_argument("--end-to-end", type=int, default=0, metavar="N",
+                    help="only a sweep's run_parts of N trials, warm (writes sweep_end_to_end.json)")
     ap.add_argument("--out", default=None, help="results JSON (default results/sweep.json, sweep_dask.json)")
     a = ap.parse_args(argv)
     if a.program or a.plant:  # compile afresh: a program read from slung's cache does not give XLA's cost analysis
@@ -250,6 +287,13 @@ def main(argv=None):
     if a.dask:
         res = {"machine": machine, "dask": dask_overhead(a.dask, a.dask_duration, a.workers, a.part_size)}
         path = Path(a.out or Path(__file__).with_name("results") / "sweep_dask.json")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(res, indent=2) + "\n")
+        print(f"wrote {path}")
+        return
+    if a.end_to_end:
+        res = {"machine": machine, "end_to_end": end_to_end(a.end_to_end, a.duration, a.repeats, a.threads)}
+        path = Path(a.out or Path(__file__).with_name("results") / "sweep_end_to_end.json")
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(res, indent=2) + "\n")
         print(f"wrote {path}")
