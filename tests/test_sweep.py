@@ -183,6 +183,9 @@ def test_programs_split_on_static_choices_and_are_shared_across_data():
     other = scs[2].model_copy(update={"allocation": scs[2].allocation.model_copy(update={"method": "min-norm"})})
     assert program_groups([scs[2], other, scs[3]]) == [[0, 2], [1]]
     assert len({program_key(get("ring", n=n)) for n in (4, 4, 5)}) == 2
+    # a string the program does not depend on (the name, the description) splits nothing
+    named = scs[2].model_copy(update={"name": "another", "description": "the same program"})
+    assert program_key(named) == keys[2] and program_groups([scs[2], named]) == [[0, 1]]
 
     # a real sweep: the two programs' trials in one table, the wind acting (through rotor drag) on the windy ones
     windy_spec = _spec(grid={"wind.mean": [[0.0, 0.0, 0.0], [4.0, 0.0, 0.0]]}, trials=2, tile=1, part_size=4,

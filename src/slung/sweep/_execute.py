@@ -1,8 +1,8 @@
 """Running trials: groups that share one compiled program, parts, and where they run.
 
 Trials whose scenarios give the same array shapes and the same static choices (team size,
-allocation method, cable model, control period, duration, every string or boolean switch of
-the schema) share one compiled program: :func:`program_key` names that program, and a process
+allocation method, cable model, control period, the real-world effects switched on: what the
+compiled program depends on, as the simulator compares it) share one compiled program: :func:`program_key` names that program, and a process
 compiles each program once (a Dask worker keeps its programs between tasks).
 """
 
@@ -24,20 +24,6 @@ STATUSES = ("ok", "diverged", "lcp_failed", "event_limit", "invalid")
 
 
 # ---------------------------------------------------------------------- programs
-def _skeleton(x):
-    """The static part of a dumped scenario: strings and booleans kept, numbers as placeholders."""
-    t = type(x)  # numbers first, by exact type: most of a dump's 190 nodes (once a trial)
-    if t is float or t is int:
-        return "#"
-    if isinstance(x, dict):
-        return {k: _skeleton(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_skeleton(v) for v in x]
-    if isinstance(x, bool) or isinstance(x, str) or x is None:
-        return x
-    return "#"
-
-
 def _stable(x) -> str:
     """A text for a static part that is the same for equal parts in one process: an object
     without its own ``repr`` (whose default repr is its address) is named by its type and its
@@ -63,19 +49,38 @@ def _dtype(x) -> str:
     return _DTYPES.setdefault(d, str(d)) if name is None else name
 
 
+_KEYS: dict = {}  # (tree structure, shapes, static parts) -> program key text
+
+
 def _key_static(sc: Scenario):
-    """(:func:`program_key`, the simulator's static parts, the build) from one build of the scenario."""
+    """(:func:`program_key`, the simulator's static parts, the build) from one build of the scenario.
+
+    The key is read off the build alone: its static parts (what the compiled program depends on
+    beyond array shapes, :attr:`slung.Built.static`, which the simulator itself compares) and the
+    structure, shapes and dtypes of its per-trial trees. A scenario's other strings and switches
+    (its name, what to plot) change no program and split no group. The text is made once per
+    distinct key in a process (it cost about 0.2 ms a trial with the scenario's skeleton in it).
+    """
     from .._simulate import build
 
     b = build(sc)
     leaves, treedef = jax.tree_util.tree_flatten((b.plant, b.control, b.state0, b.memory0))
-    shapes = [(tuple(np.shape(x)), _dtype(x)) for x in leaves]
-    tree = _TREEDEFS.get(treedef)
-    if tree is None:
-        tree = _TREEDEFS.setdefault(treedef, str(treedef))
+    shapes = tuple((tuple(np.shape(x)), _dtype(x)) for x in leaves)
     static = b.static
-    key = json.dumps([_skeleton(sc.model_dump(exclude_none=True)), tree, shapes, _stable(static)],
-                     default=str)
+    try:
+        memo = (treedef, shapes, static)
+        key = _KEYS.get(memo)
+    except TypeError:  # a static part that cannot be hashed: the text is made each time
+        memo, key = None, None
+    if key is None:
+        tree = _TREEDEFS.get(treedef)
+        if tree is None:
+            tree = _TREEDEFS.setdefault(treedef, str(treedef))
+        key = json.dumps([tree, shapes, _stable(static)], default=str)
+        if memo is not None:
+            if len(_KEYS) >= 1024:  # bounded: a static part hashed by identity would make one a trial
+                _KEYS.clear()
+            _KEYS[memo] = key
     return key, static, b
 
 
