@@ -253,6 +253,13 @@ def dask_overhead(n: int, duration: float, workers: int, part_size: int) -> dict
     return out
 
 
+def _write(res: dict, out, default: str) -> None:
+    path = Path(out or Path(__file__).with_name("results") / default)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(res, indent=2) + "\n")
+    print(f"wrote {path}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=1.0, help="simulated time per trial, s")
@@ -286,44 +293,23 @@ def main(argv=None):
                "xla_flags": os.environ.get("XLA_FLAGS", "")}
     if a.dask:
         res = {"machine": machine, "dask": dask_overhead(a.dask, a.dask_duration, a.workers, a.part_size)}
-        path = Path(a.out or Path(__file__).with_name("results") / "sweep_dask.json")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(res, indent=2) + "\n")
-        print(f"wrote {path}")
-        return
+        return _write(res, a.out, "sweep_dask.json")
     if a.end_to_end:
         res = {"machine": machine, "end_to_end": end_to_end(a.end_to_end, a.duration, a.repeats, a.threads)}
-        path = Path(a.out or Path(__file__).with_name("results") / "sweep_end_to_end.json")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(res, indent=2) + "\n")
-        print(f"wrote {path}")
-        return
+        return _write(res, a.out, "sweep_end_to_end.json")
     if a.plant:
         res = {"machine": machine, "plant": plant_rates([int(x) for x in a.plant.split(",")], max(a.repeats, 10))}
-        path = Path(a.out or Path(__file__).with_name("results") / "sweep_plant.json")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(res, indent=2) + "\n")
-        print(f"wrote {path}")
-        return
+        return _write(res, a.out, "sweep_plant.json")
     if a.program:
         widths = [int(x) for x in a.program.split(",")]
         res = {"machine": machine, "program": program_rates(widths, a.duration, max(a.repeats, 5))}
-        path = Path(a.out or Path(__file__).with_name("results") / "sweep_program.json")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(res, indent=2) + "\n")
-        print(f"wrote {path}")
-        return
-    a.out = a.out or str(Path(__file__).with_name("results") / "sweep.json")
+        return _write(res, a.out, "sweep_program.json")
     sizes = [int(x) for x in a.sizes.split(",")] + ([4096] if a.big else [])
-    res = {"machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0],
-                       "xla_flags": os.environ.get("XLA_FLAGS", "")},
-           "batch": batch_rates(sizes, a.duration, a.repeats, a.tile, a.threads)}
+    res = {"machine": machine, "batch": batch_rates(sizes, a.duration, a.repeats, a.tile, a.threads)}
     best = max(res["batch"]["rows"] + res["batch"]["tiled"], key=lambda r: r["system_steps_per_s"])
     res["best"] = {"B": best["B"], "system_steps_per_s": best["system_steps_per_s"], "target": 1.5e6}
     print(f"best: B = {best['B']}, {best['system_steps_per_s']:.3g} system-steps/s (target 1.5e6)")
-    Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps(res, indent=2) + "\n")
-    print(f"wrote {a.out}")
+    _write(res, a.out, "sweep.json")
 
 
 if __name__ == "__main__":
