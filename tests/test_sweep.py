@@ -214,6 +214,25 @@ def test_tables_identical_across_batch_sizes_and_dask(jax_cache):
     _same_table(b1, dask)
 
 
+def test_two_programs_in_one_part_give_the_same_results_with_threads_or_without():
+    """A part whose trials alternate between two programs (wind off and on, the grid's inner axis)
+    gives the same table with a pool of threads or without, and each trial equals its own run in
+    its lane alone (the tile's other lanes change nothing)."""
+    from slung.sweep._execute import run_parts
+
+    spec = load_spec(_spec(grid={"load.mass": [0.2, 0.25], "wind.mean": [[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]]},
+                           trials=3, part_size=12, set={"sim.duration": 0.1, "sim.settle_time": 0.05,
+                                                        "aero.uav_drag": [0.223, 0.223, 0.436]}))
+    (_, pooled, _), = run_parts(spec, [0], threads=3)
+    (_, serial, _), = run_parts(spec, [0], threads=1)
+    _same_table(pooled, serial)
+    assert list(pooled["trial"]) == list(range(12)) and set(pooled["status"]) == {"ok"}
+    for k in (2, 5, 10):
+        alone = run_group([trial(spec, k).scenario], ks=[k], tile=4)[0]
+        row = pooled.iloc[k]
+        assert alone["load_error.all.max"] == row["load_error.all.max"]
+
+
 def test_sweep_directory_parts_summary_and_figures(tmp_path):
     out = tmp_path / "sw"
     spec = _spec(keep={"trajectories": "all", "every": 50}, certify=True)
