@@ -350,7 +350,12 @@ def _controller_with_check(controller):
     the lanes-first layout (nor computes the ones only the row reads)."""
     if control_lanes.supports(controller):
         return _lane_last_controller(controller)
-    return lambda *a: (lambda res: (res, _finite(res[2])))(controller(*a))
+
+    def checked(*args):
+        res = controller(*args)
+        return res, _finite(res[2])
+
+    return checked
 
 
 def _row_and_step(b: Built, on_row=None, lanes: bool = False):
@@ -431,21 +436,14 @@ def _finite(tree):
     keeps no rows then needs no join at all (64 lanes: 1.47-1.59 against 1.58-1.92 us per lane
     and step, interleaved). The unbatched program checks its flat row, which it returns anyway
     (per leaf, its compile took 4.0-4.8 against 3.3-3.5 s). Under ``vmap`` one sum over every
-    lane comes first, as in :func:`slung.dynamics._lanes.all_finite`."""
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in _inexact(tree)]))
+    lane comes first (:func:`slung.dynamics._lanes.all_finite` over the leading axis)."""
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)
+                              if jnp.issubdtype(jnp.result_type(x), jnp.inexact)]))
 
 
 @_finite.def_vmap
 def _finite_rule(axis_size, in_batched, tree):
-    leaves = _inexact(_broadcast_lanes(axis_size, in_batched, (tree,))[0])
-    each = lambda: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x), axis=tuple(range(1, x.ndim)))  # noqa: E731
-                                      for x in leaves]), axis=0)
-    ok = jax.lax.cond(jnp.isfinite(sum(jnp.sum(x) for x in leaves)), lambda: jnp.ones(axis_size, bool), each)
-    return ok, True
-
-
-def _inexact(tree):
-    return [x for x in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(jnp.result_type(x), jnp.inexact)]
+    return plant_lanes.all_finite(_broadcast_lanes(axis_size, in_batched, (tree,))[0], axis=0), True
 
 
 def _flatten(row):

@@ -34,19 +34,21 @@ def supports(cable) -> bool:
     return type(cable) in (PullOnly, Rigid)
 
 
-def all_finite(tree):
-    """(B,): whether every floating value of each lane of the lane-last ``tree`` is finite.
+def all_finite(tree, axis: int = -1):
+    """(B,): whether every floating value of each lane of ``tree`` is finite; the lanes are each
+    leaf's ``axis`` (last here; batched programs' rows have them first).
 
     A sum with a NaN or an infinity in it is not finite, whatever the order, so a finite sum
     of everything says every lane is finite; only otherwise (a lane that is not, or a sum that
-    overflows) are the lanes checked one by one. The per-lane check reduces over the leading
+    overflows) are the lanes checked one by one. The per-lane check reduces over the other
     axes, which XLA's CPU code does slowly: one sum first was 1.83 against 2.06 us per lane and
     step for the controller's signals at 32 lanes.
     """
-    leaves = [x for x in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(x.dtype, jnp.inexact)]
-    B = leaves[0].shape[-1]
-    each = lambda: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x), axis=tuple(range(x.ndim - 1)))  # noqa: E731
-                                      for x in leaves]), axis=0)
+    leaves = [x for x in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(jnp.result_type(x), jnp.inexact)]
+    B = leaves[0].shape[axis]
+    others = lambda x: tuple(i for i in range(x.ndim) if i != axis % x.ndim)  # noqa: E731
+    each = lambda: jnp.all(jnp.stack([jnp.all(jnp.isfinite(x), axis=others(x)) for x in leaves]),  # noqa: E731
+                           axis=0)
     return jax.lax.cond(jnp.isfinite(sum(jnp.sum(x) for x in leaves)), lambda: jnp.ones(B, bool), each)
 
 

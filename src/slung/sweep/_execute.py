@@ -2,8 +2,9 @@
 
 Trials whose scenarios give the same array shapes and the same static choices (team size,
 allocation method, cable model, control period, the real-world effects switched on: what the
-compiled program depends on, as the simulator compares it) share one compiled program: :func:`program_key` names that program, and a process
-compiles each program once (a Dask worker keeps its programs between tasks).
+compiled program depends on, as the simulator compares it) share one compiled program:
+:func:`program_key` names that program, and a process compiles each program once (a Dask
+worker keeps its programs between tasks).
 """
 
 from __future__ import annotations
@@ -34,9 +35,6 @@ def _stable(x) -> str:
         k = getattr(x, "key", None)
         return f"{type(x).__qualname__}{k!r}" if k is not None else f"{type(x).__qualname__}#{hash(x)}"
     return repr(x)
-
-
-_TREEDEFS: dict = {}  # tree structure -> its text (a structure's text costs more than its hash)
 
 
 _DTYPES: dict = {}  # dtype -> its name (str(dtype) costs about 10 us, and a trial has about 33 leaves)
@@ -73,10 +71,7 @@ def _key_static(sc: Scenario):
     except TypeError:  # a static part that cannot be hashed: the text is made each time
         memo, key = None, None
     if key is None:
-        tree = _TREEDEFS.get(treedef)
-        if tree is None:
-            tree = _TREEDEFS.setdefault(treedef, str(treedef))
-        key = json.dumps([tree, shapes, _stable(static)], default=str)
+        key = json.dumps([str(treedef), shapes, _stable(static)], default=str)
         if memo is not None:
             if len(_KEYS) >= 1024:  # bounded: a static part hashed by identity would make one a trial
                 _KEYS.clear()
