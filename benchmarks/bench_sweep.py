@@ -5,6 +5,7 @@
     python benchmarks/bench_sweep.py --program 0,8,32,64   # only: the compiled program, no host work
     python benchmarks/bench_sweep.py --plant 32,64         # only: the plant step, vmap against lane-last
     python benchmarks/bench_sweep.py --end-to-end 1024 --duration 0.5   # only: run_parts, sampling included
+    python benchmarks/bench_sweep.py --duration 20 --sizes 256,1024 --tile 64 --no-vmap   # 20 s trials, tiles only
 
 System-steps per second = control steps x trials / wall time of the batched run after
 compilation; compilation is timed apart. The trials are paper-smooth (n = 3) with +-10 % UAV
@@ -35,7 +36,7 @@ def _trials(n: int, duration: float, seed: int = 0):
     return [trial(spec, k).scenario for k in range(n)]
 
 
-def batch_rates(sizes, duration: float, repeats: int, tile: int, threads: int) -> dict:
+def batch_rates(sizes, duration: float, repeats: int, tile: int, threads: int, vmap: bool = True) -> dict:
     from slung.sweep._execute import _run_many, _runner, program_key
 
     scs = _trials(max(sizes), duration)
@@ -75,7 +76,7 @@ def batch_rates(sizes, duration: float, repeats: int, tile: int, threads: int) -
               f"({row['ratio_to_single']:.2f}x single), compile {row['compile_s']:.2f} s", flush=True)
         return row
 
-    for B in sizes:  # one B-wide vmap-ed program (Runner.run_batch)
+    for B in sizes if vmap else ():  # one B-wide vmap-ed program (Runner.run_batch)
         out["rows"].append(measure("vmap", lambda: runner.run_batch(scs[:B], keep_rows=False), B))
     for B in sizes:  # what a sweep runs: tile-wide programs, ``threads`` at a time
         if B >= tile:
@@ -272,6 +273,8 @@ def main(argv=None):
     ap.add_argument("--part-size", type=int, default=500, help="trials per part (one Dask task), --dask")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--tile", type=int, default=32)
+    ap.add_argument("--no-vmap", action="store_true",
+                    help="tiles only: skip the B-wide vmap rows (slow for long trials at large B)")
     ap.add_argument("--threads", type=int, default=None, help="calls at a time (default: as a sweep, cores + 1)")
     ap.add_argument("--program", default="", metavar="WIDTHS",
                     help="only the compiled program at these widths (0 = unbatched), e.g. 0,8,32,64 "
@@ -305,7 +308,7 @@ def main(argv=None):
         res = {"machine": machine, "program": program_rates(widths, a.duration, max(a.repeats, 5))}
         return _write(res, a.out, "sweep_program.json")
     sizes = [int(x) for x in a.sizes.split(",")] + ([4096] if a.big else [])
-    res = {"machine": machine, "batch": batch_rates(sizes, a.duration, a.repeats, a.tile, a.threads)}
+    res = {"machine": machine, "batch": batch_rates(sizes, a.duration, a.repeats, a.tile, a.threads, not a.no_vmap)}
     best = max(res["batch"]["rows"] + res["batch"]["tiled"], key=lambda r: r["system_steps_per_s"])
     res["best"] = {"B": best["B"], "system_steps_per_s": best["system_steps_per_s"], "target": 1.5e6}
     print(f"best: B = {best['B']}, {best['system_steps_per_s']:.3g} system-steps/s (target 1.5e6)")
