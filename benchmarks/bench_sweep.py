@@ -5,7 +5,8 @@
     python benchmarks/bench_sweep.py --program 0,8,32,64   # only: the compiled program, no host work
     python benchmarks/bench_sweep.py --plant 32,64         # only: the plant step, vmap against lane-last
     python benchmarks/bench_sweep.py --end-to-end 1024 --duration 0.5   # only: run_parts, sampling included
-    python benchmarks/bench_sweep.py --duration 20 --sizes 256,1024 --tile 64 --no-vmap   # 20 s trials, tiles only
+    python benchmarks/bench_sweep.py --duration 20 --tile 64 --vmap-max 64   # paper-smooth's own 20 s trials
+    python benchmarks/bench_sweep.py --compare-tiles 32,64 --sizes 1024 --duration 5   # only: tile widths, in turn
 
 System-steps per second = control steps x trials / wall time of the batched run after
 compilation; compilation is timed apart. The trials are paper-smooth (n = 3) with +-10 % UAV
@@ -36,7 +37,7 @@ def _trials(n: int, duration: float, seed: int = 0):
     return [trial(spec, k).scenario for k in range(n)]
 
 
-def batch_rates(sizes, duration: float, repeats: int, tile: int, threads: int, vmap: bool = True) -> dict:
+def batch_rates(sizes, duration: float, repeats: int, tile: int, threads: int, vmap_max: int | None = None) -> dict:
     from slung.sweep._execute import _run_many, _runner, program_key
 
     scs = _trials(max(sizes), duration)
@@ -76,13 +77,38 @@ def batch_rates(sizes, duration: float, repeats: int, tile: int, threads: int, v
               f"({row['ratio_to_single']:.2f}x single), compile {row['compile_s']:.2f} s", flush=True)
         return row
 
-    for B in sizes if vmap else ():  # one B-wide vmap-ed program (Runner.run_batch)
+    for B in [b for b in sizes if vmap_max is None or b <= vmap_max]:  # one B-wide vmap-ed program (Runner.run_batch)
         out["rows"].append(measure("vmap", lambda: runner.run_batch(scs[:B], keep_rows=False), B))
     for B in sizes:  # what a sweep runs: tile-wide programs, ``threads`` at a time
         if B >= tile:
             out["tiled"].append(measure(f"tile {tile} x {threads} threads",
                                         lambda: _run_many(runner, scs[:B], list(range(B)), tile, False, threads), B))
     return out
+
+
+def tile_rates(widths, B: int, duration: float, repeats: int, threads: int) -> dict:
+    """B trials as a sweep runs them, in tiles of each width, the widths measured in turn in one
+    process (so that a drifting machine falls on each alike): system-steps per second per round."""
+    from slung.sweep._execute import _run_many, _runner, program_key
+
+    scs = _trials(B, duration)
+    steps = int(round(duration / scs[0].sim.control_dt))
+    runner = _runner(program_key(scs[0]), scs[0])
+    for w in widths:  # compiles each width
+        _run_many(runner, scs[:2 * w], list(range(2 * w)), w, False, threads)
+    rates: dict = {w: [] for w in widths}
+    for _ in range(repeats):
+        for w in widths:
+            t0 = time.perf_counter()
+            res = _run_many(runner, scs, list(range(B)), w, False, threads)
+            wall = time.perf_counter() - t0
+            assert all(r.status == "ok" for r in res), {r.status for r in res}
+            rates[w].append(steps * B / wall)
+            print(f"{time.strftime('%H:%M:%S')} B = {B}, tile {w:3d}: {wall:.2f} s, {steps * B / wall:.3g} "
+                  f"system-steps/s", flush=True)
+    return {"B": B, "duration_s": duration, "steps": steps, "threads": threads,
+            "rows": [{"tile": w, "system_steps_per_s": rates[w], "median": statistics.median(rates[w])}
+                     for w in widths]}
 
 
 def program_rates(widths, duration: float, repeats: int) -> dict:
@@ -227,6 +253,7 @@ def dask_overhead(n: int, duration: float, workers: int, part_size: int) -> dict
     import tempfile
 
     import slung
+    from slung.sweep import load_spec
 
     spec = {"base": "paper-smooth", "trials": n, "seed": 0, "part_size": part_size,
             "set": {"sim.duration": duration},
@@ -235,7 +262,7 @@ def dask_overhead(n: int, duration: float, workers: int, part_size: int) -> dict
     slung.sweep(dict(spec, trials=64))
     warm = time.perf_counter() - t0
     out = {"trials": n, "duration_s": duration, "steps": int(round(duration / 1e-3)), "workers": workers,
-           "part_size": part_size, "tile": 32, "warmup_64_trials_s": warm}
+           "part_size": part_size, "tile": load_spec(spec).tile, "warmup_64_trials_s": warm}
     print(f"warm-up (64 trials, compiles here): {warm:.1f} s", flush=True)
     for name, kw in (("local", {}), (f"dask_{workers}_workers", {"workers": workers})):
         load0 = os.getloadavg()
@@ -272,9 +299,9 @@ def main(argv=None):
     ap.add_argument("--dask-duration", type=float, default=0.05)
     ap.add_argument("--part-size", type=int, default=500, help="trials per part (one Dask task), --dask")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--tile", type=int, default=32)
-    ap.add_argument("--no-vmap", action="store_true",
-                    help="tiles only: skip the B-wide vmap rows (slow for long trials at large B)")
+    ap.add_argument("--tile", type=int, default=64, help="lanes per tile (a spec's default)")
+    ap.add_argument("--vmap-max", type=int, default=None, metavar="B",
+                    help="one B-wide vmap only up to this B, tiles above (a 1024-wide vmap of 20 s trials takes minutes)")
     ap.add_argument("--threads", type=int, default=None, help="calls at a time (default: as a sweep, cores + 1)")
     ap.add_argument("--program", default="", metavar="WIDTHS",
                     help="only the compiled program at these widths (0 = unbatched), e.g. 0,8,32,64 "
@@ -283,6 +310,8 @@ def main(argv=None):
                     help="only the plant step, vmap against lane-last, at these widths (writes sweep_plant.json)")
     ap.add_argument("--end-to-end", type=int, default=0, metavar="N",
                     help="only a sweep's run_parts of N trials, warm (writes sweep_end_to_end.json)")
+    ap.add_argument("--compare-tiles", default="", metavar="WIDTHS",
+                    help="only: the largest of --sizes in tiles of these widths, in turn (writes sweep_tiles.json)")
     ap.add_argument("--out", default=None, help="results JSON (default results/sweep.json, sweep_dask.json)")
     a = ap.parse_args(argv)
     if a.program or a.plant:  # compile afresh: a program read from slung's cache does not give XLA's cost analysis
@@ -300,6 +329,11 @@ def main(argv=None):
     if a.end_to_end:
         res = {"machine": machine, "end_to_end": end_to_end(a.end_to_end, a.duration, a.repeats, a.threads)}
         return _write(res, a.out, "sweep_end_to_end.json")
+    if a.compare_tiles:
+        widths = [int(x) for x in a.compare_tiles.split(",")]
+        B = max(int(x) for x in a.sizes.split(","))
+        res = {"machine": machine, "tiles": tile_rates(widths, B, a.duration, a.repeats, a.threads)}
+        return _write(res, a.out, "sweep_tiles.json")
     if a.plant:
         res = {"machine": machine, "plant": plant_rates([int(x) for x in a.plant.split(",")], max(a.repeats, 10))}
         return _write(res, a.out, "sweep_plant.json")
@@ -308,7 +342,7 @@ def main(argv=None):
         res = {"machine": machine, "program": program_rates(widths, a.duration, max(a.repeats, 5))}
         return _write(res, a.out, "sweep_program.json")
     sizes = [int(x) for x in a.sizes.split(",")] + ([4096] if a.big else [])
-    res = {"machine": machine, "batch": batch_rates(sizes, a.duration, a.repeats, a.tile, a.threads, not a.no_vmap)}
+    res = {"machine": machine, "batch": batch_rates(sizes, a.duration, a.repeats, a.tile, a.threads, a.vmap_max)}
     best = max(res["batch"]["rows"] + res["batch"]["tiled"], key=lambda r: r["system_steps_per_s"])
     res["best"] = {"B": best["B"], "system_steps_per_s": best["system_steps_per_s"], "target": 1.5e6}
     print(f"best: B = {best['B']}, {best['system_steps_per_s']:.3g} system-steps/s (target 1.5e6)")

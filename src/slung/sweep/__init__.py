@@ -22,7 +22,8 @@ base = "paper-smooth"     # a built-in scenario (slung scenarios) or a scenario 
 trials = 8                # trials per grid point
 seed = 1                  # trial k's random numbers come from (seed, k) alone
 part_size = 16            # trials per part file; the unit of --resume (keep it when resuming)
-tile = 32                 # lanes per vmap-ed program (1: each trial alone, as slung.simulate runs it)
+tile = 32                 # lanes per vmap-ed program (default 64, faster for large sweeps; 1: each
+                          # trial alone, as slung.simulate runs it)
 certify = false           # true: each trial's certified load-error bound (slung.certify)
 
 [set]                     # fixed changes to the base scenario (dotted config keys)

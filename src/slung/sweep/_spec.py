@@ -6,7 +6,7 @@ A spec is a TOML file (or the same as a dict)::
     trials = 4                   # trials per grid point
     seed = 0                     # trial k's numbers derive from (seed, k) alone
     part_size = 64               # trials per part file (the unit of resume; fixed by the spec)
-    tile = 32                    # lanes per vmap-ed program; trial k runs in lane k mod tile
+    tile = 64                    # lanes per vmap-ed program; trial k runs in lane k mod tile
     certify = false              # certified load-error bound per trial (slung.certify)
 
     [set]                        # fixed overrides of the base scenario
@@ -84,7 +84,10 @@ class Spec:
         Lanes of the compiled vmap-ed program (1: the unbatched program of ``slung.simulate``).
         Part of the spec because XLA's batched code rounds a lane's arithmetic differently at
         another width or lane (about 1e-14 relative): fixing it makes the trial table exactly
-        the same whatever the batch size, the workers and the order.
+        the same whatever the batch size, the workers and the order. Default 64: measured here
+        10-19 % more system-steps per second than 32 lanes at 256 and 1024 trials (benchmarks/
+        bench_sweep.py and the README's Sweeps section); a program with fewer trials than the
+        tile still runs the whole tile.
     keep : str
         ``none``, ``failed`` or ``all``.
     every : int
@@ -103,7 +106,7 @@ class Spec:
     trials: int = 1
     seed: int = 0
     part_size: int = 64
-    tile: int = 32
+    tile: int = 64
     keep: str = "none"
     every: int = 10
     certify: bool = False
@@ -312,7 +315,7 @@ def load_spec(spec, *, root: Path | None = None) -> Spec:
     trials = _int(data, "trials", 1, 1)
     seed = _int(data, "seed", 0, 0)
     part_size = _int(data, "part_size", 64, 1)
-    tile = _int(data, "tile", 32, 1)
+    tile = _int(data, "tile", 64, 1)
     certify = data.get("certify", False)
     if not isinstance(certify, bool):
         raise ConfigError("certify: must be true or false")
