@@ -11,7 +11,8 @@ round by round, so that a shared machine's drifting load falls on both. Within a
 median of ``--repeats`` complete runs after compilation is reported with min and max, as wall
 time and as process CPU time (the step runs on one thread, so its CPU time is the figure least
 moved by other load; XLA's compile may use several threads, so compile CPU time can exceed
-its wall time).
+its wall time). Each run's minor page faults and system time are kept too: a run whose row buffer
+is fresh memory (about 7200 faults for the 30 MB of a 20 s run) pays the kernel's page work.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -51,12 +53,15 @@ def _child(case: str):
     runner = Runner(sc)
     setup_wall, setup_cpu = time.perf_counter() - t0, time.process_time() - c0
     runner.run()  # warm
-    walls, cpus = [], []
+    walls, cpus, faults, sys_s = [], [], [], []
     for _ in range(int(os.environ.get("BENCH_REPEATS", "5"))):
-        c = time.process_time()
+        c, u0 = time.process_time(), resource.getrusage(resource.RUSAGE_SELF)
         r = runner.run()
         cpus.append(time.process_time() - c)
         walls.append(r.wall_time)
+        u1 = resource.getrusage(resource.RUSAGE_SELF)  # a fresh row buffer shows as page faults and system time
+        faults.append(u1.ru_minflt - u0.ru_minflt)
+        sys_s.append(u1.ru_stime - u0.ru_stime)
     steps = int(round(sc.sim.duration / sc.sim.control_dt))
     done = int(r.acc.steps)
     st = lambda xs: {"median": statistics.median(xs), "min": min(xs), "max": max(xs)}
@@ -65,7 +70,8 @@ def _child(case: str):
         "log_every": sc.sim.log_every, "simulated_s": sc.sim.duration,
         "xla_option": _jaxsetup.applied["xla_option"],
         "compile_s": runner.compile_time, "build_and_compile_s": setup_wall, "build_and_compile_cpu_s": setup_cpu,
-        "run_s": st(walls), "run_cpu_s": st(cpus),
+        "run_s": st(walls), "run_cpu_s": st(cpus), "run_s_each": walls, "minor_faults_each": faults,
+        "system_s_each": sys_s,
         "us_per_step": statistics.median(walls) / max(done, 1) * 1e6,
         "us_per_step_cpu": statistics.median(cpus) / max(done, 1) * 1e6,
         "real_time_factor": (done * sc.sim.control_dt) / statistics.median(walls),
@@ -132,7 +138,7 @@ def main():
                 rows[key].append(r)
                 print(f"{case:22s} {key:>6s} {r['compile_s']:9.2f} {r['run_s']['median'] * 1e3:8.1f} "
                       f"{r['us_per_step']:8.2f} {r['us_per_step_cpu']:11.2f} {r['real_time_factor']:11.0f} "
-                      f"{r['status']:>8s}", flush=True)
+                      f"{r['status']:>8s}  faults {'/'.join(str(f) for f in r['minor_faults_each'])}", flush=True)
         ratio = lambda k: statistics.median(a[k] / b[k] for a, b in zip(rows["on"], rows["off"]))
         res["cases"][case] = {"with_option": rows["on"], "without_option": rows["off"],
                               "ratio_on_over_off": {"us_per_step": ratio("us_per_step"),
