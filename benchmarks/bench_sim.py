@@ -87,6 +87,38 @@ def _child(case: str):
     print(json.dumps(out))
 
 
+def rows_cost(repeats: int) -> dict:
+    """The 20 s paper-smooth program with rows at the full rate against the same program without
+    rows (metrics only), called in turn in one process: process CPU time per step, best and
+    median of ``repeats`` calls each (the bare compiled calls, no host work)."""
+    os.environ["SLUNG_NO_CACHE"] = "1"
+    import jax
+    import numpy as np
+
+    import slung
+    from slung._simulate import Runner, _carry0, _compiled
+
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 20.0})
+    runner = Runner(sc)
+    b = runner.built
+    progs = {}
+    for rows in (True, False):
+        (prog, pc, pt), _ = _compiled(b, runner.chunk, rows, None)
+        c, t = jax.device_put((pc.pack(_carry0(b)), pt.pack(b.trial())))
+        jax.block_until_ready(prog(c, t, np.asarray(0)))
+        progs["with_rows" if rows else "without_rows"] = (prog, c, t)
+    us = {k: [] for k in progs}
+    for _ in range(repeats):
+        for k, (prog, c, t) in progs.items():
+            c0 = time.process_time()
+            jax.block_until_ready(prog(c, t, np.asarray(0)))
+            us[k].append((time.process_time() - c0) / runner.chunk * 1e6)
+    out = {k: {"best_us_per_step": min(v), "median_us_per_step": statistics.median(v)} for k, v in us.items()}
+    for k, v in out.items():
+        print(f"{k:13s}: best {v['best_us_per_step']:.2f}, median {v['median_us_per_step']:.2f} us of CPU per step")
+    return out
+
+
 def _cost(compiled, key):
     try:
         ca = compiled.cost_analysis()
@@ -116,10 +148,17 @@ def main():
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--cost", action="store_true",
                     help="also XLA's cost analysis of the step without rows (a second compile per case)")
+    ap.add_argument("--rows-cost", action="store_true",
+                    help="only: the 20 s paper-smooth program with rows against without, in turn in one process")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         return _child(args.child)
+    if args.rows_cost:
+        res = {"time": time.strftime("%Y-%m-%d %H:%M:%S"), "rows_cost": rows_cost(max(args.repeats, 10))}
+        out = Path(args.out).with_name("sim_rows_cost.json") if args.out == ap.get_default("out") else Path(args.out)
+        out.write_text(json.dumps(res, indent=2) + "\n")
+        return print(f"wrote {out}")
 
     import jax
 
