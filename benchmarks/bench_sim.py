@@ -32,6 +32,7 @@ CASES = {
     # name: (scenario, n, duration s, extra settings)
     "paper-smooth": ("paper-smooth", None, 20.0, {}),
     "paper-smooth-every10": ("paper-smooth", None, 20.0, {"sim.log_every": 10}),
+    "paper-smooth-lean": ("paper-smooth", None, 20.0, {"sim.log_signals": False}),
     "paper": ("paper", None, 20.0, {}),
 }
 
@@ -88,9 +89,10 @@ def _child(case: str):
 
 
 def rows_cost(repeats: int) -> dict:
-    """The 20 s paper-smooth program with rows at the full rate against the same program without
-    rows (metrics only), called in turn in one process: process CPU time per step, best and
-    median of ``repeats`` calls each (the bare compiled calls, no host work)."""
+    """The 20 s paper-smooth program with rows at the full rate, with lean rows
+    (``sim.log_signals = false``) and without rows (metrics only), called in turn in one process:
+    process CPU time per step, best and median of ``repeats`` calls each (the bare compiled
+    calls, no host work)."""
     os.environ["SLUNG_NO_CACHE"] = "1"
     import jax
     import numpy as np
@@ -99,14 +101,14 @@ def rows_cost(repeats: int) -> dict:
     from slung._simulate import Runner, _carry0, _compiled
 
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 20.0})
-    runner = Runner(sc)
-    b = runner.built
     progs = {}
-    for rows in (True, False):
+    for name, lean, rows in (("with_rows", False, True), ("lean_rows", True, True), ("without_rows", False, False)):
+        runner = Runner(sc.updated(**{"sim.log_signals": not lean}))
+        b = runner.built
         (prog, pc, pt), _ = _compiled(b, runner.chunk, rows, None)
         c, t = jax.device_put((pc.pack(_carry0(b)), pt.pack(b.trial())))
         jax.block_until_ready(prog(c, t, np.asarray(0)))
-        progs["with_rows" if rows else "without_rows"] = (prog, c, t)
+        progs[name] = (prog, c, t)
     us = {k: [] for k in progs}
     for _ in range(repeats):
         for k, (prog, c, t) in progs.items():

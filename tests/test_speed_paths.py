@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 import slung
-from slung import _jaxsetup
+from slung import ConfigError, _jaxsetup
+from slung._simulate import Runner
 
 OPT = "xla_cpu_small_while_loop_byte_threshold"
 
@@ -378,3 +379,30 @@ def test_program_files_name_slungs_own_parts_only():
 
     assert worlds() == worlds()
     assert pcache.path_for(build(sc).static, 200, True, None, "tree", [((3,), "float64")]) != base
+
+
+def test_lean_rows_drop_only_the_controllers_signals():
+    """``sim.log_signals = false`` keeps every row field but the controller's own signals (of
+    those, only ``alloc_infeasible``, a metric and a column): the rest of the rows, the Parquet
+    columns and the metrics are the same bits (this suite runs without slung's XLA loop option;
+    with it they agree to rounding), a row is less than half as wide, and certification, which
+    needs the signals, names the field in one line."""
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.1})
+    full = slung.simulate(sc)
+    lean_sc = sc.updated(**{"sim.log_signals": False})
+    lean = slung.simulate(lean_sc)
+    assert lean.log.extra.chi is None and lean.log.extra.q_d is None and lean.log.extra.u_d is None
+    np.testing.assert_array_equal(lean.log.extra.alloc_infeasible, full.log.extra.alloc_infeasible)
+    for x, y in zip(jax.tree_util.tree_leaves(full.log._replace(extra=None)),
+                    jax.tree_util.tree_leaves(lean.log._replace(extra=None))):
+        assert np.array_equal(x, y)
+    cf, cl = full.columns(), lean.columns()
+    assert cf.keys() == cl.keys() and all(np.array_equal(cf[k], cl[k]) for k in cf)
+    timing = ("wall_time", "compile_time", "real_time_factor", "steps_per_s")
+    assert {k: v for k, v in full.metrics.items() if k not in timing} == \
+        {k: v for k, v in lean.metrics.items() if k not in timing}
+    width = lambda r: sum(int(np.prod(s)) for s, _ in r.layout[1])  # noqa: E731
+    assert 2 * width(Runner(lean_sc)) < width(Runner(sc))
+    full.disturbances()  # the full rows have what certification needs
+    with pytest.raises(ConfigError, match=r"^sim\.log_signals: is false, so the run kept none of the controller's"):
+        lean.disturbances()

@@ -353,6 +353,11 @@ class Sim(_Strict):
     log_every: int = Field(
         1, description="write every k-th control step to the trajectory; metrics use every step"
     )
+    log_signals: bool = Field(
+        True, description="keep the controller's own signals (desired attitudes and rates, the error state "
+        "chi, ...) in the rows; false halves a row and makes the step faster, and a run's certification "
+        "check needs them"
+    )
     gravity: float = Field(9.81, description="m/s^2")
     settle_time: float = Field(5.0, description="metrics split transient / steady at this time, s")
     divergence_bound: float = Field(1e3, description="a state component beyond this (SI) means diverged")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._config import Scenario
+from ._config import ConfigError, Scenario
 
 def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
     """The table of a :class:`slung.Log` (rows x columns as documented in the README), SI units."""
@@ -270,7 +270,10 @@ class Result:
 
         lg = self._rows()
         s, a = lg.state, lg.extra
-        if not all(hasattr(a, k) for k in ("u_d", "ddalpha_d", "chi")):
+        if not getattr(self.scenario.sim, "log_signals", True):
+            raise ConfigError("sim.log_signals: is false, so the run kept none of the controller's signals; "
+                              "certification needs them (run with sim.log_signals = true)")
+        if not all(getattr(a, k, None) is not None for k in ("u_d", "ddalpha_d", "chi")):
             raise ValueError("controller: its signals (ControlOut.extra) have no u_d, ddalpha_d and chi; "
                              "certification needs the paper controller's PaperSignals")
         bz = np.asarray(body_z(s.q))

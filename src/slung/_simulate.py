@@ -28,8 +28,8 @@ shapes for a given team size and model set, and the static program. What is stat
 part of the compiled program's cache key (:attr:`Built.static`): the team size n, the cable
 model (``sim.cables``), the controller (``controller.law`` with its allocation
 ``allocation.method`` and attitude law ``gains.attitude.law`` and ``rate_error``), the
-reference function, ``sim.control_dt``, ``sim.substeps``, ``sim.log_every`` and the chunk
-length. Everything else (masses, lengths, gains, initial state, gravity, ``controller.load_sign``,
+reference function, ``sim.control_dt``, ``sim.substeps``, ``sim.log_every``, ``sim.log_signals``
+and the chunk length. Everything else (masses, lengths, gains, initial state, gravity, ``controller.load_sign``,
 ``gains.uav.alpha_rate_term``, duration, settle time, divergence bound, ``sim.on_failure``) is
 data, so trials that differ only there run in one ``vmap``-ed program
 (:meth:`Runner.run_batch`).
@@ -174,6 +174,7 @@ class Built(NamedTuple):
     n_steps: int
     log_every: int
     world: Any = None  # slung.world.World (static), None when every effect is off
+    log_signals: bool = True  # sim.log_signals: the controller's signals in the rows
 
     def trial(self, control=None) -> Trial:
         """The per-trial pytree, optionally with other controller params of the same structure."""
@@ -184,7 +185,7 @@ class Built(NamedTuple):
     def static(self) -> tuple:
         """What the compiled program depends on beyond array shapes (its cache key)."""
         return (self.plant.L.shape[0], self.plant.cable, self.controller, self.reference, self.dt,
-                self.substeps, self.log_every, self.world)
+                self.substeps, self.log_every, self.world, self.log_signals)
 
 
 def _lookup(registry, value, default_name):
@@ -252,7 +253,7 @@ def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cab
                     np.asarray(sc.sim.on_failure == "record"))
     world = _world.World(sc) if _world.enabled(sc) else None
     return Built(plant, control, ref_params, state0, memory0, sim, ctrl, ref_fn, sc.sim.control_dt,
-                 sc.sim.substeps, n_steps, log_every, world)
+                 sc.sim.substeps, n_steps, log_every, world, bool(getattr(sc.sim, "log_signals", True)))
 
 
 # ---------------------------------------------------------------------------------- the step
@@ -395,7 +396,8 @@ def _row_and_step(b: Built, on_row=None, lanes: bool = False):
             u, pp, ws2, wrow = world.act(k, t, s, u, pp, wctx, ws, tr.world)
         s2, T_row, P, ev, corr, ok, lim = plant(s, u, pp)
         row = Log(t, s, u.f, u.tau, T_row, P, ev, corr, ok, out.x_Ld, out.x_id, out.t_d,
-                  jnp.linalg.norm(out.t_d, axis=-1), out.extra, None if world is None else wrow)
+                  jnp.linalg.norm(out.t_d, axis=-1), out.extra if b.log_signals else _lean(out.extra),
+                  None if world is None else wrow)
         if on_row is not None:
             on_row(row)
         # One flat float vector per row: a single write per step instead of one per field,
@@ -444,6 +446,17 @@ def _finite(tree):
 @_finite.def_vmap
 def _finite_rule(axis_size, in_batched, tree):
     return plant_lanes.all_finite(_broadcast_lanes(axis_size, in_batched, (tree,))[0], axis=0), True
+
+
+def _lean(extra):
+    """The controller's signals kept by ``sim.log_signals = false``: only ``alloc_infeasible``
+    (a metric and a column), every other field None. The rows' cost is their bytes: a row padded
+    with zeros to the full size cost as much as the full row, and without the hierarchical
+    controller's 93 signal floats (of 185) the 3-UAV program took 2.53 against 2.88 us of CPU per
+    step at best, 3.19 against 3.83 median (``benchmarks/bench_sim.py --rows-cost``)."""
+    if hasattr(extra, "_fields") and "alloc_infeasible" in extra._fields:
+        return type(extra)(**{k: (getattr(extra, k) if k == "alloc_infeasible" else None) for k in extra._fields})
+    return None
 
 
 def _flatten(row):
@@ -787,7 +800,7 @@ class Runner:
     def _check(self, b: Built):
         if b.static != self.built.static:
             raise ConfigError("scenario: differs from the compiled one in a static part (team size, cable model, "
-                              "controller, allocation, attitude law, reference, control_dt, substeps or log_every)")
+                              "controller, allocation, attitude law, reference, control_dt, substeps, log_every or log_signals)")
 
     def run(self, *, gains=None, scenario: Scenario | None = None, progress=None, sink=None,
             keep_rows: bool = True):
