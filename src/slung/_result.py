@@ -270,7 +270,7 @@ class Result:
 
         lg = self._rows()
         s, a = lg.state, lg.extra
-        if not getattr(self.scenario.sim, "log_signals", True):
+        if not self.scenario.sim.log_signals:
             raise ConfigError("sim.log_signals: is false, so the run kept none of the controller's signals; "
                               "certification needs them (run with sim.log_signals = true)")
         if not all(getattr(a, k, None) is not None for k in ("u_d", "ddalpha_d", "chi")):

@@ -253,7 +253,7 @@ def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cab
                     np.asarray(sc.sim.on_failure == "record"))
     world = _world.World(sc) if _world.enabled(sc) else None
     return Built(plant, control, ref_params, state0, memory0, sim, ctrl, ref_fn, sc.sim.control_dt,
-                 sc.sim.substeps, n_steps, log_every, world, bool(getattr(sc.sim, "log_signals", True)))
+                 sc.sim.substeps, n_steps, log_every, world, sc.sim.log_signals)
 
 
 # ---------------------------------------------------------------------------------- the step

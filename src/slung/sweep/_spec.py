@@ -312,10 +312,11 @@ def load_spec(spec, *, root: Path | None = None) -> Spec:
     if "base" not in data:
         raise ConfigError("base: missing (a built-in scenario name such as \"paper-smooth\" or a TOML path)")
     base, base_name = _resolve_base(data["base"], root)
-    trials = _int(data, "trials", 1, 1)
-    seed = _int(data, "seed", 0, 0)
-    part_size = _int(data, "part_size", 64, 1)
-    tile = _int(data, "tile", 64, 1)
+    # the defaults are Spec's own (one place to change them)
+    trials = _int(data, "trials", Spec.trials, 1)
+    seed = _int(data, "seed", Spec.seed, 0)
+    part_size = _int(data, "part_size", Spec.part_size, 1)
+    tile = _int(data, "tile", Spec.tile, 1)
     certify = data.get("certify", False)
     if not isinstance(certify, bool):
         raise ConfigError("certify: must be true or false")
