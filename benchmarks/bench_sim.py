@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import statistics
 import subprocess
@@ -157,14 +156,18 @@ def main():
     if args.child:
         return _child(args.child)
     if args.rows_cost:
-        res = {"time": time.strftime("%Y-%m-%d %H:%M:%S"), "rows_cost": rows_cost(max(args.repeats, 10))}
+        from _machine import machine
+
+        res = {"machine": machine(), "rows_cost": rows_cost(max(args.repeats, 10))}
         out = Path(args.out).with_name("sim_rows_cost.json") if args.out == ap.get_default("out") else Path(args.out)
         out.write_text(json.dumps(res, indent=2) + "\n")
         return print(f"wrote {out}")
 
     import jax
 
-    res = {"machine": {"python": platform.python_version(), "jax": jax.__version__, "cpus": os.cpu_count()},
+    from _machine import machine  # benchmarks/ is this script's own directory
+
+    res = {"machine": machine(jax=jax.__version__),
            "note": "wall times on a shared machine; CPU times are the process's own", "cases": {}}
     cases = [c for c in args.cases.split(",") if c] + [f"ring{n}" for n in args.sizes.split(",") if n]
     hdr = (f"{'case':22s} {'option':>6s} {'compile s':>9s} {'run ms':>8s} {'us/step':>8s} {'cpu us/step':>11s} "

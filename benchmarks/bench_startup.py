@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import statistics
 import subprocess
@@ -93,8 +92,9 @@ def main():
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
-    res = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count(),
-                       "load_avg_at_end": os.getloadavg()},
+    from _machine import machine  # benchmarks/ is this script's own directory
+
+    res = {"machine": machine(load_avg_at_end=os.getloadavg()),
            "scenario": args.scenario, "repeats": args.repeats, "wall_s": {c: _stats(v) for c, v in wall.items()},
            "reported": {c: {k: _stats([m[k] for m in v]) for k in ("compile_s", "run_s")}
                         for c, v in reported.items()}}

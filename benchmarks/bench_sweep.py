@@ -7,12 +7,14 @@
     python benchmarks/bench_sweep.py --end-to-end 1024 --duration 0.5   # only: run_parts, sampling included
     python benchmarks/bench_sweep.py --duration 20 --tile 64 --vmap-max 64   # paper-smooth's own 20 s trials
     python benchmarks/bench_sweep.py --compare-tiles 32,64 --sizes 1024 --duration 5   # only: tile widths, in turn
+    python benchmarks/bench_sweep.py --compare-shared --sizes 1024 --duration 5   # only: shared reference or not
 
 System-steps per second = control steps x trials / wall time of the batched run after
 compilation; compilation is timed apart. The trials are paper-smooth (n = 3) with +-10 % UAV
 masses, no rows kept (metrics only). The single-run rate is ``Runner.run`` of one trial without
 rows. "vmap" rows are one B-wide ``Runner.run_batch``; "tiled" rows are what a sweep runs: B
-trials in ``--tile``-wide programs, ``--threads`` calls at a time. Writes benchmarks/results/sweep.json.
+trials in ``--tile``-wide programs, ``--threads`` calls at a time, the reference shared by the
+tile (no ``reference.*`` key varies). Writes benchmarks/results/sweep.json.
 ``--dask N`` measures only a sweep of N short trials in this process against a LocalCluster
 of ``--workers`` processes, and writes benchmarks/results/sweep_dask.json.
 """
@@ -22,9 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
-import sys
 import time
 from pathlib import Path
 
@@ -82,33 +82,36 @@ def batch_rates(sizes, duration: float, repeats: int, tile: int, threads: int, v
     for B in sizes:  # what a sweep runs: tile-wide programs, ``threads`` at a time
         if B >= tile:
             out["tiled"].append(measure(f"tile {tile} x {threads} threads",
-                                        lambda: _run_many(runner, scs[:B], list(range(B)), tile, False, threads), B))
+                                        lambda: _run_many(runner, scs[:B], list(range(B)), tile, False, threads,
+                                                          shared_reference=True), B))
     return out
 
 
-def tile_rates(widths, B: int, duration: float, repeats: int, threads: int) -> dict:
-    """B trials as a sweep runs them, in tiles of each width, the widths measured in turn in one
-    process (so that a drifting machine falls on each alike): system-steps per second per round."""
+def tile_rates(variants, B: int, duration: float, repeats: int, threads: int) -> dict:
+    """B trials as a sweep runs them, in tiles of each (width, shared reference) variant, the
+    variants measured in turn in one process (so that a drifting machine falls on each alike):
+    system-steps per second per round. The trials share one reference, as a sweep's do when no
+    ``reference.*`` key varies."""
     from slung.sweep._execute import _run_many, _runner, program_key
 
     scs = _trials(B, duration)
     steps = int(round(duration / scs[0].sim.control_dt))
     runner = _runner(program_key(scs[0]), scs[0])
-    for w in widths:  # compiles each width
-        _run_many(runner, scs[:2 * w], list(range(2 * w)), w, False, threads)
-    rates: dict = {w: [] for w in widths}
+    for w, sh in variants:  # compiles each variant
+        _run_many(runner, scs[:2 * w], list(range(2 * w)), w, False, threads, shared_reference=sh)
+    rates: dict = {v: [] for v in variants}
     for _ in range(repeats):
-        for w in widths:
+        for w, sh in variants:
             t0 = time.perf_counter()
-            res = _run_many(runner, scs, list(range(B)), w, False, threads)
+            res = _run_many(runner, scs, list(range(B)), w, False, threads, shared_reference=sh)
             wall = time.perf_counter() - t0
             assert all(r.status == "ok" for r in res), {r.status for r in res}
-            rates[w].append(steps * B / wall)
-            print(f"{time.strftime('%H:%M:%S')} B = {B}, tile {w:3d}: {wall:.2f} s, {steps * B / wall:.3g} "
-                  f"system-steps/s", flush=True)
+            rates[(w, sh)].append(steps * B / wall)
+            print(f"{time.strftime('%H:%M:%S')} B = {B}, tile {w:3d}{', shared reference' if sh else ''}: "
+                  f"{wall:.2f} s, {steps * B / wall:.3g} system-steps/s", flush=True)
     return {"B": B, "duration_s": duration, "steps": steps, "threads": threads,
-            "rows": [{"tile": w, "system_steps_per_s": rates[w], "median": statistics.median(rates[w])}
-                     for w in widths]}
+            "rows": [{"tile": w, "shared_reference": sh, "system_steps_per_s": rates[(w, sh)],
+                      "median": statistics.median(rates[(w, sh)])} for w, sh in variants]}
 
 
 def program_rates(widths, duration: float, repeats: int) -> dict:
@@ -312,6 +315,9 @@ def main(argv=None):
                     help="only a sweep's run_parts of N trials, warm (writes sweep_end_to_end.json)")
     ap.add_argument("--compare-tiles", default="", metavar="WIDTHS",
                     help="only: the largest of --sizes in tiles of these widths, in turn (writes sweep_tiles.json)")
+    ap.add_argument("--compare-shared", action="store_true",
+                    help="only: the largest of --sizes in --tile-wide tiles with and without a shared reference, "
+                         "in turn (writes sweep_shared_reference.json)")
     ap.add_argument("--out", default=None, help="results JSON (default results/sweep.json, sweep_dask.json)")
     a = ap.parse_args(argv)
     if a.program or a.plant:  # compile afresh: a program read from slung's cache does not give XLA's cost analysis
@@ -321,8 +327,9 @@ def main(argv=None):
 
     a.threads = local_threads() if a.threads is None else a.threads
 
-    machine = {"cpus": os.cpu_count(), "platform": platform.platform(), "python": sys.version.split()[0],
-               "xla_flags": os.environ.get("XLA_FLAGS", "")}
+    from _machine import machine as _machine  # benchmarks/ is this script's own directory
+
+    machine = _machine()
     if a.dask:
         res = {"machine": machine, "dask": dask_overhead(a.dask, a.dask_duration, a.workers, a.part_size)}
         return _write(res, a.out, "sweep_dask.json")
@@ -332,8 +339,14 @@ def main(argv=None):
     if a.compare_tiles:
         widths = [int(x) for x in a.compare_tiles.split(",")]
         B = max(int(x) for x in a.sizes.split(","))
-        res = {"machine": machine, "tiles": tile_rates(widths, B, a.duration, a.repeats, a.threads)}
+        res = {"machine": machine, "tiles": tile_rates([(w, True) for w in widths], B, a.duration, a.repeats,
+                                                       a.threads)}
         return _write(res, a.out, "sweep_tiles.json")
+    if a.compare_shared:
+        B = max(int(x) for x in a.sizes.split(","))
+        res = {"machine": machine, "tiles": tile_rates([(a.tile, False), (a.tile, True)], B, a.duration, a.repeats,
+                                                       a.threads)}
+        return _write(res, a.out, "sweep_shared_reference.json")
     if a.plant:
         res = {"machine": machine, "plant": plant_rates([int(x) for x in a.plant.split(",")], max(a.repeats, 10))}
         return _write(res, a.out, "sweep_plant.json")

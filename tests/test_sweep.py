@@ -154,6 +154,38 @@ def test_run_batch_with_the_callers_builds_gives_the_same_results():
         runner.run_batch(scs, built=[slung.build(sc) for sc in scs[:3]])
 
 
+def test_a_shared_reference_moves_results_by_rounding_only_and_is_refused_when_they_differ():
+    """Tiles whose trials follow one reference compute it once a step (the program takes it
+    unbatched): every metric as without (to rounding); a sweep shares it exactly when no
+    ``reference.*`` key varies, and a batch whose references differ is refused."""
+    from slung.sweep._execute import _runner, program_key, run_parts, varies_reference
+
+    spec = load_spec(_spec())
+    scs = [trial(spec, k).scenario for k in range(4)]
+    runner = _runner(program_key(scs[0]), scs[0])
+    plain, shared = runner.run_batch(scs), runner.run_batch(scs, shared_reference=True)
+    assert runner.batch_compiled(4, shared_reference=True)
+    for a, b in zip(plain, shared):
+        assert b.status == a.status == "ok"
+        fa, fb = flatten(a.metrics), flatten(b.metrics)
+        assert fa.keys() == fb.keys()
+        for k, v in fa.items():
+            if isinstance(v, float) and math.isfinite(v):
+                assert fb[k] == pytest.approx(v, rel=1e-12, abs=1e-15), k
+    other = scs[1].model_copy(update={"reference": scs[1].reference.model_copy(update={"radius": 1.5})})
+    with pytest.raises(ValueError, match="references differ"):
+        runner.run_batch([scs[0], other, scs[2], scs[3]], shared_reference=True)
+
+    assert not varies_reference(spec)
+    assert varies_reference(load_spec(_spec(grid={"reference.radius": [1.0, 1.5]})))
+    assert varies_reference(load_spec(_spec(random={"reference.period": {"dist": "uniform", "low": 4.0,
+                                                                         "high": 6.0}})))
+    # a sweep's part runs the shared program, and each trial equals its own lane run that way
+    (_, table, _), = run_parts(spec, [0])
+    alone = run_group([scs[2]], ks=[2], tile=4, shared_reference=True)[0]
+    assert alone["load_error.all.max"] == table.iloc[2]["load_error.all.max"]
+
+
 def test_a_diverging_trial_does_not_disturb_its_batch():
     # K_d dt / J_xx = 60 * 1e-3 / 0.0232 = 2.6 > 2: the discrete attitude loop is unstable
     spec = load_spec(_spec(grid={"gains.attitude.kd": [[16.0] * 3, [60.0] * 3]}, random={}, trials=1))
@@ -228,7 +260,7 @@ def test_two_programs_in_one_part_give_the_same_results_with_threads_or_without(
     _same_table(pooled, serial)
     assert list(pooled["trial"]) == list(range(12)) and set(pooled["status"]) == {"ok"}
     for k in (2, 5, 10):
-        alone = run_group([trial(spec, k).scenario], ks=[k], tile=4)[0]
+        alone = run_group([trial(spec, k).scenario], ks=[k], tile=4, shared_reference=True)[0]  # as the sweep
         row = pooled.iloc[k]
         assert alone["load_error.all.max"] == row["load_error.all.max"]
 

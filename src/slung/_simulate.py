@@ -623,6 +623,27 @@ class Packer:
         return int(self.offsets[path])
 
 
+class SharedRef:
+    """Packs batched trials whose reference is one for every lane: ``pack_many`` gives
+    ``((B, D) per-lane vector, (S,) reference vector)``, and the program reads the reference
+    unbatched, so that ``vmap`` computes it once a step for the whole tile instead of once a lane
+    (64 lanes of paper-smooth: see :meth:`Runner.run_batch`). ``pack_many`` refuses trials whose
+    references differ (a caller's promise broken: a ValueError, not wrong results)."""
+
+    def __init__(self, template):
+        self.lanes, self.ref = Packer(template._replace(ref=None)), Packer(template.ref)
+
+    def pack_many(self, trees):
+        refs = self.ref.pack_many([t.ref for t in trees])
+        if not np.array_equal(refs, np.broadcast_to(refs[0], refs.shape), equal_nan=True):
+            raise ValueError("shared_reference: the trials' references differ")
+        return self.lanes.pack_many([t._replace(ref=None) for t in trees]), refs[0]
+
+    def unpack(self, packed, xp=np):
+        lanes, ref = packed
+        return self.lanes.unpack(lanes, xp)._replace(ref=self.ref.unpack(ref, xp))
+
+
 def _layout_of(row):
     leaves, treedef = jax.tree_util.tree_flatten(row)
     return treedef, [(tuple(jnp.shape(x)), jnp.result_type(x)) for x in leaves]
@@ -674,13 +695,16 @@ def _layout_key(b: Built, tree=None):
             tuple((np.shape(x), jnp.result_type(x)) for x in jax.tree_util.tree_leaves(tree)))
 
 
-def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None):
+def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None, shared_ref: bool = False):
     """The compiled chunk program, shared by every run with the same static parts and shapes.
 
     Returns ``((program, carry packer, trial packer), compile seconds)``. ``fits(layout)``, when
     given, is asked after the trace whether ``chunk`` suits the row layout; if not, nothing is
     compiled and ``(None, 0.0)`` comes back (the layout is then in ``_LAYOUTS``).
+    ``shared_ref`` (batched only): the lanes share one reference, which the program takes
+    unbatched; the trial packer is then a :class:`SharedRef`.
     """
+    shared_ref = bool(shared_ref) and batch is not None
     carry, tr = _carry0(b), b.trial()
     lkey = _layout_key(b, (carry, tr))
     # The key is read off the unbatched leaves (a batch adds a leading axis to each): a lookup
@@ -688,13 +712,14 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None):
     lead = () if batch is None else (batch,)
     struct = jax.tree_util.tree_structure((carry, tr))
     shapes = tuple((lead + tuple(np.shape(x)), jnp.result_type(x)) for x in jax.tree_util.tree_leaves((carry, tr)))
-    key = (b.static, chunk, rows, batch, struct, shapes)
+    key = (b.static, chunk, rows, batch, struct, shapes, shared_ref)
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key], 0.0
-    pc, pt = Packer(carry), Packer(tr)
+    pc, pt = Packer(carry), (SharedRef(tr) if shared_ref else Packer(tr))
     t0 = time.perf_counter()
-    disk = _program_cache.path_for(b.static, chunk, rows, batch, struct, shapes)
+    disk = _program_cache.path_for(b.static, chunk, rows, (batch, "shared reference") if shared_ref else batch,
+                                   struct, shapes)
     hit = _program_cache.load(disk)
     if hit is not None:  # compiled before, in this or another process: nothing is traced
         _LAYOUTS.setdefault(lkey, hit[1])
@@ -709,8 +734,13 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None):
         c2, flat, valid = chunk_fn(pc.unpack(c, jnp), pt.unpack(t, jnp), k0)
         return pc.pack(c2, jnp), flat, valid
 
-    fn = run_chunk if batch is None else jax.vmap(run_chunk, in_axes=(0, 0, None))
-    c_in, t_in = (np.broadcast_to(v, lead + v.shape) for v in (pc.pack(carry), pt.pack(tr)))
+    if shared_ref:  # the trial is (per-lane vector, reference vector); only the first is batched
+        fn = jax.vmap(run_chunk, in_axes=(0, (0, None), None))
+        c_in = np.broadcast_to(pc.pack(carry), lead + (int(pc.offsets[-1]),))
+        t_in = pt.pack_many([tr] * batch)
+    else:
+        fn = run_chunk if batch is None else jax.vmap(run_chunk, in_axes=(0, 0, None))
+        c_in, t_in = (np.broadcast_to(v, lead + v.shape) for v in (pc.pack(carry), pt.pack(tr)))
     lowered = jax.jit(fn).lower(c_in, t_in, jnp.asarray(0))
     _LAYOUTS.setdefault(lkey, _layout_of(seen[0]))
     if fits is not None and not fits(_LAYOUTS[lkey]):
@@ -792,10 +822,10 @@ class Runner:
         # reads the shapes of about 80 leaves, 3.6 ms a call)
         self._batched: dict = {}
 
-    def batch_compiled(self, width: int, keep_rows: bool = False) -> bool:
+    def batch_compiled(self, width: int, keep_rows: bool = False, shared_reference: bool = False) -> bool:
         """Whether :meth:`run_batch` of ``width`` trials has run here, so that its program is
         compiled (callers that run batches in threads start them together only then)."""
-        return (width, bool(keep_rows)) in self._batched
+        return (width, bool(keep_rows), bool(shared_reference)) in self._batched
 
     def _check(self, b: Built):
         if b.static != self.built.static:
@@ -852,7 +882,8 @@ class Runner:
         wall = time.perf_counter() - t_start
         return _result(scenario or self.scenario, carry, log, wall, self.compile_time, b, Result)
 
-    def run_batch(self, scenarios: list, *, keep_rows: bool = False, progress=None, built: list | None = None) -> list:
+    def run_batch(self, scenarios: list, *, keep_rows: bool = False, progress=None, built: list | None = None,
+                  shared_reference: bool = False) -> list:
         """Run trials that share this runner's static parts in one ``vmap``-ed program.
 
         Parameters
@@ -866,6 +897,13 @@ class Runner:
             ``slung.build`` of each scenario with this runner's plug-ins, when the caller has
             them already (a sweep builds each trial once to group it; building costs about
             0.3 ms a trial).
+        shared_reference : bool
+            The trials share one reference trajectory (a ValueError when they do not): the
+            program then computes it once a step for the whole batch instead of once a lane
+            (64 lanes of paper-smooth: about 0.12 us of 0.9-1.0 per lane and step). The lanes'
+            results move by rounding (about 1e-15 after 1000 steps), so a caller that wants
+            results independent of how trials are batched decides it by what varies, not by
+            the values at hand (a sweep: no ``reference.*`` key on its grid or random).
 
         Returns
         -------
@@ -893,10 +931,11 @@ class Runner:
         B = len(builts)
         if B == 1:
             return [self.run(scenario=scenarios[0], keep_rows=keep_rows, progress=progress)]
-        entry = self._batched.get((B, bool(keep_rows)))
+        which = (B, bool(keep_rows), bool(shared_reference))
+        entry = self._batched.get(which)
         if entry is None:
-            entry, ct = _compiled(self.built, self.batch_chunk, keep_rows, B)
-            self._batched[(B, bool(keep_rows))] = entry
+            entry, ct = _compiled(self.built, self.batch_chunk, keep_rows, B, shared_ref=shared_reference)
+            self._batched[which] = entry
         else:
             ct = 0.0
         prog, pc, pt = entry

@@ -154,11 +154,12 @@ def tiles(ks: list[int], tile: int) -> list[list[int | None]]:
 
 
 def _run_many(runner, scs: list[Scenario], ks: list[int], tile: int, rows: bool, threads: int,
-              builts: list | None = None) -> list:
+              builts: list | None = None, shared_reference: bool = False) -> list:
     """Results of ``scs`` (one program): ``tile``-wide vmap-ed calls, ``threads`` at a time.
 
     ``tile = 1`` is the unbatched program of :func:`slung.simulate` (the same bits). ``builts``
-    are the scenarios' builds when already made.
+    are the scenarios' builds when already made; ``shared_reference``: every trial follows the
+    same reference (see :meth:`slung.Runner.run_batch`).
     """
     if tile == 1:
         return [runner.run(scenario=sc, keep_rows=rows) for sc in scs]
@@ -168,7 +169,8 @@ def _run_many(runner, scs: list[Scenario], ks: list[int], tile: int, rows: bool,
         first = next(p for p in lanes if p is not None)
         pos = [first if p is None else p for p in lanes]
         res = runner.run_batch([scs[p] for p in pos], keep_rows=rows,
-                               built=None if builts is None else [builts[p] for p in pos])
+                               built=None if builts is None else [builts[p] for p in pos],
+                               shared_reference=shared_reference)
         for p, r in zip(lanes, res):
             if p is not None:
                 out[p] = r
@@ -176,7 +178,7 @@ def _run_many(runner, scs: list[Scenario], ks: list[int], tile: int, rows: bool,
     work = tiles(ks, tile)
     if not work:
         return out
-    if not runner.batch_compiled(tile, rows):
+    if not runner.batch_compiled(tile, rows, shared_reference):
         one(work[0])  # compiles the program (once per process), alone
         work = work[1:]
     if threads > 1 and len(work) > 1:
@@ -229,7 +231,7 @@ def _certify_columns(res) -> dict:
 
 
 def run_group(scenarios: list[Scenario], *, ks: list[int] | None = None, tile: int = 1, threads: int = 1,
-              certify: bool = False, rows_for=None, every: int = 1) -> list[dict]:
+              certify: bool = False, rows_for=None, every: int = 1, shared_reference: bool = False) -> list[dict]:
     """Run scenarios, one compiled program per shape group, ``tile`` trials per vmap-ed call.
 
     Parameters
@@ -248,6 +250,10 @@ def run_group(scenarios: list[Scenario], *, ks: list[int] | None = None, tile: i
         Given a trial's dict, whether to keep its trajectory; kept ones come back under
         ``"_trajectory"`` (a pandas DataFrame, every ``every``-th logged row). A trial that ran
         without rows is run again alone for them (same inputs, the unbatched program).
+    shared_reference : bool
+        Every scenario follows the same reference (a ValueError when not): a tile computes it
+        once a step instead of once a lane. A sweep sets it when no ``reference.*`` key varies,
+        so that a trial's bits never depend on the trials batched with it.
 
     Returns
     -------
@@ -260,7 +266,7 @@ def run_group(scenarios: list[Scenario], *, ks: list[int] | None = None, tile: i
     for key, static, idx in _groups(scenarios, builts):
         runner = _runner(key, scenarios[idx[0]], static)
         results = _run_many(runner, [scenarios[i] for i in idx], [ks[i] for i in idx], tile, certify, threads,
-                            [builts[i] for i in idx])
+                            [builts[i] for i in idx], shared_reference)
         for i, res in zip(idx, results):
             d = {"status": res.status, "t_fail": res.t_fail, **flatten(res.metrics)}
             if certify:
@@ -300,7 +306,8 @@ def run_parts(spec: Spec, parts: list[int], threads: int = 1) -> list:
     elif spec.keep == "failed":
         rows_for = lambda d: not success(spec, d)  # noqa: E731
     results = run_group([t.scenario for t in runnable], ks=[t.k for t in runnable], tile=spec.tile,
-                        threads=threads, certify=spec.certify, rows_for=rows_for, every=spec.every)
+                        threads=threads, certify=spec.certify, rows_for=rows_for, every=spec.every,
+                        shared_reference=not varies_reference(spec))
     by_k = {t.k: r for t, r in zip(runnable, results)}
     out = []
     for p in parts:
@@ -320,6 +327,15 @@ def run_parts(spec: Spec, parts: list[int], threads: int = 1) -> list:
                 records.append(rec)
         out.append((p, _typed(pd.DataFrame.from_records(records)), trajectories))
     return out
+
+
+def varies_reference(spec: Spec) -> bool:
+    """Whether the spec's grid or random keys change the reference trajectory (a key under
+    ``reference``, the only section it is built from); when none does, every trial's tile shares
+    one reference (a rule of the spec, not of the trials at hand: a trial's bits never depend on
+    its batch)."""
+    keys = list(spec.grid) + [r.key for r in spec.random]
+    return any(k == "reference" or k.startswith("reference.") for k in keys)
 
 
 def run_part(spec: Spec, p: int, threads: int = 1):
