@@ -8,6 +8,7 @@
     python benchmarks/bench_sweep.py --duration 20 --tile 64 --vmap-max 64   # paper-smooth's own 20 s trials
     python benchmarks/bench_sweep.py --compare-tiles 32,64 --sizes 1024 --duration 5   # only: tile widths, in turn
     python benchmarks/bench_sweep.py --compare-shared --sizes 1024 --duration 5   # only: shared reference or not
+    python benchmarks/bench_sweep.py --program 0,64 --compare-shared   # only: the programs, shared reference too
 
 System-steps per second = control steps x trials / wall time of the batched run after
 compilation; compilation is timed apart. The trials are paper-smooth (n = 3) with +-10 % UAV
@@ -114,12 +115,14 @@ def tile_rates(variants, B: int, duration: float, repeats: int, threads: int) ->
                       "median": statistics.median(rates[(w, sh)])} for w, sh in variants]}
 
 
-def program_rates(widths, duration: float, repeats: int) -> dict:
+def program_rates(widths, duration: float, repeats: int, shared: bool = False) -> dict:
     """The compiled chunk program alone, no host work: microseconds per lane and step.
 
     Width 0 is the unbatched program; width B the B-wide vmap-ed one, every lane the same
-    trial. Best of ``repeats`` calls of one chunk, the programs called in turn (so that a
-    drifting machine falls on every width alike).
+    trial, its reference per lane; with ``shared`` also the program that takes the reference
+    unbatched (what a sweep runs when no ``reference.*`` key varies), as width "B shared".
+    Best of ``repeats`` calls of one chunk, the programs called in turn (so that a drifting
+    machine falls on every width alike).
     """
     import jax
     import numpy as np
@@ -132,30 +135,33 @@ def program_rates(widths, duration: float, repeats: int) -> dict:
     runner = _runner(program_key(sc), sc)
     b = runner.built
     progs = {}
-    for B in widths:
-        (prog, pc, pt), ct = _compiled(b, runner.chunk, False, None if B == 0 else B)
-        c, t = pc.pack(_carry0(b)), pt.pack(b.trial())
+    variants = [(B, False) for B in widths] + ([(B, True) for B in widths if B] if shared else [])
+    for B, sh in variants:
+        (prog, pc, pt), ct = _compiled(b, runner.chunk, False, None if B == 0 else B, shared_ref=sh)
         if B:
-            c, t = np.stack([c] * B), np.stack([t] * B)
+            c, t = pc.pack_many([_carry0(b)] * B), pt.pack_many([b.trial()] * B)
+        else:
+            c, t = pc.pack(_carry0(b)), pt.pack(b.trial())
         c, t = jax.device_put(c), jax.device_put(t)
         jax.block_until_ready(prog(c, t, np.asarray(0)))
-        progs[B] = (prog, c, t, ct)
-    best = {B: float("inf") for B in widths}
+        progs[(B, sh)] = (prog, c, t, ct)
+    best = {v: float("inf") for v in variants}
     for _ in range(repeats):
-        for B, (prog, c, t, _) in progs.items():
+        for (B, sh), (prog, c, t, _) in progs.items():
             t0 = time.perf_counter()
             jax.block_until_ready(prog(c, t, np.asarray(0)))
-            best[B] = min(best[B], (time.perf_counter() - t0) / runner.chunk / max(B, 1) * 1e6)
+            best[(B, sh)] = min(best[(B, sh)], (time.perf_counter() - t0) / runner.chunk / max(B, 1) * 1e6)
     out = {"chunk": runner.chunk, "rows": []}
-    for B in widths:
+    for B, sh in variants:
         # XLA's static count of the chunk program, each loop body once: about one step, all lanes
-        flops, nbytes = (_cost(progs[B][0], k) for k in ("flops", "bytes accessed"))
+        flops, nbytes = (_cost(progs[(B, sh)][0], k) for k in ("flops", "bytes accessed"))
         flops, nbytes = (None, None) if None in (flops, nbytes) else (flops / max(B, 1), nbytes / max(B, 1))
-        out["rows"].append({"B": B, "us_per_lane_step": best[B], "compile_s": progs[B][3],
-                            "xla_flops_per_lane": flops, "xla_bytes_per_lane": nbytes})
+        out["rows"].append({"B": B, "shared_reference": sh, "us_per_lane_step": best[(B, sh)],
+                            "compile_s": progs[(B, sh)][3], "xla_flops_per_lane": flops, "xla_bytes_per_lane": nbytes})
         cost = "" if flops is None else f"; XLA counts {flops:.3g} flops and {nbytes:.3g} bytes per lane and step"
-        print(f"program alone, {'unbatched' if B == 0 else f'B = {B:4d}'}: {best[B]:.2f} us per lane and step "
-              f"(compile {progs[B][3]:.1f} s{cost})", flush=True)
+        name = "unbatched" if B == 0 else f"B = {B:4d}" + (", shared reference" if sh else "")
+        print(f"program alone, {name}: {best[(B, sh)]:.2f} us per lane and step "
+              f"(compile {progs[(B, sh)][3]:.1f} s{cost})", flush=True)
     return out
 
 
@@ -317,7 +323,8 @@ def main(argv=None):
                     help="only: the largest of --sizes in tiles of these widths, in turn (writes sweep_tiles.json)")
     ap.add_argument("--compare-shared", action="store_true",
                     help="only: the largest of --sizes in --tile-wide tiles with and without a shared reference, "
-                         "in turn (writes sweep_shared_reference.json)")
+                         "in turn (writes sweep_shared_reference.json); with --program, also each width's "
+                         "program with the shared reference")
     ap.add_argument("--out", default=None, help="results JSON (default results/sweep.json, sweep_dask.json)")
     a = ap.parse_args(argv)
     if a.program or a.plant:  # compile afresh: a program read from slung's cache does not give XLA's cost analysis
@@ -342,7 +349,7 @@ def main(argv=None):
         res = {"machine": machine, "tiles": tile_rates([(w, True) for w in widths], B, a.duration, a.repeats,
                                                        a.threads)}
         return _write(res, a.out, "sweep_tiles.json")
-    if a.compare_shared:
+    if a.compare_shared and not a.program:
         B = max(int(x) for x in a.sizes.split(","))
         res = {"machine": machine, "tiles": tile_rates([(a.tile, False), (a.tile, True)], B, a.duration, a.repeats,
                                                        a.threads)}
@@ -352,7 +359,7 @@ def main(argv=None):
         return _write(res, a.out, "sweep_plant.json")
     if a.program:
         widths = [int(x) for x in a.program.split(",")]
-        res = {"machine": machine, "program": program_rates(widths, a.duration, max(a.repeats, 5))}
+        res = {"machine": machine, "program": program_rates(widths, a.duration, max(a.repeats, 5), a.compare_shared)}
         return _write(res, a.out, "sweep_program.json")
     sizes = [int(x) for x in a.sizes.split(",")] + ([4096] if a.big else [])
     res = {"machine": machine, "batch": batch_rates(sizes, a.duration, a.repeats, a.tile, a.threads, a.vmap_max)}
