@@ -354,6 +354,9 @@ def test_killed_dask_worker_is_replaced_and_no_trial_repeats(tmp_path, jax_cache
     ({"sede": 1}, "sede: unknown key"),
     ({"base": "no-such-scenario"}, "base: 'no-such-scenario' is neither"),
     ({"keep": {"trajectories": "some"}}, "keep.trajectories: must be one of"),
+    ({"certify": True, "set": {"sim.duration": DUR, "sim.log_signals": False}},
+     "certify: needs the controller's signals"),
+    ({"certify": True, "grid": {"sim.log_signals": [True, False]}}, "certify: needs the controller's signals"),
 ])
 def test_bad_specs_name_the_field(change, message):
     with pytest.raises(ConfigError) as err:

@@ -350,6 +350,10 @@ def load_spec(spec, *, root: Path | None = None) -> Spec:
     for key, entry in data.get("random", {}).items():
         check_key("random", key)
         random.append(_parse_random(key, entry, base, grid))
+    if certify and (not base.sim.log_signals or any(v is False for v in grid.get("sim.log_signals", []))):
+        # a certificate is formed from the controller's logged signals, which lean rows drop
+        raise ConfigError("certify: needs the controller's signals in the rows, but sim.log_signals is false "
+                          "(set it true, or leave certify out)")
 
     keep_in = data.get("keep", {})
     extra = set(keep_in) - {"trajectories", "every"}
