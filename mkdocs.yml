@@ -40,6 +40,7 @@ nav:
   - Departures from the paper: departures.md
   - Scenarios: scenarios.md
   - Certification and tuning: certification.md
+  - Speed: speed.md
   - How-to:
       - Render a video: howto/video.md
       - Replay in the browser: howto/replay.md
