@@ -343,17 +343,12 @@ def main(argv=None):
     if a.end_to_end:
         res = {"machine": machine, "end_to_end": end_to_end(a.end_to_end, a.duration, a.repeats, a.threads)}
         return _write(res, a.out, "sweep_end_to_end.json")
-    if a.compare_tiles:
-        widths = [int(x) for x in a.compare_tiles.split(",")]
-        B = max(int(x) for x in a.sizes.split(","))
-        res = {"machine": machine, "tiles": tile_rates([(w, True) for w in widths], B, a.duration, a.repeats,
-                                                       a.threads)}
-        return _write(res, a.out, "sweep_tiles.json")
-    if a.compare_shared and not a.program:
-        B = max(int(x) for x in a.sizes.split(","))
-        res = {"machine": machine, "tiles": tile_rates([(a.tile, False), (a.tile, True)], B, a.duration, a.repeats,
-                                                       a.threads)}
-        return _write(res, a.out, "sweep_shared_reference.json")
+    sizes = [int(x) for x in a.sizes.split(",")] + ([4096] if a.big else [])
+    if a.compare_tiles or (a.compare_shared and not a.program):  # the largest of --sizes, variants in turn
+        variants = [(int(w), True) for w in a.compare_tiles.split(",")] if a.compare_tiles \
+            else [(a.tile, False), (a.tile, True)]
+        res = {"machine": machine, "tiles": tile_rates(variants, max(sizes), a.duration, a.repeats, a.threads)}
+        return _write(res, a.out, "sweep_tiles.json" if a.compare_tiles else "sweep_shared_reference.json")
     if a.plant:
         res = {"machine": machine, "plant": plant_rates([int(x) for x in a.plant.split(",")], max(a.repeats, 10))}
         return _write(res, a.out, "sweep_plant.json")
@@ -361,7 +356,6 @@ def main(argv=None):
         widths = [int(x) for x in a.program.split(",")]
         res = {"machine": machine, "program": program_rates(widths, a.duration, max(a.repeats, 5), a.compare_shared)}
         return _write(res, a.out, "sweep_program.json")
-    sizes = [int(x) for x in a.sizes.split(",")] + ([4096] if a.big else [])
     res = {"machine": machine, "batch": batch_rates(sizes, a.duration, a.repeats, a.tile, a.threads, a.vmap_max)}
     best = max(res["batch"]["rows"] + res["batch"]["tiled"], key=lambda r: r["system_steps_per_s"])
     res["best"] = {"B": best["B"], "system_steps_per_s": best["system_steps_per_s"], "target": 1.5e6}

@@ -734,13 +734,13 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None, sh
         c2, flat, valid = chunk_fn(pc.unpack(c, jnp), pt.unpack(t, jnp), k0)
         return pc.pack(c2, jnp), flat, valid
 
+    c_in = np.broadcast_to(pc.pack(carry), lead + (int(pc.offsets[-1]),))
     if shared_ref:  # the trial is (per-lane vector, reference vector); only the first is batched
         fn = jax.vmap(run_chunk, in_axes=(0, (0, None), None))
-        c_in = np.broadcast_to(pc.pack(carry), lead + (int(pc.offsets[-1]),))
         t_in = pt.pack_many([tr] * batch)
     else:
         fn = run_chunk if batch is None else jax.vmap(run_chunk, in_axes=(0, 0, None))
-        c_in, t_in = (np.broadcast_to(v, lead + v.shape) for v in (pc.pack(carry), pt.pack(tr)))
+        t_in = np.broadcast_to(pt.pack(tr), lead + (int(pt.offsets[-1]),))
     lowered = jax.jit(fn).lower(c_in, t_in, jnp.asarray(0))
     _LAYOUTS.setdefault(lkey, _layout_of(seen[0]))
     if fits is not None and not fits(_LAYOUTS[lkey]):
@@ -900,7 +900,8 @@ class Runner:
         shared_reference : bool
             The trials share one reference trajectory (a ValueError when they do not): the
             program then computes it once a step for the whole batch instead of once a lane
-            (64 lanes of paper-smooth: about 0.12 us of 0.9-1.0 per lane and step). The lanes'
+            (64 lanes of paper-smooth: 0.82 against 0.91 us per lane and step,
+            ``benchmarks/bench_sweep.py --program 0,64 --compare-shared``). The lanes'
             results move by rounding (about 1e-15 after 1000 steps), so a caller that wants
             results independent of how trials are batched decides it by what varies, not by
             the values at hand (a sweep: no ``reference.*`` key on its grid or random).
