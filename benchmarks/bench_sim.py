@@ -2,12 +2,15 @@
 
     python benchmarks/bench_sim.py [--out benchmarks/results/sim.json] [--repeats 5] [--rounds 2]
                                    [--sizes 3,30,300,3000] [--cases paper-smooth,paper-smooth-every10,paper]
-                                   [--cost]
+                                   [--cost] [--baseline no-defaults|no-compile-options]
 
 Each case runs in a fresh process (so that compile time is a first compile: the persistent
 cache is off), once with slung's XLA loop option (the default) and once without it
 (``SLUNG_XLA_DEFAULTS=0``), alternately, ``--rounds`` times: the side-by-side ratio is taken
-round by round, so that a shared machine's drifting load falls on both. Within a process the
+round by round, so that a shared machine's drifting load falls on both. ``--baseline
+no-compile-options`` makes the second process one that keeps the loop option but compiles without
+slung's compile options (``slung._jaxsetup.COMPILER_OPTIONS``, no YNNPACK fusions), to measure
+those alone. Within a process the
 median of ``--repeats`` complete runs after compilation is reported with min and max, as wall
 time and as process CPU time (the step runs on one thread, so its CPU time is the figure least
 moved by other load; XLA's compile may use several threads, so compile CPU time can exceed
@@ -43,6 +46,9 @@ def _child(case: str):
     from slung import _jaxsetup
     from slung._simulate import Runner
 
+    if os.environ.get("BENCH_NO_COMPILE_OPTIONS") == "1":
+        _jaxsetup.COMPILER_OPTIONS.clear()
+
     if case.startswith("ring"):
         n = int(case[4:])
         sc = slung.scenarios.get("ring", n).updated(**{"sim.duration": 2.0 if n < 1000 else 0.5})
@@ -68,7 +74,7 @@ def _child(case: str):
     out = {
         "case": case, "n": sc.team.n, "steps": steps, "steps_done": done, "status": r.status,
         "log_every": sc.sim.log_every, "simulated_s": sc.sim.duration,
-        "xla_option": _jaxsetup.applied["xla_option"],
+        "xla_option": _jaxsetup.applied["xla_option"], "compiler_options": _jaxsetup.applied["compiler_options"],
         "compile_s": runner.compile_time, "build_and_compile_s": setup_wall, "build_and_compile_cpu_s": setup_cpu,
         "run_s": st(walls), "run_cpu_s": st(cpus), "run_s_each": walls, "minor_faults_each": faults,
         "system_s_each": sys_s,
@@ -129,11 +135,13 @@ def _cost(compiled, key):
         return None
 
 
-def _spawn(case: str, xla: bool, repeats: int, cost: bool = False) -> dict:
+def _spawn(case: str, xla: bool, repeats: int, cost: bool = False, baseline: str = "no-defaults") -> dict:
     env = dict(os.environ, BENCH_REPEATS=str(repeats), BENCH_COST="1" if cost else "0")
     env.pop("XLA_FLAGS", None)
-    if not xla:
+    if not xla and baseline == "no-defaults":
         env["SLUNG_XLA_DEFAULTS"] = "0"
+    elif not xla:
+        env["BENCH_NO_COMPILE_OPTIONS"] = "1"
     p = subprocess.run([sys.executable, __file__, "--child", case], env=env, capture_output=True, text=True)
     if p.returncode != 0:
         raise SystemExit(f"{case} failed:\n{p.stderr[-3000:]}")
@@ -151,6 +159,9 @@ def main():
                     help="also XLA's cost analysis of the step without rows (a second compile per case)")
     ap.add_argument("--rows-cost", action="store_true",
                     help="only: the 20 s paper-smooth program with rows against without, in turn in one process")
+    ap.add_argument("--baseline", choices=("no-defaults", "no-compile-options"), default="no-defaults",
+                    help="what the second process of each round leaves out: all of slung's XLA defaults "
+                         "(SLUNG_XLA_DEFAULTS=0), or only its compile options")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -168,7 +179,8 @@ def main():
     from _machine import machine  # benchmarks/ is this script's own directory
 
     res = {"machine": machine(jax=jax.__version__),
-           "note": "wall times on a shared machine; CPU times are the process's own", "cases": {}}
+           "note": "wall times on a shared machine; CPU times are the process's own",
+           "baseline": args.baseline, "cases": {}}
     cases = [c for c in args.cases.split(",") if c] + [f"ring{n}" for n in args.sizes.split(",") if n]
     hdr = (f"{'case':22s} {'option':>6s} {'compile s':>9s} {'run ms':>8s} {'us/step':>8s} {'cpu us/step':>11s} "
            f"{'x real time':>11s} {'status':>8s}")
@@ -178,7 +190,7 @@ def main():
         for _ in range(args.rounds):
             for key in ("on", "off"):
                 r = _spawn(case, key == "on", args.repeats if not case.startswith("ring") else
-                           max(1, args.repeats // 2), args.cost and key == "on")
+                           max(1, args.repeats // 2), args.cost and key == "on", args.baseline)
                 rows[key].append(r)
                 print(f"{case:22s} {key:>6s} {r['compile_s']:9.2f} {r['run_s']['median'] * 1e3:8.1f} "
                       f"{r['us_per_step']:8.2f} {r['us_per_step_cpu']:11.2f} {r['real_time_factor']:11.0f} "

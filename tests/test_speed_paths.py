@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -205,6 +206,76 @@ import slung._jaxsetup as j; print(j.applied['xla_option'])
     for k in a.files:
         atol = 1e-9 if k.endswith("_impulse") else 1e-12
         np.testing.assert_allclose(a[k], b[k], rtol=1e-9, atol=atol, err_msg=k)
+
+
+# ------------------------------------------------------------------------------ compile options
+
+YNN = "xla_cpu_experimental_ynn_fusion_type"
+
+
+def _big_reduction():
+    f = jax.jit(lambda a: jnp.sum(a * 2.0, axis=0) + jnp.sum(a * a, axis=-1).sum())
+    return f, jnp.linspace(0.0, 1.0, 9000).reshape(3000, 3)
+
+
+def test_compile_options_follow_the_defaults_switch_and_the_users_flags(monkeypatch):
+    monkeypatch.setenv("SLUNG_XLA_DEFAULTS", "1")
+    monkeypatch.delenv("XLA_FLAGS", raising=False)
+    assert _jaxsetup.compiler_options() == _jaxsetup.COMPILER_OPTIONS == {YNN: ""}
+    monkeypatch.setenv("XLA_FLAGS", f"--{YNN}=reduce")  # the user's own choice wins
+    assert _jaxsetup.compiler_options() == {}
+    monkeypatch.delenv("XLA_FLAGS")
+    monkeypatch.setenv("SLUNG_XLA_DEFAULTS", "0")
+    assert _jaxsetup.compiler_options() == {}
+
+
+def test_large_reductions_stay_in_xlas_own_loops(monkeypatch):
+    """Without the option this XLA hands a (3000, 3) reduction to a YNNPACK library call (the
+    precondition, skipped by an XLA that does not); :func:`compile_lowered` keeps it in XLA's own
+    loops, with the same value to 1e-13 relative."""
+    f, x = _big_reduction()
+    plain = f.lower(x).compile()
+    if "__ynn_fusion" not in plain.as_text():
+        pytest.skip("this XLA makes no YNNPACK fusions")
+    monkeypatch.setenv("SLUNG_XLA_DEFAULTS", "1")
+    monkeypatch.setitem(_jaxsetup.applied, "compiler_options", None)
+    prog = _jaxsetup.compile_lowered(f.lower(x))
+    assert "__ynn_fusion" not in prog.as_text()
+    assert _jaxsetup.applied["compiler_options"] == {YNN: ""}
+    np.testing.assert_allclose(prog(x), plain(x), rtol=1e-13)
+
+
+def test_an_option_this_xla_does_not_know_is_dropped_not_fatal(monkeypatch):
+    monkeypatch.setenv("SLUNG_XLA_DEFAULTS", "1")
+    monkeypatch.setattr(_jaxsetup, "COMPILER_OPTIONS", {"xla_cpu_no_such_option_for_slung": "1", YNN: ""})
+    monkeypatch.setattr(_jaxsetup, "_unknown_options", set())
+    monkeypatch.setitem(_jaxsetup.applied, "compiler_options", None)
+    f, x = _big_reduction()
+    prog = _jaxsetup.compile_lowered(f.lower(x))  # the real XLA refuses the unknown option
+    np.testing.assert_allclose(prog(x), f(x), rtol=1e-13)
+    assert _jaxsetup.applied["compiler_options"] == {YNN: ""}
+    assert _jaxsetup._unknown_options == {"xla_cpu_no_such_option_for_slung"}
+    assert _jaxsetup.compiler_options() == {YNN: ""}  # and is not tried again
+
+
+def test_a_large_team_with_the_compile_options_matches_one_without(monkeypatch):
+    """A ring of 1000 agents, where this XLA would hand reductions to YNNPACK: 0.03 s of rows with
+    slung's compile options equal those without them to 1e-9 relative (only the summation order
+    of the reductions differs). Each setting is its own program."""
+    sc = slung.scenarios.get("ring", 1000).updated(**{"sim.duration": 0.03})
+    cols, ynn = {}, {}
+    for on in ("1", "0"):
+        monkeypatch.setenv("SLUNG_XLA_DEFAULTS", on)
+        runner = Runner(sc)
+        r = runner.run()
+        assert r.status == "ok"
+        cols[on], ynn[on] = r.columns(), runner.compiled.as_text().count("__ynn_fusion")
+    assert ynn["1"] == 0
+    if ynn["0"] == 0:
+        pytest.skip("this XLA makes no YNNPACK fusions")
+    assert cols["1"].keys() == cols["0"].keys()
+    for k in cols["1"]:
+        np.testing.assert_allclose(cols["1"][k], cols["0"][k], rtol=1e-9, atol=1e-12, err_msg=k)
 
 
 # ------------------------------------------------------------------------------ one trace per program

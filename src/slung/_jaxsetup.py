@@ -27,7 +27,21 @@ Two things, both only defaults that the user can override:
    A run's own chunk program is kept by :mod:`slung._program_cache` instead, which also
    spares the trace; jax's cache serves the programs that slung does not keep (plug-ins).
 
-Both are applied by :func:`configure`, which ``import slung`` calls; calling it again is
+3. **No library fusions of reductions.** XLA's CPU backend hands reductions over a few hundred
+   elements or more (here: a team of about 500 agents or more) to YNNPACK as separate library
+   calls, which cut the step's fused loops apart. slung compiles its own programs (a run's
+   chunk program, batched or not) with the compile option ``xla_cpu_experimental_ynn_fusion_type``
+   set to the empty list (:data:`COMPILER_OPTIONS`), so XLA emits those reductions itself. Measured
+   (``benchmarks/bench_sim.py``, the bare step of ``benchmarks/bench_blocks.py``): a ring of 3000
+   agents stepped in 0.80 ms instead of 2.98 ms (0.27 instead of 0.99 us per UAV), 1000 agents in
+   0.27 instead of 0.46 ms, and no change at n = 3 or 300, where no reduction was handed over.
+   It is a compile option, not an ``XLA_FLAGS`` entry, because an XLA that does not know it
+   refuses it with an error that slung catches (the program is then compiled without it), whereas
+   an unknown ``XLA_FLAGS`` entry aborts the process. It is left out when the user's ``XLA_FLAGS``
+   names the option, and with ``SLUNG_XLA_DEFAULTS=0``.
+
+Items 1 and 3 are applied by :func:`configure` and :func:`compile_lowered`; item 2 by
+:func:`configure`, which ``import slung`` calls; calling it again is
 harmless. When jax's backend had already started before slung was imported, the XLA option
 cannot take effect any more; slung then runs without it (results differ only by rounding).
 """
@@ -50,8 +64,13 @@ SMALL_WHILE_LOOP_BYTES = 32 * 2**20
 _OPTION = "xla_cpu_small_while_loop_byte_threshold"
 _EXTRA = "--xla_backend_extra_options"
 
-#: What :func:`configure` did (for ``slung`` diagnostics and the tests).
-applied: dict = {"xla_option": None, "cache_dir": None}
+#: Compile options for slung's own programs (item 3 of the module docstring): no YNNPACK fusions.
+COMPILER_OPTIONS = {"xla_cpu_experimental_ynn_fusion_type": ""}
+
+#: What :func:`configure` did (for ``slung`` diagnostics and the tests); ``compiler_options`` is
+#: what :func:`compile_lowered` last passed (None before its first compile).
+applied: dict = {"xla_option": None, "cache_dir": None, "compiler_options": None}
+_unknown_options: set = set()  # compile options this XLA refused
 
 
 def _truthy(name: str) -> bool:
@@ -166,6 +185,31 @@ def jax_cache_off():
         _reset_jax_cache()
 
 
+def compiler_options() -> dict:
+    """The compile options :func:`compile_lowered` passes: :data:`COMPILER_OPTIONS` less any that
+    the user's ``XLA_FLAGS`` names or this XLA refused; none with ``SLUNG_XLA_DEFAULTS=0``."""
+    if not _xla_defaults_wanted():
+        return {}
+    flags = os.environ.get("XLA_FLAGS", "")
+    return {k: v for k, v in COMPILER_OPTIONS.items() if k not in flags and k not in _unknown_options}
+
+
+def _compile_with_options(lowered):
+    opts = compiler_options()
+    while True:
+        try:
+            prog = lowered.compile(compiler_options=opts) if opts else lowered.compile()
+        except Exception as e:  # noqa: BLE001 - jax's runtime error type moved between versions
+            bad = [k for k in opts if k in str(e) and ("No such compile option" in str(e) or "valid" in str(e))]
+            if not bad:
+                raise
+            _unknown_options.update(bad)  # an XLA without the option: compile without it
+            opts = {k: v for k, v in opts.items() if k not in bad}
+            continue
+        applied["compiler_options"] = dict(opts)
+        return prog
+
+
 class CacheWarning(UserWarning):
     """A compilation cache entry could not be used (never fatal)."""
 
@@ -182,7 +226,7 @@ def compile_lowered(lowered):
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        prog = lowered.compile()
+        prog = _compile_with_options(lowered)
     for w in caught:
         msg = str(w.message)
         if msg.startswith("Error reading persistent compilation cache entry for '"):

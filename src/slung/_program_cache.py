@@ -130,7 +130,8 @@ def path_for(static, chunk: int, rows: bool, batch, struct, shapes) -> Path | No
         text = _ident(static)
     except (_Foreign, RecursionError, TypeError, ValueError):
         return None
-    key = "\0".join([_environment(), text, repr(chunk), repr(rows), repr(batch), str(struct),
+    key = "\0".join([_environment(), repr(sorted(_jaxsetup.compiler_options().items())), text, repr(chunk),
+                     repr(rows), repr(batch), str(struct),
                      repr([(tuple(s), str(t)) for s, t in shapes])])
     return d / (hashlib.sha256(key.encode()).hexdigest() + ".program")
 

@@ -49,7 +49,7 @@ import numpy as np
 from . import _program_cache
 from . import world as _world
 from ._config import ConfigError, Scenario
-from ._jaxsetup import compile_lowered, jax_cache_off
+from ._jaxsetup import compile_lowered, compiler_options, jax_cache_off
 from ._registry import ALLOCATIONS, ATTITUDE_LAWS, CABLE_MODELS, CONTROLLERS
 from .control import ControlOut, paper_params, zero_memory
 from .control import _lanes as control_lanes
@@ -712,7 +712,7 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None, sh
     lead = () if batch is None else (batch,)
     struct = jax.tree_util.tree_structure((carry, tr))
     shapes = tuple((lead + tuple(np.shape(x)), jnp.result_type(x)) for x in jax.tree_util.tree_leaves((carry, tr)))
-    key = (b.static, chunk, rows, batch, struct, shapes, shared_ref)
+    key = (b.static, chunk, rows, batch, struct, shapes, shared_ref, tuple(sorted(compiler_options().items())))
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
         return _PROGRAMS[key], 0.0
