@@ -28,6 +28,8 @@ def cpu() -> dict:
 
 
 def machine(**extra) -> dict:
+    setup = sys.modules.get("slung._jaxsetup")  # the compile options of slung's own programs
     return {"time": time.strftime("%Y-%m-%d %H:%M:%S"), "cpus": os.cpu_count(), "cpu": cpu(),
             "platform": platform.platform(), "python": sys.version.split()[0],
-            "xla_flags": os.environ.get("XLA_FLAGS", ""), **extra}
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            "slung_compiler_options": None if setup is None else setup.compiler_options(), **extra}

@@ -1,6 +1,7 @@
 """Large teams in cache-sized blocks: what stepping a team in blocks of agents could gain.
 
-    python benchmarks/bench_blocks.py [--n 3000] [--block 300] [--steps 200] [--out benchmarks/results/blocks.json]
+    python benchmarks/bench_blocks.py [--n 3000] [--block 300] [--steps 200] [--no-compile-options]
+                                      [--out benchmarks/results/blocks.json]
 
 A measured bound, not a feature. The bare loop of a run (the reference, the hierarchical
 controller and the plant step, ``lax.scan`` over control periods; no rows, metrics or flags) is
@@ -49,12 +50,15 @@ def main(argv=None):
     ap.add_argument("--block", type=int, default=300)
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--out", default=str(HERE / "results" / "blocks.json"))
+    ap.add_argument("--no-compile-options", action="store_true",
+                    help="compile without slung's compile options (slung._jaxsetup.COMPILER_OPTIONS)")
     a = ap.parse_args(argv)
     import jax
     import numpy as np
 
     import slung
     from _machine import machine  # benchmarks/ is this script's own directory
+    from slung._jaxsetup import compile_lowered, compiler_options
     from slung._simulate import build
 
     rows = []
@@ -63,8 +67,11 @@ def main(argv=None):
         S, M = b.state0, b.memory0
         if blocks > 1:
             S, M = jax.tree_util.tree_map(lambda x: np.stack([x] * blocks), (S, M))
-        f = loop(b, blocks, a.steps)
         t0 = time.perf_counter()
+        # compiled as slung compiles its own programs (with its compile options, unless
+        # --no-compile-options), so that the figures are those of a run's step
+        lowered = loop(b, blocks, a.steps).lower(S, M)
+        f = lowered.compile() if a.no_compile_options else compile_lowered(lowered)
         jax.block_until_ready(f(S, M))
         first = time.perf_counter() - t0
         best = float("inf")
@@ -74,11 +81,13 @@ def main(argv=None):
             best = min(best, time.perf_counter() - t0)
         us = best / a.steps * 1e6
         rows.append({"agents_per_team": n, "teams": blocks, "us_per_step": us, "us_per_uav_step": us / (n * blocks),
-                     "first_call_s": first})
+                     "compile_and_first_call_s": first})
         print(f"{blocks:3d} team(s) of {n:5d}: {us:8.1f} us per control step, {us / (n * blocks):.3f} us per UAV "
-              f"(first call {first:.1f} s)", flush=True)
+              f"(compile and first call {first:.1f} s)", flush=True)
     Path(a.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(a.out).write_text(json.dumps({"machine": machine(), "steps": a.steps, "rows": rows}, indent=2) + "\n")
+    Path(a.out).write_text(json.dumps({"machine": machine(), "steps": a.steps,
+                                          "compiler_options": {} if a.no_compile_options else compiler_options(),
+                                          "rows": rows}, indent=2) + "\n")
     print(f"wrote {a.out}")
 
 

@@ -1,8 +1,11 @@
 """Simulator speed: compile time apart from run time, steps/s, real-time factor, per-step cost vs n.
 
     python benchmarks/bench_sim.py [--out benchmarks/results/sim.json] [--repeats 5] [--rounds 2]
-                                   [--sizes 3,30,300,3000] [--cases paper-smooth,paper-smooth-every10,paper]
+                                   [--sizes 3,30,300,1000,3000] [--cases paper-smooth,paper-smooth-every10,paper]
                                    [--cost] [--baseline no-defaults|no-compile-options]
+
+``--cases`` also takes ``ring<n>``, ``ring<n>-every10`` and ``ring<n>-lean`` (a large team with rows every
+10 steps, or lean rows).
 
 Each case runs in a fresh process (so that compile time is a first compile: the persistent
 cache is off), once with slung's XLA loop option (the default) and once without it
@@ -49,9 +52,11 @@ def _child(case: str):
     if os.environ.get("BENCH_NO_COMPILE_OPTIONS") == "1":
         _jaxsetup.COMPILER_OPTIONS.clear()
 
-    if case.startswith("ring"):
-        n = int(case[4:])
-        sc = slung.scenarios.get("ring", n).updated(**{"sim.duration": 2.0 if n < 1000 else 0.5})
+    if case.startswith("ring"):  # ring<n>, or ring<n>-every10 / ring<n>-lean with fewer rows
+        size, _, rows = case[4:].partition("-")
+        n = int(size)
+        extra = {"": {}, "every10": {"sim.log_every": 10}, "lean": {"sim.log_signals": False}}[rows]
+        sc = slung.scenarios.get("ring", n).updated(**{"sim.duration": 2.0 if n < 1000 else 0.5, **extra})
     else:
         name, n, dur, extra = CASES[case]
         sc = slung.scenarios.get(name, n).updated(**{"sim.duration": dur, **extra})
@@ -153,7 +158,7 @@ def main():
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "sim.json"))
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=2)
-    ap.add_argument("--sizes", default="3,30,300,3000")
+    ap.add_argument("--sizes", default="3,30,300,1000,3000")
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--cost", action="store_true",
                     help="also XLA's cost analysis of the step without rows (a second compile per case)")

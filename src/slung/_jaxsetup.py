@@ -1,6 +1,6 @@
-"""Process-wide JAX settings that slung makes before jax starts its backend.
+"""The JAX settings that slung makes: before jax starts its backend, and at each compile.
 
-Two things, both only defaults that the user can override:
+Three things, all only defaults that the user can override:
 
 1. **XLA flags.** slung's step is a ``lax.scan`` over small arrays, full of small ``while``
    loops (the cable LCP, the event loop). By default XLA's CPU backend runs every loop
@@ -27,22 +27,22 @@ Two things, both only defaults that the user can override:
    A run's own chunk program is kept by :mod:`slung._program_cache` instead, which also
    spares the trace; jax's cache serves the programs that slung does not keep (plug-ins).
 
-3. **No library fusions of reductions.** XLA's CPU backend hands reductions over a few hundred
-   elements or more (here: a team of about 500 agents or more) to YNNPACK as separate library
-   calls, which cut the step's fused loops apart. slung compiles its own programs (a run's
+3. **No library fusions of reductions.** XLA's CPU backend hands reductions of a few thousand
+   elements or more (in the step of a ``ring`` team: none at 300 agents, some at 600 and more) to
+   YNNPACK as separate library calls, which cut the step's fused loops apart. slung compiles its own programs (a run's
    chunk program, batched or not) with the compile option ``xla_cpu_experimental_ynn_fusion_type``
    set to the empty list (:data:`COMPILER_OPTIONS`), so XLA emits those reductions itself. Measured
-   (``benchmarks/bench_sim.py``, the bare step of ``benchmarks/bench_blocks.py``): a ring of 3000
-   agents stepped in 0.80 ms instead of 2.98 ms (0.27 instead of 0.99 us per UAV), 1000 agents in
-   0.27 instead of 0.46 ms, and no change at n = 3 or 300, where no reduction was handed over.
+   (``python benchmarks/bench_sim.py --cases "" --sizes 300,1000,3000 --baseline no-compile-options``,
+   rows at the full rate): a ring of 3000 agents 1.82-1.88 against 4.29-4.34 ms per step, of 1000
+   448-478 against 771-781 us, of 300 unchanged (no reduction is handed over there, nor in the
+   paper's n = 3); the bare step (``benchmarks/bench_blocks.py``) at n = 3000 0.82 against 3.39 ms.
    It is a compile option, not an ``XLA_FLAGS`` entry, because an XLA that does not know it
    refuses it with an error that slung catches (the program is then compiled without it), whereas
    an unknown ``XLA_FLAGS`` entry aborts the process. It is left out when the user's ``XLA_FLAGS``
    names the option, and with ``SLUNG_XLA_DEFAULTS=0``.
 
-Items 1 and 3 are applied by :func:`configure` and :func:`compile_lowered`; item 2 by
-:func:`configure`, which ``import slung`` calls; calling it again is
-harmless. When jax's backend had already started before slung was imported, the XLA option
+Items 1 and 2 are applied by :func:`configure`, which ``import slung`` calls (calling it again is
+harmless), item 3 by :func:`compile_lowered` at each compile. When jax's backend had already started before slung was imported, the XLA option
 cannot take effect any more; slung then runs without it (results differ only by rounding).
 """
 
