@@ -9,6 +9,7 @@
     python benchmarks/bench_sweep.py --compare-tiles 32,64 --sizes 1024 --duration 5   # only: tile widths, in turn
     python benchmarks/bench_sweep.py --compare-shared --sizes 1024 --duration 5   # only: shared reference or not
     python benchmarks/bench_sweep.py --program 0,64 --compare-shared   # only: the programs, shared reference too
+    python benchmarks/bench_sweep.py --compare-compile-options 3,30,300 --duration 0.5   # only: ring teams, one tile
 
 System-steps per second = control steps x trials / wall time of the batched run after
 compilation; compilation is timed apart. The trials are paper-smooth (n = 3) with +-10 % UAV
@@ -30,12 +31,50 @@ import time
 from pathlib import Path
 
 
-def _trials(n: int, duration: float, seed: int = 0):
+def _trials(n: int, duration: float, seed: int = 0, base="paper-smooth"):
     from slung.sweep import load_spec, trial
 
-    spec = load_spec({"base": "paper-smooth", "trials": n, "seed": seed, "set": {"sim.duration": duration},
+    spec = load_spec({"base": base, "trials": n, "seed": seed, "set": {"sim.duration": duration},
                       "random": {"team.mass": {"dist": "uniform", "low": 0.9, "high": 1.1, "relative": True}}})
     return [trial(spec, k).scenario for k in range(n)]
+
+
+def compile_option_rates(teams, lanes: int, duration: float, repeats: int) -> list:
+    """One ``lanes``-wide tile of ``ring`` trials (+-10 % UAV masses, shared reference, no rows) per
+    team size, compiled with and without slung's compile options (``slung._jaxsetup.COMPILER_OPTIONS``),
+    called in turn: microseconds per lane and control step, median of ``repeats`` calls each."""
+    import slung
+    from slung import _jaxsetup
+    from slung._simulate import Runner
+
+    saved = dict(_jaxsetup.COMPILER_OPTIONS)
+    out = []
+    for n in teams:
+        scs = _trials(lanes, duration, base=slung.scenarios.get("ring", n))
+        steps = int(round(duration / scs[0].sim.control_dt))
+        us, compile_s = {"on": [], "off": []}, {}
+        for k in range(repeats + 1):
+            for key in ("on", "off") if k % 2 == 0 else ("off", "on"):
+                _jaxsetup.COMPILER_OPTIONS.clear()
+                _jaxsetup.COMPILER_OPTIONS.update(saved if key == "on" else {})
+                runner = Runner(scs[0])  # a runner keeps its batched program; slung's cache keys it by the options
+                t0 = time.perf_counter()
+                res = runner.run_batch(scs, shared_reference=True)
+                wall = time.perf_counter() - t0
+                assert all(r.status == "ok" for r in res), {r.status for r in res}
+                if k == 0:
+                    compile_s[key] = wall  # the first call compiles
+                else:
+                    us[key].append(wall / (steps * lanes) * 1e6)
+        _jaxsetup.COMPILER_OPTIONS.update(saved)
+        row = {"n": n, "lanes": lanes, "steps": steps, "first_call_s": compile_s,
+               "us_per_lane_step": {k: statistics.median(v) for k, v in us.items()}, "each": us,
+               "ratio_on_over_off": statistics.median(a / b for a, b in zip(us["on"], us["off"]))}
+        out.append(row)
+        print(f"ring n = {n:4d}, {lanes} lanes: {row['us_per_lane_step']['on']:.2f} us per lane-step with the "
+              f"compile options, {row['us_per_lane_step']['off']:.2f} without ({row['ratio_on_over_off']:.2f}x); "
+              f"first call {compile_s['on']:.1f} / {compile_s['off']:.1f} s", flush=True)
+    return out
 
 
 def batch_rates(sizes, duration: float, repeats: int, tile: int, threads: int, vmap_max: int | None = None) -> dict:
@@ -325,6 +364,9 @@ def main(argv=None):
                     help="only: the largest of --sizes in --tile-wide tiles with and without a shared reference, "
                          "in turn (writes sweep_shared_reference.json); with --program, also each width's "
                          "program with the shared reference")
+    ap.add_argument("--compare-compile-options", default="", metavar="TEAMS",
+                    help="only: one --tile-wide tile of ring trials per team size, with and without slung's "
+                         "compile options, in turn (writes sweep_compile_options.json)")
     ap.add_argument("--out", default=None, help="results JSON (default results/sweep.json, sweep_dask.json)")
     a = ap.parse_args(argv)
     if a.program or a.plant:  # compile afresh: a program read from slung's cache does not give XLA's cost analysis
@@ -340,6 +382,11 @@ def main(argv=None):
     if a.dask:
         res = {"machine": machine, "dask": dask_overhead(a.dask, a.dask_duration, a.workers, a.part_size)}
         return _write(res, a.out, "sweep_dask.json")
+    if a.compare_compile_options:
+        teams = [int(x) for x in a.compare_compile_options.split(",")]
+        res = {"machine": machine, "duration_s": a.duration,
+               "compile_options": compile_option_rates(teams, a.tile, a.duration, a.repeats)}
+        return _write(res, a.out, "sweep_compile_options.json")
     if a.end_to_end:
         res = {"machine": machine, "end_to_end": end_to_end(a.end_to_end, a.duration, a.repeats, a.threads)}
         return _write(res, a.out, "sweep_end_to_end.json")
