@@ -1,6 +1,7 @@
 """Configuration validation, the command line and the files a run writes."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -101,9 +102,18 @@ def test_run_writes_outputs_and_reruns_from_config(tmp_path):
     for key in ("load_error", "uav_error", "tension", "slack", "thrust", "tilt_deg", "constraint_drift",
                 "wall_time"):
         assert key in m
+    # what the timings depend on, in the file only
+    env = m["environment"]
+    import jax
+    import jaxlib
+
+    assert (env["slung"], env["jax"], env["jaxlib"]) == (slung.__version__, jax.__version__, jaxlib.__version__)
+    assert env["x64"] is True and env["device"].startswith("cpu") and env["xla_flags"] == os.environ.get("XLA_FLAGS", "")
+    assert env["compiler_options"] == slung._jaxsetup.compiler_options() and env["compilation_cache"] is True
     # the written configuration reproduces the run exactly
     again = slung.run(out / "config.toml")
     np.testing.assert_array_equal(again.to_pandas()["load_x"].to_numpy(), table.column("load_x").to_numpy())
+    assert "environment" not in again.metrics
 
 
 def test_export_config_round_trip():

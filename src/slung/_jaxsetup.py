@@ -210,6 +210,32 @@ def _compile_with_options(lowered):
         return prog
 
 
+def environment() -> dict:
+    """What a run's timings depend on, for ``metrics.json``: slung, jax and jaxlib versions, Python,
+    the host (platform, CPU model), jax's device, float64, ``XLA_FLAGS`` (with slung's loop option
+    where it added it), the compile options slung gives its programs (:func:`compiler_options`, also
+    the key of a kept program), and whether the compilation cache is on."""
+    import platform
+
+    import jax
+    import jaxlib
+
+    from . import __version__
+
+    cpu = None
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), None)
+    except OSError:
+        pass
+    dev = jax.devices()[0]
+    return {"slung": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__,
+            "python": platform.python_version(), "platform": platform.platform(), "cpu": cpu or platform.processor(),
+            "device": f"{dev.platform}:{dev.device_kind}", "x64": bool(jax.config.jax_enable_x64),
+            "xla_flags": os.environ.get("XLA_FLAGS", ""),
+            "compiler_options": compiler_options(), "compilation_cache": applied["cache_dir"] is not None}
+
+
 class CacheWarning(UserWarning):
     """A compilation cache entry could not be used (never fatal)."""
 

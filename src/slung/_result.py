@@ -320,7 +320,10 @@ class Result:
         cols = self.columns() if self.log is not None and (trajectory or plots) else None
         if trajectory and cols is not None:
             pq.write_table(arrow_table(cols), out / "trajectory.parquet", **PARQUET_OPTIONS)
-        (out / "metrics.json").write_text(json.dumps(_clean(self.metrics), indent=2) + "\n")
+        from ._jaxsetup import environment
+
+        metrics = {**_clean(self.metrics), "environment": environment()}  # what the timings depend on
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         (out / "config.toml").write_text(self.scenario.to_toml())
         if plots and cols is not None:
             import pandas as pd
