@@ -210,6 +210,16 @@ def _compile_with_options(lowered):
         return prog
 
 
+def cpuinfo(*keys: str) -> str:
+    """The value of the first ``/proc/cpuinfo`` line that starts with one of ``keys`` ("" where there
+    is none, or no such file)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next((ln.split(":", 1)[-1].strip() for ln in f if ln.startswith(keys)), "")
+    except OSError:
+        return ""
+
+
 def environment() -> dict:
     """What a run's timings depend on, for ``metrics.json``: slung, jax and jaxlib versions, Python,
     the host (platform, CPU model), jax's device, float64, ``XLA_FLAGS`` (with slung's loop option
@@ -222,15 +232,10 @@ def environment() -> dict:
 
     from . import __version__
 
-    cpu = None
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), None)
-    except OSError:
-        pass
     dev = jax.devices()[0]
     return {"slung": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__,
-            "python": platform.python_version(), "platform": platform.platform(), "cpu": cpu or platform.processor(),
+            "python": platform.python_version(), "platform": platform.platform(),
+            "cpu": cpuinfo("model name") or platform.processor(),
             "device": f"{dev.platform}:{dev.device_kind}", "x64": bool(jax.config.jax_enable_x64),
             "xla_flags": os.environ.get("XLA_FLAGS", ""),
             "compiler_options": compiler_options(), "compilation_cache": applied["cache_dir"] is not None}

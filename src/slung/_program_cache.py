@@ -101,12 +101,7 @@ def _environment() -> str:
     for p in sorted(root.rglob("*.py")):
         h.update(str(p.relative_to(root)).encode())
         h.update(p.read_bytes())
-    cpu = ""
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next((ln for ln in f if ln.startswith(("flags", "Features"))), "")
-    except OSError:
-        pass
+    cpu = _jaxsetup.cpuinfo("flags", "Features")
     dev = jax.devices()[0]
     for part in (jax.__version__, jaxlib.__version__, os.environ.get("XLA_FLAGS", ""),
                  str(jax.config.jax_enable_x64), dev.platform, dev.device_kind, platform.machine(),

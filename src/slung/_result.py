@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ._config import ConfigError, Scenario
+from ._jaxsetup import environment
 
 def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
     """The table of a :class:`slung.Log` (rows x columns as documented in the README), SI units."""
@@ -320,8 +321,6 @@ class Result:
         cols = self.columns() if self.log is not None and (trajectory or plots) else None
         if trajectory and cols is not None:
             pq.write_table(arrow_table(cols), out / "trajectory.parquet", **PARQUET_OPTIONS)
-        from ._jaxsetup import environment
-
         metrics = {**_clean(self.metrics), "environment": environment()}  # what the timings depend on
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         (out / "config.toml").write_text(self.scenario.to_toml())
