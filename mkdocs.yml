@@ -36,11 +36,23 @@ markdown_extensions:
   - pymdownx.details
 nav:
   - Home: index.md
-  - The model and the controller: model.md
-  - Departures from the paper: departures.md
-  - Scenarios: scenarios.md
-  - Certification and tuning: certification.md
-  - Speed: speed.md
+  - Getting started:
+      - The command line: cli.md
+      - What a run writes: outputs.md
+      - Scenarios: scenarios.md
+  - The model:
+      - The model and the controller: model.md
+      - Departures from the paper: departures.md
+      - Plug-ins, rows and batches: plugins.md
+      - Layout of the code: layout.md
+  - Results:
+      - Reproducing the paper's case: paper.md
+      - Allocation: allocation.md
+      - Controllers: controllers.md
+      - Real-world effects: realworld.md
+      - Certification and tuning: certification.md
+      - Sweeps: sweeps.md
+      - Speed: speed.md
   - How-to:
       - Render a video: howto/video.md
       - Replay in the browser: howto/replay.md
