@@ -19,6 +19,8 @@ plugins:
         python:
           paths: [src]
           options:
+            extensions:
+              - docs/_hooks/griffe_roles.py:SphinxRoles
             docstring_style: numpy
             show_source: false
             show_root_heading: true

@@ -1,5 +1,6 @@
-"""The documentation site: ``mkdocs build --strict``, the generated reference pages, and every code block
-marked ``<!-- runnable -->`` run in page order in one working folder."""
+"""The documentation site: ``mkdocs build --strict``, the generated reference pages, the rendered API, and
+every code block: one marked ``<!-- runnable -->`` runs in page order in one working folder, and every other
+one says why it cannot run (``<!-- not run: REASON -->`` on the line before it)."""
 
 import os
 import re
@@ -12,6 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 MARK = "<!-- runnable -->"
+NOT_RUN = re.compile(r"^<!-- not run: (\S.*\S) -->$")
 FENCE = re.compile(r"^```(\w+)\n(.*?)^```", re.S | re.M)
 
 mkdocs = pytest.importorskip("mkdocs", reason="the 'docs' extra (mkdocs-material) is not installed")
@@ -54,6 +56,23 @@ def runnable_blocks():
 
 
 BLOCKS = runnable_blocks()
+
+
+def test_every_code_block_runs_or_says_why():
+    """A block without a marker would never run, so the documentation could drift from the code unseen."""
+    silent = []
+    for page in nav_pages():
+        lines = (DOCS / page).read_text().splitlines()
+        inside = False
+        for i, line in enumerate(lines):
+            if not line.lstrip().startswith("```"):
+                continue
+            if not inside:
+                before = next((lines[j].strip() for j in range(i - 1, -1, -1) if lines[j].strip()), "")
+                if before != MARK and not NOT_RUN.match(before):
+                    silent.append(f"{page}:{i + 1}: {line.strip()}")
+            inside = not inside
+    assert not silent, "code blocks neither runnable nor marked with a reason:\n" + "\n".join(silent)
 
 
 def test_every_page_in_the_nav_and_blocks_found():
@@ -138,6 +157,18 @@ def test_mkdocs_build_strict(tmp_path):
                  "howto/video/index.html", "scenarios/index.html"):
         assert (site / page).is_file(), page
     api = (site / "reference/api/index.html").read_text()
-    assert "slung.video.render" in api or "render" in api and "VideoInfo" in api
+    for name in ("slung.run", "slung.simulate", "slung.Runner", "slung.Result", "slung.scenarios.get",
+                 "slung.register_controller", "slung.register_allocation", "slung.register_attitude",
+                 "slung.register_cables", "slung.control.load_law", "slung.control.allocation_layer",
+                 "slung.control.uav_law", "slung.allocation.min_norm", "slung.reference.spiral",
+                 "slung.dynamics.CableModel", "slung.sweep.sweep", "slung.video.render", "slung.video.VideoInfo"):
+        assert f'id="{name}"' in api, name  # mkdocstrings' heading anchor: the object is rendered
+    assert "doc-section-title" in api  # numpydoc sections (Parameters, Returns) are parsed, not shown as text
+    literal = []
+    for page in site.rglob("*.html"):
+        text = re.sub(r"<[^>]+>", "", page.read_text())
+        literal += [f"{page.relative_to(site)}: {m}" for m in
+                    re.findall(r":(?:py:)?(?:class|func|meth|attr|mod|data|obj|exc):`?[\w.~]+", text)]
+    assert not literal, literal  # a Sphinx role printed as text instead of a name in code
     assert "paper-smooth" in (site / "scenarios/index.html").read_text()
     assert "--fps" in (site / "reference/cli/index.html").read_text()
