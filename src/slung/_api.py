@@ -34,7 +34,21 @@ def resolve(spec: "str | Path | Scenario | None" = None, *, n: int | None = None
 
 
 def run(spec=None, *, n: int | None = None, duration: float | None = None, progress=None):
-    """Resolve and simulate a scenario; returns a :class:`slung.Result`."""
+    """Resolve and simulate a scenario; returns a :class:`slung.Result`.
+
+    Parameters
+    ----------
+    spec : str, path or Scenario, optional
+        A built-in scenario's name, a scenario TOML file, or a :class:`slung.Scenario`; default
+        ``paper-smooth``. A built-in name wins over a same-named file.
+    n : int, optional
+        Team size, for the built-in scenarios that take one (``ring``); refused for a Scenario
+        of another size.
+    duration : float, optional
+        Simulated time, s (sets ``sim.duration``).
+    progress : callable(float), optional
+        Called with the fraction done after each chunk, as in :func:`slung.simulate`.
+    """
     from ._simulate import simulate
 
     return simulate(resolve(spec, n=n, duration=duration), progress=progress)

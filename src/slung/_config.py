@@ -204,6 +204,8 @@ class Geometric(_Strict):
 
 
 class Gains(_Strict):
+    """The controller's gains: the load and UAV PIDs, the attitude law and the geometric controller."""
+
     load: PID = PID(kp=[9.0] * 3, kd=[3.5] * 3, ki=[0.2] * 3)
     uav: UavPID = UavPID(kp=[40.0, 40.0, 60.0], kd=[10.0, 10.0, 12.0], ki=[2.0, 2.0, 4.0])
     attitude: Attitude = Attitude()
@@ -347,6 +349,8 @@ class Controller(_Strict):
 
 
 class Sim(_Strict):
+    """How the run is simulated and recorded: its length, rates, cable model, limits and what it logs."""
+
     duration: float = Field(20.0, description="s")
     control_dt: float = Field(0.001, description="control period (zero-order hold), s")
     substeps: int = Field(1, description="RK4 plant steps per control period")
@@ -687,6 +691,11 @@ def validate_scenario(data: dict) -> Scenario:
     Types are strict: a number field takes an int or a float, never a bool or a string
     (``load.mass = true`` is refused, not read as 1 kg). numpy arrays and scalars are accepted
     as the lists and numbers they hold.
+
+    Parameters
+    ----------
+    data : dict
+        The scenario as nested tables, as a TOML file reads (``{"load": {"mass": 0.225}, ...}``).
     """
     if not isinstance(data, dict):
         raise ConfigError(f"scenario: must be a table of fields (got {type(data).__name__})")
@@ -709,7 +718,13 @@ MAX_FILE_BYTES = 16 * 2**20
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read a scenario TOML file (UTF-8). Raises :class:`ConfigError` naming the field or the file."""
+    """Read a scenario TOML file (UTF-8). Raises :class:`ConfigError` naming the field or the file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file, with the keys of the configuration reference.
+    """
     import tomllib
 
     p = Path(path)

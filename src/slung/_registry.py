@@ -68,7 +68,19 @@ CABLE_MODELS = Registry("sim.cables")
 def register_allocation(name: str, fn, *, replace: bool = False):
     """Register an allocation ``fn(F (3,), team) -> t (n, 3)`` as ``allocation.method = name``.
 
-    See :mod:`slung.allocation` for the contract (sum of rows equals F, smooth in F)."""
+    See :mod:`slung.allocation` for the contract (sum of rows equals F, smooth in F).
+
+    Parameters
+    ----------
+    name : str
+        The name a scenario file gives ``allocation.method``.
+    fn : callable
+        The allocation, pure JAX: ``fn(F, team)`` with F (3,) N and ``team`` a
+        :class:`slung.allocation.Team`, returning t (n, 3) N.
+    replace : bool
+        Replace an existing registration of ``name``; without it, a name taken by another object
+        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
+    """
     return ALLOCATIONS.register(name, fn, replace=replace)
 
 
@@ -76,7 +88,18 @@ def register_controller(name: str, controller, *, replace: bool = False):
     """Register a controller as ``controller.law = name``.
 
     ``controller(t, state, ref, params, memory) -> (Inputs, memory, ControlOut)``; see
-    :mod:`slung.control` for the protocol and its optional ``init`` and ``specialise`` hooks."""
+    :mod:`slung.control` for the protocol and its optional ``init`` and ``specialise`` hooks.
+
+    Parameters
+    ----------
+    name : str
+        The name a scenario file gives ``controller.law``.
+    controller : callable
+        The controller, with the signature above.
+    replace : bool
+        Replace an existing registration of ``name``; without it, a name taken by another object
+        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
+    """
     return CONTROLLERS.register(name, controller, replace=replace)
 
 
@@ -84,10 +107,32 @@ def register_attitude(name: str, law, *, replace: bool = False):
     """Register an attitude law as ``gains.attitude.law = name``.
 
     ``law(q (n,4), w (n,3), q_d (n,4), w_d (n,3), dw_d (n,3), J (n,3), gains) -> tau (n,3)`` N m;
-    see :func:`slung.control.quaternion_attitude`."""
+    see :func:`slung.control.quaternion_attitude`.
+
+    Parameters
+    ----------
+    name : str
+        The name a scenario file gives ``gains.attitude.law``.
+    law : callable
+        The attitude law, with the signature above.
+    replace : bool
+        Replace an existing registration of ``name``; without it, a name taken by another object
+        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
+    """
     return ATTITUDE_LAWS.register(name, law, replace=replace)
 
 
 def register_cables(name: str, model, *, replace: bool = False):
-    """Register a cable model (see :class:`slung.dynamics.CableModel`) as ``sim.cables = name``."""
+    """Register a cable model (see :class:`slung.dynamics.CableModel`) as ``sim.cables = name``.
+
+    Parameters
+    ----------
+    name : str
+        The name a scenario file gives ``sim.cables``.
+    model : slung.dynamics.CableModel
+        The cable model (an instance).
+    replace : bool
+        Replace an existing registration of ``name``; without it, a name taken by another object
+        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
+    """
     return CABLE_MODELS.register(name, model, replace=replace)

@@ -104,6 +104,13 @@ class TrajectoryWriter:
     ``simulate(sc, sink=TrajectoryWriter(path, sc))`` streams a run to disk with bounded memory;
     close it (or use it as a context manager) to finish the file. A run with no rows leaves a
     file with the columns and no rows.
+
+    Parameters
+    ----------
+    path : str or Path
+        The Parquet file to write.
+    scenario : Scenario
+        The run's scenario; it fixes the team size and so the columns.
     """
 
     def __init__(self, path: str | Path, scenario: Scenario):
@@ -173,6 +180,9 @@ class Result:
         compiled in this process), s.
     acc : slung.Acc
         The metric accumulators, from every control step whatever ``sim.log_every``.
+    built : object
+        What the simulator built from the scenario (plant, controller, reference), for the
+        methods that need it again, such as :meth:`disturbances`; None for a result read back.
     """
 
     scenario: Scenario

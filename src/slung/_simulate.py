@@ -71,6 +71,39 @@ class Log(NamedTuple):
     One row of the scan has the same fields without the time axis; its layout is read off the
     trace that compiles the step. Inputs are the ones applied over the step that starts at
     that row; ``T`` the tensions at the row's state and inputs.
+
+    Attributes
+    ----------
+    t : Any
+        (T,) s
+    state : State
+        plant state, each field with a leading (T,)
+    f : Any
+        (T, n) thrusts, N
+    tau : Any
+        (T, n, 3) body torques, N m
+    T : Any
+        (T, n) cable tensions, N
+    impulse : Any
+        (T, n) taut impulses during the step, N s
+    events : Any
+        (T,) located taut events during the step
+    correction : Any
+        (T,) largest projection correction during the step, m
+    lcp_ok : Any
+        (T,) bool, every cable LCP converged
+    x_Ld : Any
+        (T, 3) desired load position, m
+    x_id : Any
+        (T, n, 3) desired UAV positions, m
+    t_d : Any
+        (T, n, 3) desired cable forces T_id alpha_id, N
+    T_d : Any
+        (T, n) desired tensions |t_d|, N
+    extra : Any
+        the controller's own signals (ControlOut.extra), leading (T,)
+    world : Any
+        the real-world effects' signals (slung.world.World.act), leading (T,); None when off
     """
 
     t: Any  # (T,) s
@@ -98,6 +131,63 @@ class Acc(NamedTuple):
     """Metric accumulators, updated inside the scan at every valid control step.
 
     Index 0 of the (2,) fields is the transient (t < ``sim.settle_time``), index 1 the steady part.
+
+    Attributes
+    ----------
+    steps : Any
+        () valid steps
+    t_last : Any
+        () time of the last valid step, s
+    cnt : Any
+        (2,) steps per part
+    load_max : Any
+        (2,) max |x_L - x_Ld|, m
+    load_ss : Any
+        (2,) sum of |x_L - x_Ld|^2, m^2
+    uav_max : Any
+        (2,) max over agents of |x_i - x_id|, m
+    uav_ss : Any
+        (2,) sum of (max over agents)^2, m^2
+    uav_ss_agent : Any
+        (n,) sum of |x_i - x_id|^2 per agent, m^2
+    T_min : Any
+        () N
+    T_max : Any
+        () N
+    Td_min : Any
+        () N
+    Td_max : Any
+        () N
+    slack_prev : Any
+        (n,) bool, slack at the previous valid step
+    slack_onsets : Any
+        () slack onsets (a cable slack at the first step counts as one)
+    slack_first : Any
+        () first time any cable is slack, s (inf: never)
+    slack_any : Any
+        () steps with any cable slack
+    slack_steps : Any
+        (n,) slack steps per cable
+    push_steps : Any
+        () steps with a cable pushing (T < -tol; rigid only)
+    events : Any
+        () located taut events
+    impulse : Any
+        () total taut impulse, N s
+    f_max : Any
+        () peak thrust, N
+    f_min : Any
+        () N
+    bz_min : Any
+        () min over steps and agents of the body z axis' vertical component (cos tilt)
+    drift_max : Any
+        () largest |length error| of a taut cable, m
+    corr_max : Any
+        () largest projection correction, m
+    lcp_fail : Any
+        () steps with an LCP that did not converge
+    world : Any
+        the real-world effects' accumulators (slung.world.World.acc0); None when off
     """
 
     steps: Any  # () valid steps
@@ -770,6 +860,15 @@ class Runner:
     ``vmap``-ed program. The keywords are those of :func:`simulate`. Programs are cached per
     process: a second Runner with the same static parts and shapes compiles nothing and reports
     a ``compile_time`` of 0.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario whose static parts and shapes the program is compiled for.
+    controller, allocation, reference, cables, attitude : optional
+        Plug-ins, as for :func:`simulate` (each a callable or object, or a registered name).
+    chunks : int, optional
+        Compiled calls a run is cut into, as for :func:`simulate`.
     """
 
     def __init__(self, sc: Scenario, *, controller=None, allocation=None, reference=None, cables=None,

@@ -25,7 +25,21 @@ from .dynamics._cables import _solve3
 
 
 class Team(NamedTuple):
-    """What an allocation may know about the team."""
+    """What an allocation may know about the team.
+
+    Attributes
+    ----------
+    a : jax.Array
+        (n, 3) nominal cable directions (unit, UAV towards load)
+    m_L : jax.Array
+        () load mass, kg
+    g : jax.Array
+        () gravity, m/s^2
+    weight : jax.Array
+        () min-norm off-direction penalty (>= 1)
+    live : jax.Array | None
+        (n,) bool or weights in [0, 1]: agents the allocation may use (None: all)
+    """
 
     a: jax.Array  # (n, 3) nominal cable directions (unit, UAV towards load)
     m_L: jax.Array  # () load mass, kg
@@ -45,6 +59,13 @@ def paper(F, team: Team):
     Agents 1..n-1 hold the fixed force (m_L g / n) a_i, which for n = 3 is
     -(m_L/3) R_(z,-+pi/4) R_(y,-pi/6) g e3 as printed; agent n takes the remainder
     F - sum_{i<n} t_i.
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N (the negative of the load's virtual control).
+    team : Team
+        Nominal directions, load mass, gravity, the min-norm weight and the live agents.
     """
     n = team.a.shape[0]
     if team.live is not None:
@@ -79,6 +100,13 @@ def min_norm(F, team: Team):
     desired UAV position x_id is the same point above the load: a degenerate formation
     (the ring's cables then go slack). Large w loads each cable along its a_i and keeps
     the formation; the default is 10.
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N (the negative of the load's virtual control).
+    team : Team
+        Nominal directions, load mass, gravity, the min-norm weight and the live agents.
     """
     a = team.a
     aa = a[:, :, None] * a[:, None, :]

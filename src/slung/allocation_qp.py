@@ -58,7 +58,39 @@ E3 = jnp.array([0.0, 0.0, 1.0])
 
 
 class QPTeam(NamedTuple):
-    """What the constrained allocations know about the team (all SI, float64)."""
+    """What the constrained allocations know about the team (all SI, float64).
+
+    Attributes
+    ----------
+    a : jax.Array
+        (n, 3) nominal cable directions, unit, UAV towards load
+    m : jax.Array
+        (n,) UAV masses, kg
+    L : jax.Array
+        (n,) cable lengths, m
+    m_L : jax.Array
+        () load mass, kg
+    g : jax.Array
+        () gravity, m/s^2
+    weight : jax.Array
+        () min-norm off-direction penalty of the reference split (>= 1)
+    w : jax.Array
+        (n,) qp objective weights (> 0)
+    T_min : jax.Array
+        () lower bound of a_i . t_i, N (> 0)
+    T_max : jax.Array
+        () upper bound of a_i . t_i, N
+    theta_max : jax.Array
+        () cone half-angle about the vertical, rad
+    f_max : jax.Array
+        () thrust limit of the feed-forward u_i^ff, N
+    psi_max : jax.Array
+        () half-angle of the inscribed thrust cylinder, rad
+    d_min : jax.Array
+        () minimum distance between desired UAV positions, m
+    pairs : jax.Array
+        (P, 2) int, agent pairs with a separation constraint
+    """
 
     a: jax.Array  # (n, 3) nominal cable directions, unit, UAV towards load
     m: jax.Array  # (n,) UAV masses, kg
@@ -77,14 +109,31 @@ class QPTeam(NamedTuple):
 
 
 class Context(NamedTuple):
-    """What the allocation needs from the controller at this period."""
+    """What the allocation needs from the controller at this period.
+
+    Attributes
+    ----------
+    a_Ld : jax.Array
+        (3,) desired load acceleration (feed-forward), m/s^2
+    """
 
     a_Ld: jax.Array  # (3,) desired load acceleration (feed-forward), m/s^2
 
 
 class Allocated(NamedTuple):
-    """t : (n, 3) cable forces T_id alpha_id, N; infeasible : () bool; status : () int
-    (:data:`slung._qp.STATUS`); violation : () largest constraint violation (units of the row)."""
+    """What a constrained allocation returns.
+
+    Attributes
+    ----------
+    t : jax.Array
+        (n, 3) cable forces T_id alpha_id, N
+    infeasible : jax.Array
+        () bool, the constraints could not all hold (t is then the least-violation split)
+    status : jax.Array
+        () int, :data:`slung._qp.STATUS`
+    violation : jax.Array
+        () largest constraint violation (units of the row)
+    """
 
     t: jax.Array
     infeasible: jax.Array
@@ -93,7 +142,25 @@ class Allocated(NamedTuple):
 
 
 class Problem(NamedTuple):
-    """The QP data (:func:`slung._qp.solve`) for x = vec(t) (3n,), and the reference split."""
+    """The QP data (:func:`slung._qp.solve`) for x = vec(t) (3n,), and the reference split.
+
+    Attributes
+    ----------
+    H : jax.Array
+        (3n,) positive diagonal of the Hessian
+    c : jax.Array
+        (3n,) linear cost
+    A : jax.Array
+        (3, 3n) equality rows: sum_i t_i = F
+    b : jax.Array
+        (3,) F, N
+    G : jax.Array
+        (P, 3n) inequality rows G x <= h (tension, cone, thrust, separation)
+    h : jax.Array
+        (P,) their bounds
+    t_ref : jax.Array
+        (n, 3) the reference (min-norm) split, N
+    """
 
     H: jax.Array
     c: jax.Array

@@ -19,6 +19,22 @@ import numpy as np
 
 
 class SpiralParams(NamedTuple):
+    """Parameters of the spiral `eq:traj` (see :func:`spiral_params`).
+
+    Attributes
+    ----------
+    center : jax.Array
+        (3,) centre c, m
+    radius : jax.Array
+        () radius r, m
+    omega : jax.Array
+        () angular rate 2 pi / period, rad/s
+    climb : jax.Array
+        () climb rate, m/s
+    warp : jax.Array
+        () smooth-start length T_w, s (0: as printed)
+    """
+
     center: jax.Array  # (3,) m
     radius: jax.Array  # () m
     omega: jax.Array  # () angular rate 2 pi / period, rad/s
@@ -37,6 +53,13 @@ def time_warp(t, T_w):
 
     ds/dt is the septic smoothstep 35 u^4 - 84 u^5 + 70 u^6 - 20 u^7, u = t / T_w, whose first
     three derivatives vanish at both ends; T_w = 0 gives s(t) = t.
+
+    Parameters
+    ----------
+    t : float or jax.Array
+        Time, s.
+    T_w : float or jax.Array
+        Length of the smooth start, s.
     """
     Tw = jnp.maximum(T_w, 1e-12)
     u = jnp.clip(t / Tw, 0.0, 1.0)
@@ -89,7 +112,15 @@ def spiral_derivatives(t, p: SpiralParams):
 
 
 def spiral(t, p: SpiralParams):
-    """x_Ld(t) = c + [r (1 - cos w s), r sin w s, climb s], s = time_warp(t) (`eq:traj`)."""
+    """x_Ld(t) = c + [r (1 - cos w s), r sin w s, climb s], s = time_warp(t) (`eq:traj`).
+
+    Parameters
+    ----------
+    t : float or jax.Array
+        Time, s.
+    p : SpiralParams
+        The spiral's parameters.
+    """
     s = time_warp(t, p.warp)
     ws = p.omega * s
     return p.center + jnp.stack([p.radius * (1 - jnp.cos(ws)), p.radius * jnp.sin(ws), p.climb * s])
@@ -100,7 +131,16 @@ spiral.derivatives = spiral_derivatives
 
 def reference_derivatives(fn, t, params):
     """[x_Ld, ..., d^4 x_Ld] of the reference ``fn(t, params)`` at t, shape (5, 3): its own
-    closed form ``fn.derivatives`` where it has one, else forward-mode autodiff."""
+    closed form ``fn.derivatives`` where it has one, else forward-mode autodiff.
+
+    Parameters
+    ----------
+    fn : callable
+        The reference ``fn(t, params) -> x_Ld`` (3,) m.
+    t : float or jax.Array
+        Time, s.
+    params : pytree
+        The reference's parameters."""
     closed = getattr(fn, "derivatives", None)
     if closed is not None:
         return closed(t, params)

@@ -225,6 +225,11 @@ def ring(n: int = 12) -> Scenario:
       agent type whatever n (:mod:`slung.certify`; the formation does not enter its error
       dynamics, only the disturbance bounds).
     * Above 100 agents the trajectory keeps a row every :func:`ring_log_every` steps.
+
+    Parameters
+    ----------
+    n : int
+        Number of UAVs, 1 to :data:`MAX_RING_N`.
     """
     if n < 1:
         raise ConfigError("team.n: must be at least 1")
@@ -378,7 +383,16 @@ MAX_RING_N = 1_000_000
 
 
 def get(name: str, n: int | None = None) -> Scenario:
-    """A built-in scenario by name; ``n`` applies to ``ring`` (the paper's team is fixed at 3)."""
+    """A built-in scenario by name; ``n`` applies to ``ring`` (the paper's team is fixed at 3).
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`DESCRIPTIONS` (``slung scenarios`` lists them); an unknown name is a
+        one-line :class:`ConfigError` listing the choices.
+    n : int, optional
+        Team size for ``ring`` and ``ring-failure`` (default 12 and 6).
+    """
     if not isinstance(name, str) or name not in BUILTINS:
         raise ConfigError(f"scenario: unknown built-in {name!r} (choose from {', '.join(BUILTINS)})")
     if n is not None:

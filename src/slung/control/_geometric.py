@@ -90,7 +90,23 @@ FEEDFORWARD = ("rate", "full", "none")
 
 class GeometricGains(NamedTuple):
     """Gains of the geometric controller. Load gains are per unit load mass and cable gains per
-    unit m_i l_i, so all four are closed-loop rates."""
+    unit m_i l_i, so all four are closed-loop rates.
+
+    Attributes
+    ----------
+    k_x : jax.Array
+        (3,) load position gain, 1/s^2
+    k_v : jax.Array
+        (3,) load velocity gain, 1/s
+    k_i : jax.Array
+        (3,) load integral gain, 1/s^3
+    k_q : jax.Array
+        (n,) cable direction gain, 1/s^2
+    k_w : jax.Array
+        (n,) cable angular-rate gain, 1/s
+    attitude : SO3Gains
+        k_R (n, 3) N m/rad, k_W (n, 3) N m s/rad
+    """
 
     k_x: jax.Array  # (3,) load position gain, 1/s^2
     k_v: jax.Array  # (3,) load velocity gain, 1/s
@@ -101,7 +117,27 @@ class GeometricGains(NamedTuple):
 
 
 class GeometricParams(NamedTuple):
-    """Per-run data of the geometric controller (a pytree; every leaf can be batched)."""
+    """Per-run data of the geometric controller (a pytree; every leaf can be batched).
+
+    Attributes
+    ----------
+    gains : GeometricGains
+        the controller's gains
+    m : jax.Array
+        (n,) UAV masses, kg
+    J : jax.Array
+        (n, 3) inertia diagonals, kg m^2
+    L : jax.Array
+        (n,) cable lengths l_i, m
+    m_L : jax.Array
+        () load mass, kg
+    g : jax.Array
+        () gravity, m/s^2
+    team : Team
+        allocation data
+    dt : jax.Array
+        () control period, s (integrator)
+    """
 
     gains: GeometricGains
     m: jax.Array  # (n,) UAV masses, kg
@@ -114,13 +150,37 @@ class GeometricParams(NamedTuple):
 
 
 class GeometricMemory(NamedTuple):
-    """Controller state: the load's position integral."""
+    """Controller state: the load's position integral.
+
+    Attributes
+    ----------
+    int_eL : jax.Array
+        (3,) int e_x dt, m s
+    """
 
     int_eL: jax.Array  # (3,) int e_x dt, m s
 
 
 class GeometricSignals(NamedTuple):
-    """The geometric controller's own signals (``ControlOut.extra``)."""
+    """The geometric controller's own signals (``ControlOut.extra``).
+
+    Attributes
+    ----------
+    q_d : jax.Array
+        (n, 3) desired cable directions q_id (UAV to load)
+    dq_d : jax.Array
+        (n, 3) their time derivative, 1/s
+    e_q : jax.Array
+        (n, 3) cable direction error q_id x q_i
+    u : jax.Array
+        (n, 3) thrust vectors u_i asked for, N
+    att_d : jax.Array
+        (n, 4) desired attitudes R_d as quaternions, scalar first
+    w_d : jax.Array
+        (n, 3) desired body rates W_d, rad/s
+    e_R : jax.Array
+        (n, 3) attitude errors, rad
+    """
 
     q_d: jax.Array  # (n, 3) desired cable directions q_id (UAV to load)
     dq_d: jax.Array  # (n, 3) their time derivative, 1/s

@@ -60,7 +60,31 @@ E3 = jnp.array([0.0, 0.0, 1.0])
 
 
 class Gains(NamedTuple):
-    """Controller gains (diagonals, per axis). Defaults are the paper's Table."""
+    """Controller gains (diagonals, per axis). Defaults are the paper's Table.
+
+    Attributes
+    ----------
+    kpL : jax.Array
+        (3,) N/m
+    kdL : jax.Array
+        (3,) N s/m
+    kiL : jax.Array
+        (3,) N/(m s)
+    kp : jax.Array
+        (n, 3) N/m
+    kd : jax.Array
+        (n, 3) N s/m
+    ki : jax.Array
+        (n, 3) N/(m s)
+    rho : jax.Array
+        (n, 3) 1/s
+    Kd : jax.Array
+        (n, 3) N m s/rad
+    beta : jax.Array
+        (n, 3) N m
+    gamma : jax.Array
+        (n, 3) s/rad
+    """
 
     kpL: jax.Array  # (3,) N/m
     kdL: jax.Array  # (3,) N s/m
@@ -75,7 +99,29 @@ class Gains(NamedTuple):
 
 
 class ControlParams(NamedTuple):
-    """Per-run data of the hierarchical controller (a pytree; every leaf can be batched)."""
+    """Per-run data of the hierarchical controller (a pytree; every leaf can be batched).
+
+    Attributes
+    ----------
+    gains : Gains
+        the controller's gains
+    m : jax.Array
+        (n,) UAV masses used by the controller, kg
+    L : jax.Array
+        (n,) cable lengths, m
+    J : jax.Array
+        (n, 3) inertia diagonals, kg m^2 (for attitude laws that use them)
+    m_L : jax.Array
+        () load mass, kg
+    g : jax.Array
+        () m/s^2
+    team : Team
+        allocation data
+    dt : jax.Array
+        () control period, s (integrators)
+    attitude : Any
+        parameters of a custom attitude law (None: the law receives ``gains``)
+    """
 
     gains: Gains
     m: jax.Array  # (n,) UAV masses used by the controller, kg
@@ -89,14 +135,34 @@ class ControlParams(NamedTuple):
 
 
 class Memory(NamedTuple):
-    """Controller state: the PID integrals."""
+    """Controller state: the PID integrals.
+
+    Attributes
+    ----------
+    int_eL : jax.Array
+        (3,) int x_e dt, m s
+    int_e : jax.Array
+        (n, 3) int x_ei dt, m s
+    """
 
     int_eL: jax.Array  # (3,) int x_e dt, m s
     int_e: jax.Array  # (n, 3) int x_ei dt, m s
 
 
 class ControlOut(NamedTuple):
-    """What every controller reports each control period (logged, and used by the metrics)."""
+    """What every controller reports each control period (logged, and used by the metrics).
+
+    Attributes
+    ----------
+    x_Ld : jax.Array
+        (3,) desired load position, m
+    x_id : jax.Array
+        (n, 3) desired UAV positions, m
+    t_d : jax.Array
+        (n, 3) desired cable forces T_id alpha_id, N
+    extra : Any
+        the controller's own signals (a pytree of arrays), logged as they are
+    """
 
     x_Ld: jax.Array  # (3,) desired load position, m
     x_id: jax.Array  # (n, 3) desired UAV positions, m
@@ -105,7 +171,27 @@ class ControlOut(NamedTuple):
 
 
 class PaperSignals(NamedTuple):
-    """The hierarchical controller's own signals (``ControlOut.extra``), used by certification."""
+    """The hierarchical controller's own signals (``ControlOut.extra``), used by certification.
+
+    Attributes
+    ----------
+    dalpha_d : jax.Array
+        (n, 3) model time derivative of alpha_id, 1/s
+    ddalpha_d : jax.Array
+        (n, 3) model second derivative of alpha_id, 1/s^2
+    v_id : jax.Array
+        (n, 3) desired UAV velocities, m/s
+    u_d : jax.Array
+        (n, 3) virtual controls u_id = f_id R_id e3, N
+    q_d : jax.Array
+        (n, 4) desired attitudes
+    w_d : jax.Array
+        (n, 3) desired body rates, rad/s
+    chi : jax.Array
+        (9 (n + 1),) error state [int x_e, x_e, dx_e, int x_e1, x_e1, dx_e1, ...]
+    alloc_infeasible : Any
+        () 1.0 when the allocation's constraints were infeasible
+    """
 
     dalpha_d: jax.Array  # (n, 3) model time derivative of alpha_id, 1/s
     ddalpha_d: jax.Array  # (n, 3) model second derivative of alpha_id, 1/s^2
@@ -118,7 +204,21 @@ class PaperSignals(NamedTuple):
 
 
 class LoadOut(NamedTuple):
-    """Output of :func:`load_law`."""
+    """Output of :func:`load_law`.
+
+    Attributes
+    ----------
+    u_L : jax.Array
+        (3,) load virtual control, N
+    du_L : jax.Array
+        (3,) its model time derivative, N/s
+    ddu_L : jax.Array
+        (3,) its model second derivative, N/s^2
+    e : jax.Array
+        (3,) load position error x_L - x_Ld, m
+    de : jax.Array
+        (3,) load velocity error, m/s
+    """
 
     u_L: jax.Array  # (3,) load virtual control, N
     du_L: jax.Array  # (3,) its model time derivative, N/s
@@ -128,7 +228,23 @@ class LoadOut(NamedTuple):
 
 
 class Allocated(NamedTuple):
-    """Output of :func:`allocation_layer`: desired cable forces and directions with derivatives."""
+    """Output of :func:`allocation_layer`: desired cable forces and directions with derivatives.
+
+    Attributes
+    ----------
+    t_d : jax.Array
+        (n, 3) T_id alpha_id, N
+    dt_d : jax.Array
+        (n, 3) N/s
+    alpha_d : jax.Array
+        (n, 3) unit
+    dalpha_d : jax.Array
+        (n, 3) 1/s
+    ddalpha_d : jax.Array
+        (n, 3) 1/s^2
+    infeasible : Any
+        () 1.0 when a constrained allocation returned its least-violation split
+    """
 
     t_d: jax.Array  # (n, 3) T_id alpha_id, N
     dt_d: jax.Array  # (n, 3) N/s
@@ -139,7 +255,23 @@ class Allocated(NamedTuple):
 
 
 class UavOut(NamedTuple):
-    """Output of :func:`uav_law`."""
+    """Output of :func:`uav_law`.
+
+    Attributes
+    ----------
+    x_id : jax.Array
+        (n, 3) desired positions, m
+    v_id : jax.Array
+        (n, 3) desired velocities, m/s
+    u_i : jax.Array
+        (n, 3) virtual controls u_id, N
+    du_i : jax.Array
+        (n, 3) their model time derivatives, N/s
+    e_i : jax.Array
+        (n, 3) position errors x_i - x_id, m
+    de_i : jax.Array
+        (n, 3) velocity errors v_i - v_id, m/s
+    """
 
     x_id: jax.Array  # (n, 3) desired positions, m
     v_id: jax.Array  # (n, 3) desired velocities, m/s
@@ -209,6 +341,11 @@ class QuaternionAttitude:
 
     ``dw_d`` (rad/s^2) and ``J`` (kg m^2) are unused by this law; ``gains`` is :class:`Gains`
     (rho, Kd, beta, gamma). ``specialise(scenario)`` reads ``gains.attitude.rate_error``.
+
+    Parameters
+    ----------
+    rate_error : str
+        ``"paper"`` (Omega - Omega_d, as printed) or ``"frame-consistent"`` (Omega - R_e' Omega_d).
     """
 
     rate_error: str = "paper"
@@ -225,7 +362,23 @@ def load_law(ref, s: State, p: ControlParams, mem: Memory, accel: dict | None = 
              sign: float = 1.0) -> LoadOut:
     """Layer 1: u_L = sign (m_L (g e3 + ddx_Ld) + nu_L) with two model derivatives (`virtual:load`,
     `control:uL`, erratum 1). ``ref`` (5, 3) holds x_Ld .. its 4th derivative; ``sign`` is +1
-    (consistent) or -1 (as printed), a Python number (static)."""
+    (consistent) or -1 (as printed), a Python number (static).
+
+    Parameters
+    ----------
+    ref : jax.Array
+        (5, 3) x_Ld and its first four derivatives, m, m/s, ...
+    s : slung.dynamics.State
+        The measured plant state.
+    p : ControlParams
+        Gains, masses and the control period.
+    mem : Memory
+        The PID integrals.
+    accel : dict, optional
+        Model accelerations to use instead of the closed-loop design model (forward-mode
+        derivatives only; None for the layer's own model).
+    sign : float
+        +1 or -1, as above."""
     g = p.gains
     x_Ld, v_Ld, a_Ld, j_Ld, s_Ld = ref
     e, de = s.x_L - x_Ld, s.v_L - v_Ld
@@ -246,7 +399,18 @@ def allocation_layer(allocate: Callable, load: LoadOut, team: Team, ref=None) ->
 
     An allocation with a ``with_context(F, team, ref) -> (t, infeasible)`` method (the constrained
     ones of :mod:`slung.allocation_qp`) also receives the reference ``ref`` (5, 3), for its
-    feed-forward, and reports whether its constraints were infeasible."""
+    feed-forward, and reports whether its constraints were infeasible.
+
+    Parameters
+    ----------
+    allocate : callable
+        ``allocate(F (3,), team) -> t (n, 3)``, N.
+    load : LoadOut
+        Layer 1's output (u_L and its two derivatives).
+    team : slung.allocation.Team
+        What the allocation may know about the team.
+    ref : jax.Array, optional
+        (5, 3) the reference and its derivatives, for allocations with ``with_context``."""
     with_context = getattr(allocate, "with_context", None)
 
     def split(F):
@@ -271,7 +435,24 @@ def uav_law(ref, s: State, p: ControlParams, mem: Memory, al: Allocated, accel: 
             alpha_rate_term: bool = True) -> UavOut:
     """Layer 3: x_id = x_Ld - L_i alpha_id (`xid`) and u_id = m_i (g e3 + ddx_Ld) - T_id alpha_id + nu_i
     (`control:ui`), with its model time derivative. ``alpha_rate_term=False`` (static) drops the
-    printed -k_d L_i dalpha_id term of nu_i."""
+    printed -k_d L_i dalpha_id term of nu_i.
+
+    Parameters
+    ----------
+    ref : jax.Array
+        (5, 3) x_Ld and its first four derivatives.
+    s : slung.dynamics.State
+        The measured plant state.
+    p : ControlParams
+        Gains, masses, cable lengths and the control period.
+    mem : Memory
+        The PID integrals.
+    al : Allocated
+        Layer 2's output (desired cable forces and directions with derivatives).
+    accel : dict, optional
+        Model accelerations to use instead of the closed-loop design model (None: the layer's own).
+    alpha_rate_term : bool
+        As above (static)."""
     g = p.gains
     x_Ld, v_Ld, a_Ld, j_Ld, _ = ref
     L = p.L[:, None]
@@ -304,6 +485,11 @@ class Hierarchical:
         An attitude law (see :class:`QuaternionAttitude`); default: ``gains.attitude.law``.
     load, uav : callable
         Layers 1 and 3, with the signatures of :func:`load_law` and :func:`uav_law`.
+    load_sign : str
+        ``"consistent"`` (default) or ``"printed"``: the sign of u_L (``controller.load_sign``; the
+        printed one drops the load, see the departures from the paper).
+    alpha_rate_term : bool
+        Keep the printed -k_d L_i dalpha_id term of nu_i (``gains.uav.alpha_rate_term``).
     """
 
     allocate: Callable | None = None

@@ -43,7 +43,15 @@ from .._quaternion import rotmat
 
 
 class SO3Gains(NamedTuple):
-    """Gains of the SO(3) attitude law (diagonals, per agent)."""
+    """Gains of the SO(3) attitude law (diagonals, per agent).
+
+    Attributes
+    ----------
+    k_R : jax.Array
+        (n, 3) attitude gain, N m/rad
+    k_W : jax.Array
+        (n, 3) rate gain, N m s/rad
+    """
 
     k_R: jax.Array  # (n, 3) attitude gain, N m/rad
     k_W: jax.Array  # (n, 3) rate gain, N m s/rad

@@ -36,7 +36,23 @@ _BISECT = 40
 
 
 class State(NamedTuple):
-    """Plant state (SI). Batched runs add leading axes."""
+    """Plant state (SI). Batched runs add leading axes.
+
+    Attributes
+    ----------
+    x : Array
+        (n, 3) UAV positions, m (world, z up)
+    v : Array
+        (n, 3) UAV velocities, m/s
+    q : Array
+        (n, 4) attitude quaternions [q0, q1, q2, q3], body to world
+    w : Array
+        (n, 3) body rates Omega_i, rad/s (body frame)
+    x_L : Array
+        (3,) load position, m
+    v_L : Array
+        (3,) load velocity, m/s
+    """
 
     x: Array  # (n, 3) UAV positions, m (world, z up)
     v: Array  # (n, 3) UAV velocities, m/s
@@ -52,7 +68,23 @@ class State(NamedTuple):
 class Params:
     """Physical parameters. ``cable`` is static: a :class:`CableModel`, or the name of a
     registered one: ``"pull-only"`` (default, the physical cable) or ``"rigid"`` (a bilateral
-    rod that may push, as the paper's analysis assumes)."""
+    rod that may push, as the paper's analysis assumes).
+
+    Attributes
+    ----------
+    m : Array
+        (n,) UAV masses, kg
+    J : Array
+        (n, 3) inertia diagonals, kg m^2
+    L : Array
+        (n,) cable lengths, m
+    m_L : Array
+        () load mass, kg
+    g : Array
+        () gravity, m/s^2
+    cable : CableModel
+        the cable model (static): a CableModel, or a registered name
+    """
 
     m: Array  # (n,) UAV masses, kg
     J: Array  # (n, 3) inertia diagonals, kg m^2
@@ -74,7 +106,19 @@ class Params:
 
 
 class Inputs(NamedTuple):
-    """Actuator inputs and external forces, held constant over a plant step."""
+    """Actuator inputs and external forces, held constant over a plant step.
+
+    Attributes
+    ----------
+    f : Array
+        (n,) thrust along body z, N
+    tau : Array
+        (n, 3) body torques, N m
+    F : Array
+        (n, 3) external forces on the UAVs (world), N
+    F_L : Array
+        (3,) external force on the load (world), N
+    """
 
     f: Array  # (n,) thrust along body z, N
     tau: Array  # (n, 3) body torques, N m
@@ -83,7 +127,23 @@ class Inputs(NamedTuple):
 
 
 class StepInfo(NamedTuple):
-    """What happened inside one call to :func:`step`."""
+    """What happened inside one call to :func:`step`.
+
+    Attributes
+    ----------
+    tension : Array
+        (n,) cable tensions at the start of the step, N
+    impulse : Array
+        (n,) cable impulses applied during the step, N s
+    events : Array
+        () number of located taut events
+    correction : Array
+        () largest position correction of the projection, m
+    lcp_ok : Array
+        () bool, every cable LCP converged
+    event_limit : Array
+        () bool, a crossing went unlocated (more events than the step resolves)
+    """
 
     tension: Array  # (n,) cable tensions at the start of the step, N
     impulse: Array  # (n,) cable impulses applied during the step, N s

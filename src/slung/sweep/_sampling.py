@@ -23,6 +23,19 @@ class Trial(NamedTuple):
 
     ``scenario`` is None when the sampled values are rejected by the scenario schema; the
     trial is then recorded with status ``invalid`` and ``error`` says why.
+
+    Attributes
+    ----------
+    k : int
+        trial index
+    point : int
+        grid point index (k // trials)
+    params : dict
+        column name -> value (scalars; list values one column per element)
+    scenario : Scenario | None
+        the trial's scenario, or None when the schema rejected the sampled values
+    error : str | None
+        the schema's message for a rejected trial, else None
     """
 
     k: int

@@ -57,7 +57,21 @@ KEEP = ("none", "failed", "all")
 
 @dataclass(frozen=True)
 class Random:
-    """One sampled parameter: ``dist`` with its two parameters, relative or absolute."""
+    """One sampled parameter: ``dist`` with its two parameters, relative or absolute.
+
+    Attributes
+    ----------
+    key : str
+        the scenario key sampled, as a dotted path
+    dist : str
+        ``uniform``, ``normal`` or ``lognormal``
+    a : float
+        low or mean
+    b : float
+        high or std
+    relative : bool
+        the value is the base value times the draw
+    """
 
     key: str
     dist: str

@@ -41,7 +41,23 @@ _SIGNS = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, -1.0], [-1.0, 1.0]])
 
 
 class RotorParams(NamedTuple):
-    """Mixer, rotor limits and the exact motor-lag coefficients for the control period (a pytree)."""
+    """Mixer, rotor limits and the exact motor-lag coefficients for the control period (a pytree).
+
+    Attributes
+    ----------
+    M : jax.Array
+        (4, 4) allocation matrix: rotor thrusts -> [f, tau_x, tau_y, tau_z]
+    Minv : jax.Array
+        (4, 4) mixer
+    f_min : jax.Array
+        () least rotor thrust, N
+    f_max : jax.Array
+        () greatest rotor thrust, N (inf = unlimited)
+    decay : jax.Array
+        () e^{-dt/tau_m} (0 without lag)
+    mean_gain : jax.Array
+        () tau_m/dt (1 - e^{-dt/tau_m}) (0 without lag)
+    """
 
     M: jax.Array  # (4, 4) allocation matrix: rotor thrusts -> [f, tau_x, tau_y, tau_z]
     Minv: jax.Array  # (4, 4) mixer

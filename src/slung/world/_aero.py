@@ -20,7 +20,15 @@ from .._quaternion import rotmat
 
 
 class AeroParams(NamedTuple):
-    """Drag parameters (a pytree)."""
+    """Drag parameters (a pytree).
+
+    Attributes
+    ----------
+    D : jax.Array
+        (n, 3) body-frame linear drag diagonals, N s/m
+    c_L : jax.Array
+        () 1/2 rho C_d A of the load, kg/m
+    """
 
     D: jax.Array  # (n, 3) body-frame linear drag diagonals, N s/m
     c_L: jax.Array  # () 1/2 rho C_d A of the load, kg/m

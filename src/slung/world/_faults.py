@@ -25,7 +25,23 @@ _EPS_T = 1e-9  # s
 
 
 class FaultParams(NamedTuple):
-    """A fault list as arrays of length F (a pytree), built by :func:`fault_params`."""
+    """A fault list as arrays of length F (a pytree), built by :func:`fault_params`.
+
+    Attributes
+    ----------
+    agent : jax.Array
+        (F,) int, 0-based agent index
+    time : jax.Array
+        (F,) s
+    release : jax.Array
+        (F,) bool: release (True) or thrust-loss (False)
+    fraction : jax.Array
+        (F,) remaining thrust fraction (thrust-loss)
+    known : jax.Array
+        (F,) time the controller knows, s (inf = never)
+    handover : jax.Array
+        (F,) time over which the allocation hands the agent's share over, s
+    """
 
     agent: jax.Array  # (F,) int, 0-based agent index
     time: jax.Array  # (F,) s

@@ -22,7 +22,13 @@ from .._quaternion import qmul
 
 
 class SensorParams(NamedTuple):
-    """Measurement noise levels (a pytree)."""
+    """Measurement noise levels (a pytree).
+
+    Attributes
+    ----------
+    sigma : jax.Array
+        (4,) position (m), velocity (m/s), attitude (rad), body-rate (rad/s) noise
+    """
 
     sigma: jax.Array  # (4,) position (m), velocity (m/s), attitude (rad), body-rate (rad/s) noise
 

@@ -27,7 +27,21 @@ from . import _actuators, _aero, _faults, _report, _sensors, _wind
 
 
 class WorldParams(NamedTuple):
-    """Parameters of the effects that are on (``None`` for the others); a pytree."""
+    """Parameters of the effects that are on (``None`` for the others); a pytree.
+
+    Attributes
+    ----------
+    wind : _wind.WindParams | None
+        wind and turbulence, or None when off
+    aero : _aero.AeroParams | None
+        drag, or None when off
+    rotor : _actuators.RotorParams | None
+        rotors and motor lag, or None when off
+    sensors : _sensors.SensorParams | None
+        sensor noise and latency, or None when off
+    faults : _faults.FaultParams | None
+        agent failures, or None when there are none
+    """
 
     wind: _wind.WindParams | None
     aero: _aero.AeroParams | None
@@ -37,7 +51,19 @@ class WorldParams(NamedTuple):
 
 
 class WorldState(NamedTuple):
-    """What the effects carry from one control period to the next."""
+    """What the effects carry from one control period to the next.
+
+    Attributes
+    ----------
+    key : jax.Array
+        (2,) uint32 PRNG key
+    turb : jax.Array
+        (5,) Dryden filter state
+    rotor : jax.Array
+        (n, 4) rotor thrusts, N (motor-lag state; (n, 0) without actuators)
+    buf : object
+        the sensor ring buffer: the plant State with a leading (latency,) axis, or None
+    """
 
     key: jax.Array  # (2,) uint32 PRNG key
     turb: jax.Array  # (5,) Dryden filter state
@@ -46,7 +72,15 @@ class WorldState(NamedTuple):
 
 
 class Context(NamedTuple):
-    """Per-step values handed from :meth:`World.sense` to :meth:`World.act`."""
+    """Per-step values handed from :meth:`World.sense` to :meth:`World.act`.
+
+    Attributes
+    ----------
+    key_turb : jax.Array
+        (2,) PRNG key of this period's turbulence draw
+    live : jax.Array
+        (n,) allocation weights in [0, 1]
+    """
 
     key_turb: jax.Array
     live: jax.Array  # (n,) allocation weights in [0, 1]

@@ -41,7 +41,27 @@ W20 = {"light": 15.0 * KT, "moderate": 30.0 * KT, "severe": 45.0 * KT}
 
 
 class WindParams(NamedTuple):
-    """Wind model parameters (all arrays; a pytree)."""
+    """Wind model parameters (all arrays; a pytree).
+
+    Attributes
+    ----------
+    mean : jax.Array
+        (3,) mean wind (world), m/s
+    Phi : jax.Array
+        (5, 5) discrete transition of the Dryden filters over dt
+    G : jax.Array
+        (5, 5) square root of the discrete noise covariance, G G' = Q_d
+    C : jax.Array
+        (3, 5) filter output -> world wind, m/s (includes the u, v, w frame)
+    P0 : jax.Array
+        (5, 5) square root of the stationary covariance (initial draw)
+    gust_start : jax.Array
+        (G,) s
+    gust_duration : jax.Array
+        (G,) s
+    gust_peak : jax.Array
+        (G, 3) m/s
+    """
 
     mean: jax.Array  # (3,) mean wind (world), m/s
     Phi: jax.Array  # (5, 5) discrete transition of the Dryden filters over dt
