@@ -606,7 +606,7 @@ def _annotate(text: str, model) -> str:
 
 def _check_gain(name, v):
     # v: a 3-vector or a list of 3-vectors of numbers (shapes checked before); plain Python, not
-    # numpy: a scenario has about 19 gains, and numpy's calls on 3 numbers cost 12 us each
+    # numpy: a scenario has about 19 gains, and numpy's per-call overhead dominates on 3 numbers
     flat = [y for x in v for y in (x if isinstance(x, list) else (x,))]
     if not all(math.isfinite(y) for y in flat):
         raise ValueError(f"{name}: must be finite (got NaN or inf)")

@@ -8,9 +8,9 @@ Three things, all only defaults that the user can override:
    launches. ``xla_cpu_small_while_loop_byte_threshold`` lets XLA compile a loop whose buffers
    are under the threshold into the surrounding kernel instead. slung sets it to
    :data:`SMALL_WHILE_LOOP_BYTES`, which covers the scan of a small team (the paper's n = 3).
-   Large teams used to compile far more slowly with it (n = 300: 12x the compile time for
-   0.55x the step's CPU time); since the step holds one copy of each cable solve, n = 300
-   measured 1.35x the compile time for 0.51x the step, so the option is on for every team
+   Large teams used to compile far more slowly with it; since the step holds one copy of each
+   cable solve, the compile costs somewhat more for a much faster step at every team size measured
+   (figures in benchmarks/README.md, *Behind the code*), so the option is on for every team
    (``SLUNG_XLA_DEFAULTS=0`` turns it off). The option is process-wide and slung's import
    already starts jax's backend, so it cannot be chosen per team size. The option is
    read when the backend starts, so it must be in ``XLA_FLAGS`` before the first jax
@@ -31,11 +31,11 @@ Three things, all only defaults that the user can override:
    elements or more (in the step of a ``ring`` team: none at 300 agents, some at 600 and more) to
    YNNPACK as separate library calls, which cut the step's fused loops apart. slung compiles its own programs (a run's
    chunk program, batched or not) with the compile option ``xla_cpu_experimental_ynn_fusion_type``
-   set to the empty list (:data:`COMPILER_OPTIONS`), so XLA emits those reductions itself. Measured
-   (``python benchmarks/bench_sim.py --cases "" --sizes 300,1000,3000 --baseline no-compile-options``,
-   rows at the full rate): a ring of 3000 agents 1.82-1.88 against 4.29-4.34 ms per step, of 1000
-   448-478 against 771-781 us, of 300 unchanged (no reduction is handed over there, nor in the
-   paper's n = 3); the bare step (``benchmarks/bench_blocks.py``) at n = 3000 0.82 against 3.39 ms.
+   set to the empty list (:data:`COMPILER_OPTIONS`), so XLA emits those reductions itself. It
+   makes the steps of rings of 1000 and more agents much faster and leaves those of up to a few
+   hundred unchanged (no reduction is handed over there, nor in the paper's n = 3); measured with
+   ``python benchmarks/bench_sim.py --cases "" --sizes 300,1000,3000 --baseline no-compile-options``,
+   figures on the docs' Speed page and in benchmarks/README.md.
    It is a compile option, not an ``XLA_FLAGS`` entry, because an XLA that does not know it
    refuses it with an error that slung catches (the program is then compiled without it), whereas
    an unknown ``XLA_FLAGS`` entry aborts the process. It is left out when the user's ``XLA_FLAGS``
@@ -55,10 +55,9 @@ import sys
 from pathlib import Path
 
 #: Byte threshold for XLA:CPU's small-while-loop inlining.
-#: The scan of a chunk holds its stacked rows; 2000 rows of a 3-UAV run are about 3 MB. Measured
-#: with it (CPU time per step, on/off): n = 3 about 0.2x, n = 30 about 0.46x with 1.4x the
-#: compile time, n = 300 about 0.51x with 1.35x the compile time (0.55x with 12x before the
-#: step held one copy of each cable solve).
+#: The scan of a chunk holds its stacked rows; 2000 rows of a 3-UAV run are about 3 MB. The
+#: option makes the step several times faster for small teams and still faster at n = 300, for a
+#: somewhat longer compile (figures in benchmarks/README.md, *Behind the code*).
 SMALL_WHILE_LOOP_BYTES = 32 * 2**20
 
 _OPTION = "xla_cpu_small_while_loop_byte_threshold"

@@ -2,10 +2,10 @@
 
 jax's persistent compilation cache (see :mod:`slung._jaxsetup`) spares the XLA compile, but
 its key is the lowered program, so every process still traces and lowers the step first
-(0.5-0.8 s for a 3-UAV step). This cache keys a compiled chunk program by what determines it
+(a large part of a second for a 3-UAV step). This cache keys a compiled chunk program by what determines it
 before any trace: slung's own source files, the jax and jaxlib versions, ``XLA_FLAGS``, the
 host CPU, and the program's static parts, chunk length and argument shapes. A hit loads the
-serialised executable and its row layout (about 0.2 s) and traces nothing. A program that
+serialised executable and its row layout and traces nothing. A program that
 slung keeps is compiled without jax's cache (an executable that jax read from its cache does
 not serialise whole), so jax's cache serves only the programs that slung does not keep.
 

@@ -136,9 +136,8 @@ def _spd_solve(S, r):
     Cholesky factorisation and both substitutions are unrolled into element-wise operations,
     up to SMALL_N rows :func:`_chol_solve`; larger systems use ``jnp.linalg.solve``. On a CPU
     a LAPACK call in a loop body costs several microseconds and keeps XLA from compiling the
-    loop into one kernel (ring --n 3 with qp, process CPU time per control step under a load
-    average of about 5: 42 us with the constrained branch's LAPACK calls and scatters, 8 us
-    without, min-norm 6 to 8 us)."""
+    loop into one kernel (a ``qp`` step then cost several times a ``min-norm`` step; figures in
+    benchmarks/README.md, *Behind the code*)."""
     M = S.shape[0]
     if M > SMALL_N:
         return jnp.linalg.solve(S, r)

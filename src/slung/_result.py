@@ -65,7 +65,7 @@ def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
 def arrow_table(cols: dict):
     """A pyarrow Table of float64 columns, built from the numpy buffers directly.
 
-    ``pa.table`` of numpy arrays imports pandas on first use (about 0.3 s); wrapping each
+    ``pa.table`` of numpy arrays imports pandas on first use (slow); wrapping each
     contiguous float64 buffer does not, and copies nothing more. Other dtypes go through
     ``pa.array``.
     """
@@ -92,9 +92,8 @@ def _empty_log(n: int):
 
 
 #: Parquet writer options for trajectories: no dictionary encoding. Float columns of a run have
-#: few repeated values, so pyarrow builds each dictionary only to drop it; without it a 20 s
-#: paper-smooth trajectory writes in 0.02 s instead of 0.11-0.15 s, and is 18 % smaller (14.0 MB
-#: against 17.1 MB, snappy either way).
+#: few repeated values, so pyarrow builds each dictionary only to drop it; without it a trajectory
+#: writes several times faster and is smaller (figures in benchmarks/README.md, *Behind the code*).
 PARQUET_OPTIONS = {"use_dictionary": False}
 
 

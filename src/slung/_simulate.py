@@ -379,8 +379,8 @@ def _lane_last_plant(h, sub):
     A batched program (``jax.vmap`` of the chunk) puts the lanes first, and XLA's CPU code then
     works on strided (B, n, 3) rows. This plant's batching rule moves the lanes last instead and
     runs :func:`slung.dynamics._lanes.step` (the same equations and loops, on contiguous
-    B-wide rows), then moves them back: measured 0.5-0.6 against 1.0 us per lane and plant step
-    at 32 and 64 lanes (``benchmarks/bench_sweep.py --plant``). Unbatched it is the plain
+    B-wide rows), then moves them back, which makes the batched plant step about twice as fast
+    (``benchmarks/bench_sweep.py --plant``; figures in benchmarks/README.md). Unbatched it is the plain
     :func:`_plant_period`. Only for the built-in cable models (``_lanes.supports``).
     """
 
@@ -525,9 +525,9 @@ def _row_and_step(b: Built, on_row=None, lanes: bool = False):
 def _finite(tree):
     """Whether every value of ``tree`` is finite, leaf by leaf, for batched programs: under ``vmap``
     the flat row's join of about 40 leaves into one (B, D) block is costly, and a program that
-    keeps no rows then needs no join at all (64 lanes: 1.47-1.59 against 1.58-1.92 us per lane
-    and step, interleaved). The unbatched program checks its flat row, which it returns anyway
-    (per leaf, its compile took 4.0-4.8 against 3.3-3.5 s). Under ``vmap`` one sum over every
+    keeps no rows then needs no join at all. The unbatched program checks its flat row, which it
+    returns anyway (checked per leaf, it compiled more slowly; figures in benchmarks/README.md,
+    *Behind the code*). Under ``vmap`` one sum over every
     lane comes first (:func:`slung.dynamics._lanes.all_finite` over the leading axis)."""
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)
                               if jnp.issubdtype(jnp.result_type(x), jnp.inexact)]))
@@ -541,9 +541,9 @@ def _finite_rule(axis_size, in_batched, tree):
 def _lean(extra):
     """The controller's signals kept by ``sim.log_signals = false``: only ``alloc_infeasible``
     (a metric and a column), every other field None. The rows' cost is their bytes: a row padded
-    with zeros to the full size cost as much as the full row, and without the hierarchical
-    controller's 93 signal floats (of 185) the 3-UAV program took 2.53 against 2.88 us of CPU per
-    step at best, 3.19 against 3.83 median (``benchmarks/bench_sim.py --rows-cost``)."""
+    with zeros to the full size cost as much as the full row, and a row without the hierarchical
+    controller's 93 signal floats (of 185) makes the step faster (``benchmarks/bench_sim.py
+    --rows-cost``; figures in benchmarks/README.md)."""
     if hasattr(extra, "_fields") and "alloc_infeasible" in extra._fields:
         return type(extra)(**{k: (getattr(extra, k) if k == "alloc_infeasible" else None) for k in extra._fields})
     return None
@@ -623,7 +623,7 @@ def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None, stop_ear
         if not rows:
             return jax.lax.fori_loop(0, every, lambda j, c_: body(c_, kb + j, tr)[0], c), None
         # One loop over the block's steps, keeping the first row: the step is compiled once
-        # (peeling the row step off the loop compiled it twice, 14 s instead of 6 s).
+        # (peeling the row step off the loop compiled it twice, and the compile took twice as long).
         c, (fl, va) = jax.lax.scan(lambda c_, j: body(c_, kb + j, tr), c, jnp.arange(every))
         return c, (fl[0], va[0])
 
@@ -634,7 +634,7 @@ def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None, stop_ear
             # Parameters are closed over, not carried: loop invariants, never copied per step.
             return _split(jax.lax.scan(lambda c, kb: block(c, kb, tr), carry, k0 + every * jnp.arange(R)))
         # The block is traced once, to a jaxpr whose output shapes size the row buffers; the
-        # loop body evaluates that jaxpr (a second Python trace of the step cost 0.1 s).
+        # loop body evaluates that jaxpr (a second Python trace of the step is not free).
         traced = jax.make_jaxpr(lambda c, kb: block(c, kb, tr), return_shape=True)
         closed, shapes = traced(carry, k0)
         out_tree = jax.tree_util.tree_structure(shapes)
@@ -693,8 +693,8 @@ class Packer:
 
     def pack_many(self, trees) -> np.ndarray:
         """(B, D) float64 from B trees on the host: ``np.stack([pack(t) for t in trees])`` with
-        one conversion per leaf for the whole batch instead of one per leaf and trial (about
-        15 against 40 us a trial)."""
+        one conversion per leaf for the whole batch instead of one per leaf and trial (less than
+        half the host time a trial; figures in benchmarks/README.md)."""
         rows = [jax.tree_util.tree_leaves(t) for t in trees]
         out = np.empty((len(rows), int(self.offsets[-1])))
         for j, (a, b) in enumerate(zip(self.offsets[:-1], self.offsets[1:])):
@@ -773,7 +773,7 @@ def _carry0(b: Built):
 
 _PROGRAMS: "OrderedDict[tuple, Any]" = OrderedDict()
 _PROGRAM_CACHE = 16
-# Row layouts by static parts and shapes: tracing a 3-UAV step costs about 0.6 s, so a layout
+# Row layouts by static parts and shapes: tracing a step costs a large part of a second, so a layout
 # is read off the trace that compiles the program, never traced again.
 _LAYOUTS: dict = {}
 
@@ -798,7 +798,7 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None, sh
     carry, tr = _carry0(b), b.trial()
     lkey = _layout_key(b, (carry, tr))
     # The key is read off the unbatched leaves (a batch adds a leading axis to each): a lookup
-    # makes no array, which for a vmap-ed call was 80 device dispatches, about 12 ms a call.
+    # makes no array, which for a vmap-ed call was 80 device dispatches a call.
     lead = () if batch is None else (batch,)
     struct = jax.tree_util.tree_structure((carry, tr))
     shapes = tuple((lead + tuple(np.shape(x)), jnp.result_type(x)) for x in jax.tree_util.tree_leaves((carry, tr)))
@@ -880,8 +880,8 @@ class Runner:
         every = b.log_every
         # By default as few pieces as the rows allow: the unbatched program stops at the run's end
         # or its halt (``make_chunk(stop_early=True)``), so a long piece costs nothing after them,
-        # and one piece hands its rows back without the copy that joins pieces (measured: 20 s of
-        # paper-smooth in one piece, 4.1-4.6 against 4.6-4.9 us per step in two). A run longer than
+        # and one piece hands its rows back without the copy that joins pieces (measured faster
+        # per step; figures in benchmarks/README.md, *Behind the code*). A run longer than
         # _MIN_CHUNK steps is rounded up to a multiple of it, so that runs of similar lengths share
         # one compiled program (a piece's rows are zeroed on the device, so not further). Never
         # more rows on the device than _ROW_BYTES; ``chunks`` asks for that many pieces instead
@@ -918,7 +918,7 @@ class Runner:
         # where the packed carry holds Flags.halted (checked after every chunk)
         self._halted = self._pc.index(len(jax.tree_util.tree_leaves(_carry0(b)[:2])) + 2)
         # (width, keep_rows) -> the batched program this runner has run (a lookup in _PROGRAMS
-        # reads the shapes of about 80 leaves, 3.6 ms a call)
+        # reads the shapes of about 80 leaves, which is slow for every call)
         self._batched: dict = {}
 
     def batch_compiled(self, width: int, keep_rows: bool = False, shared_reference: bool = False) -> bool:
@@ -970,7 +970,7 @@ class Runner:
                     kept.append(rows)
             if progress is not None:
                 progress(min(1.0, (c + 1) * self.chunk / b.n_steps))
-            # numpy, not jax: indexing the device array would compile a gather (0.07 s once per process)
+            # numpy, not jax: indexing the device array would compile a gather (once per process)
             if np.asarray(carry)[self._halted] != 0:
                 break
         carry = self._pc.unpack(np.asarray(carry))
@@ -994,13 +994,13 @@ class Runner:
             Also return each trial's rows (memory grows with batch size x duration / log_every).
         built : list, optional
             ``slung.build`` of each scenario with this runner's plug-ins, when the caller has
-            them already (a sweep builds each trial once to group it; building costs about
-            0.3 ms a trial).
+            them already (a sweep builds each trial once to group it, and building is a
+            sizeable part of a short trial's host time).
         shared_reference : bool
             The trials share one reference trajectory (a ValueError when they do not): the
             program then computes it once a step for the whole batch instead of once a lane
-            (64 lanes of paper-smooth: 0.82 against 0.91 us per lane and step,
-            ``benchmarks/bench_sweep.py --program 0,64 --compare-shared``). The lanes'
+            (``benchmarks/bench_sweep.py --program 0,64 --compare-shared``; figures on the docs'
+            Speed page). The lanes'
             results move by rounding (about 1e-15 after 1000 steps), so a caller that wants
             results independent of how trials are batched decides it by what varies, not by
             the values at hand (a sweep: no ``reference.*`` key on its grid or random).
@@ -1055,7 +1055,7 @@ class Runner:
                     kept[i].append(_valid_rows(fl[i], v[i]))
             if progress is not None:
                 progress(min(1.0, (c + 1) * self.batch_chunk / n_steps))
-            # numpy, not jax: indexing the device array dispatches a gather (about 9 ms a call)
+            # numpy, not jax: indexing the device array dispatches a gather on every call
             if bool(np.all((np.asarray(carry)[:, self._halted] != 0) | ((c + 1) * self.batch_chunk >= n_steps_lane))):
                 break
         carry = pc.unpack(np.asarray(carry))  # one transfer; lanes are then numpy views

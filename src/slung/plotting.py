@@ -498,7 +498,7 @@ def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
 
 def _save_one(run: _Run, key: str, out: Path, dpi: int, title: str | None) -> None:
     fig = _BUILDERS[key](run, title)
-    # zlib level 1 instead of 6: half the savefig time here for files about 10 % larger
+    # zlib level 1 instead of 6: a much faster savefig for slightly larger files
     fig.savefig(out / FIGURE_FILES[key], dpi=dpi, pil_kwargs={"compress_level": 1})
     fig.clear()  # release the artists; the figure is not registered with pyplot
 
@@ -508,12 +508,12 @@ def _save_one(run: _Run, key: str, out: Path, dpi: int, title: str | None) -> No
 # --------------------------------------------------------------------------------------------
 
 #: The figures a :class:`FigureWorker` draws: four of six, because the main process also imports
-#: pandas and matplotlib and builds the DataFrame before it draws (a 20 s paper-smooth run with
-#: figures: 4.82-5.15 s with these four, 5.38-5.41 s with three).
+#: pandas and matplotlib and builds the DataFrame before it draws (four was the faster split;
+#: figures in benchmarks/README.md, *Behind the code*).
 _WORKER_KEYS = ("uav_quaternions", "tensions", "control_inputs", "trajectories")
 
 # The worker loads this file by path, not as ``slung.plotting``: importing the package would
-# import jax (about 0.7 s) for nothing. It imports what drawing needs, then waits for one job.
+# import jax (most of a second) for nothing. It imports what drawing needs, then waits for one job.
 _BOOT = r"""
 import importlib.util, json, sys
 import numpy, pandas, pyarrow.parquet as pq, matplotlib

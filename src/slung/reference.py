@@ -5,8 +5,8 @@ A reference is a pure function ``(t, params) -> x_Ld`` (shape (3,), m), ``params
 model-based derivatives of its virtual controls without differencing. A reference that knows its
 derivatives in closed form says so with an attribute ``fn.derivatives(t, params) -> (5, 3)``
 (:func:`reference_derivatives` then uses it); the built-in spiral does, because four nested
-``jvp`` of its sines and time warp are a sizeable part of the compiled step (measured: 0.2-0.7 s
-of a 3.3-4.4 s first compile).
+``jvp`` of its sines and time warp are a sizeable part of the compiled step (measured: see
+benchmarks/README.md, *Behind the code*).
 """
 
 from __future__ import annotations

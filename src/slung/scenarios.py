@@ -311,7 +311,7 @@ def _large_ring(n: int) -> Scenario:
     small["allocation"] = dict(d["allocation"], directions=a[pick].tolist())
     base = validate_scenario(small)
     # 2 n three-float lists: the cyclic garbage collector would sweep them again and again while
-    # they are built (2.1 of 2.8 s at n = 10^6) and finds nothing in them, so it pauses meanwhile
+    # they are built (most of the build at n = 10^6) and finds nothing in them, so it pauses meanwhile
     paused = gc.isenabled()
     gc.disable()
     try:

@@ -84,7 +84,7 @@ def control(ctrl: Hierarchical, t, s, ref, p, mem: Memory, *, finite: bool = Fal
     ``finite``: also return (B,) whether every value of the :class:`ControlOut` is finite,
     ``((u, memory, out), finite)``. The error state ``chi`` is checked through the parts it
     joins (the same answer): a program that keeps no rows then never builds it (its join,
-    lane-last, was 0.3 us of 2.3 per lane and step at 32 lanes).
+    lane-last, was a tenth of a lane's step; figures in benchmarks/README.md).
     """
     n = p.m.shape[0]
     g = p.gains

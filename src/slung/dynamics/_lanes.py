@@ -41,8 +41,8 @@ def all_finite(tree, axis: int = -1):
     A sum with a NaN or an infinity in it is not finite, whatever the order, so a finite sum
     of everything says every lane is finite; only otherwise (a lane that is not, or a sum that
     overflows) are the lanes checked one by one. The per-lane check reduces over the other
-    axes, which XLA's CPU code does slowly: one sum first was 1.83 against 2.06 us per lane and
-    step for the controller's signals at 32 lanes.
+    axes, which XLA's CPU code does slowly, so one sum first is faster (figures in
+    benchmarks/README.md, *Behind the code*).
     """
     leaves = [x for x in jax.tree_util.tree_leaves(tree) if jnp.issubdtype(jnp.result_type(x), jnp.inexact)]
     B = leaves[0].shape[axis]

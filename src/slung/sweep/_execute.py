@@ -37,7 +37,7 @@ def _stable(x) -> str:
     return repr(x)
 
 
-_DTYPES: dict = {}  # dtype -> its name (str(dtype) costs about 10 us, and a trial has about 33 leaves)
+_DTYPES: dict = {}  # dtype -> its name (str(dtype) is slow, and a trial has about 33 leaves)
 
 
 def _dtype(x) -> str:
@@ -57,7 +57,8 @@ def _key_static(sc: Scenario):
     beyond array shapes, :attr:`slung.Built.static`, which the simulator itself compares) and the
     structure, shapes and dtypes of its per-trial trees. A scenario's other strings and switches
     (its name, what to plot) change no program and split no group. The text is made once per
-    distinct key in a process (it cost about 0.2 ms a trial with the scenario's skeleton in it).
+    distinct key in a process (made per trial with the scenario's skeleton in it, it was a large
+    part of a short trial's host time).
     """
     from .._simulate import build
 

@@ -98,10 +98,10 @@ class Spec:
         Lanes of the compiled vmap-ed program (1: the unbatched program of ``slung.simulate``).
         Part of the spec because XLA's batched code rounds a lane's arithmetic differently at
         another width or lane (about 1e-14 relative): fixing it makes the trial table exactly
-        the same whatever the batch size, the workers and the order. Default 64: measured here
-        10-19 % more system-steps per second than 32 lanes at 256 and 1024 trials (benchmarks/
-        bench_sweep.py and the README's Sweeps section); a program with fewer trials than the
-        tile still runs the whole tile.
+        the same whatever the batch size, the workers and the order. Default 64: the fastest
+        width measured (``benchmarks/bench_sweep.py --compare-tiles``; figures on the docs' Speed
+        page and in benchmarks/README.md); a program with fewer trials than the tile still runs
+        the whole tile.
     keep : str
         ``none``, ``failed`` or ``all``.
     every : int
