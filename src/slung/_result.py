@@ -14,7 +14,7 @@ from ._config import ConfigError, Scenario
 from ._jaxsetup import environment
 
 def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
-    """The table of a :class:`slung.Log` (rows x columns as documented in the README), SI units."""
+    """The table of a :class:`slung.Log` (rows x columns as documented in docs/outputs.md), SI units."""
     lg, s = log, log.state
     n = sc.team.n
     cols: dict[str, np.ndarray] = {"t": np.asarray(lg.t, float)}
@@ -217,19 +217,19 @@ class Result:
 
     # ------------------------------------------------------------------ tables
     def to_pandas(self):
-        """One row per kept control step, SI units, columns as documented in the README."""
+        """One row per kept control step, SI units, columns as documented in docs/outputs.md."""
         import pandas as pd
 
         return pd.DataFrame(self.columns())
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The rows as named columns (see the README's "What a run writes")."""
+        """The rows as named columns (see the docs page "What a run writes", docs/outputs.md)."""
         return columns(self._rows(), self.scenario)
 
     # ------------------------------------------------------------------ metrics
     @cached_property
     def metrics(self) -> dict:
-        """Summary figures of the run (SI units; see the README for each key).
+        """Summary figures of the run (SI units; see docs/outputs.md for each key).
 
         They come from accumulators updated at every control step inside the scan, so they are
         complete whatever ``sim.log_every``, and for a run that kept no rows."""

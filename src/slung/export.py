@@ -120,7 +120,7 @@ def load_run(run_dir) -> RunData:
     return RunData(p, table, cols, metrics, config, n)
 
 
-# Unit of each column family; the first matching pattern wins. Documented in README "What a run writes".
+# Unit of each column family; the first matching pattern wins. Documented in docs/outputs.md ("What a run writes").
 _UNITS = [
     (r"t", "s"),
     (r"load_(ref_)?[xyz]", "m"),
@@ -224,7 +224,7 @@ def to_csv(run: RunData, out) -> None:
     """Write ``run`` as CSV: a header of the Parquet column names, then one row per step.
 
     Values are written with 17 significant digits, so they read back bit for bit. Units are those of
-    :func:`column_unit` (SI; listed in README "What a run writes").
+    :func:`column_unit` (SI; listed in the docs page "What a run writes").
     """
     import pandas as pd
 

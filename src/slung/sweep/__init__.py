@@ -6,8 +6,8 @@
     ...                   "random": {"load.mass": {"dist": "uniform", "low": 0.8, "high": 1.2,
     ...                                            "relative": True}}})  # doctest: +SKIP
 
-See :func:`sweep` for the arguments, :mod:`slung.sweep._spec` for the spec, and the README's
-Sweeps section for the command line and the output directory.
+See :func:`sweep` for the arguments, :mod:`slung.sweep._spec` for the spec, and the docs page
+Sweeps (docs/sweeps.md) for the command line and the output directory.
 """
 
 from ._execute import program_groups, program_key, run_group, run_part

@@ -39,7 +39,7 @@ def _rate(ok: np.ndarray) -> dict:
 
 
 def summarize(spec: Spec, df) -> dict:
-    """The content of summary.json (see the README's Sweeps section)."""
+    """The content of summary.json (see the docs page Sweeps, docs/sweeps.md)."""
     ok = success_mask(spec, df)
     points = spec.points
     pt = df["point"].to_numpy(int) if len(df) else np.zeros(0, int)

@@ -68,7 +68,7 @@ def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: i
     Parameters
     ----------
     spec : dict, str or Path, or Spec
-        The sweep specification (see :mod:`slung.sweep._spec` and the README's Sweeps section).
+        The sweep specification (see :mod:`slung.sweep._spec` and the docs page Sweeps, docs/sweeps.md).
     out : path, optional
         The sweep directory (parts, summary.json, figures). Without it nothing is written.
     resume : bool
