@@ -75,6 +75,17 @@ def test_every_code_block_runs_or_says_why():
     assert not silent, "code blocks neither runnable nor marked with a reason:\n" + "\n".join(silent)
 
 
+def test_every_test_the_docs_cite_exists():
+    """A number the docs say a test pins names that test; the name must be a test that exists."""
+    cited = set()
+    for page in DOCS.rglob("*.md"):
+        cited |= set(re.findall(r"`(test_[a-z0-9_]+)`", page.read_text()))
+    defined = set()
+    for path in (ROOT / "tests").glob("test_*.py"):
+        defined |= set(re.findall(r"^\s*def (test_[a-z0-9_]+)\(", path.read_text(), re.M))
+    assert len(cited) >= 20 and not cited - defined, sorted(cited - defined)
+
+
 def test_every_page_in_the_nav_and_blocks_found():
     pages = {str(p.relative_to(DOCS)) for p in DOCS.rglob("*.md")}
     assert pages <= set(nav_pages()), pages - set(nav_pages())
