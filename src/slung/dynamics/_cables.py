@@ -34,7 +34,19 @@ def rowdot(alpha, c):
 
 
 def apply_M(m, m_L, alpha, z):
-    """M z for M = diag(1/m) + alpha alpha' / m_L. m (n,), alpha (n, 3), z (n,) -> (n,)."""
+    """M z for M = diag(1/m) + alpha alpha' / m_L. m (n,), alpha (n, 3), z (n,) -> (n,).
+
+    Parameters
+    ----------
+    m : jax.Array
+        (n,) UAV masses, kg.
+    m_L : jax.Array
+        () load mass, kg.
+    alpha : jax.Array
+        (n, 3) unit cable directions, UAV towards load.
+    z : jax.Array
+        (n,) the vector M multiplies.
+    """
     return z / m + rowdot(alpha, colsum(z, alpha)) / m_L
 
 
@@ -58,7 +70,21 @@ def _solve3(C, y):
 
 
 def solve_active(m, m_L, alpha, b, s):
-    """Solve M_SS z_S = b_S with z = 0 outside S (s is the 0/1 mask of S), in O(n)."""
+    """Solve M_SS z_S = b_S with z = 0 outside S (s is the 0/1 mask of S), in O(n).
+
+    Parameters
+    ----------
+    m : jax.Array
+        (n,) UAV masses, kg.
+    m_L : jax.Array
+        () load mass, kg.
+    alpha : jax.Array
+        (n, 3) unit cable directions, UAV towards load.
+    b : jax.Array
+        (n,) right-hand side.
+    s : jax.Array
+        (n,) 0/1 mask of the active set S.
+    """
     ms = m * s
     y = ms * b
     C = m_L * jnp.eye(3) + jnp.sum(ms[:, None, None] * alpha[:, :, None] * alpha[:, None, :], axis=0)
@@ -71,6 +97,23 @@ def solve_lcp(m, m_L, alpha, b, K, max_iter=None, bilateral: bool = False):
 
     Returns ``(z, converged)``; z is zero outside K. With ``bilateral`` (rigid rods) the sign
     constraint is dropped and M_KK z_K = b_K is solved directly.
+
+    Parameters
+    ----------
+    m : jax.Array
+        (n,) UAV masses, kg.
+    m_L : jax.Array
+        () load mass, kg.
+    alpha : jax.Array
+        (n, 3) unit cable directions, UAV towards load.
+    b : jax.Array
+        (n,) right-hand side of the LCP.
+    K : jax.Array
+        (n,) bool: the candidate set.
+    max_iter : int, optional
+        Pivoting steps before it gives up (default: enough for n agents).
+    bilateral : bool
+        Rigid rods: drop the sign constraint and solve the equations.
     """
     n = b.shape[0]
     Kf = K.astype(b.dtype)

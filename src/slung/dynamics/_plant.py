@@ -154,7 +154,19 @@ class StepInfo(NamedTuple):
 
 
 def inputs(f, tau, F=None, F_L=None) -> Inputs:
-    """Build :class:`Inputs` for one team, with zero external forces unless given."""
+    """Build :class:`Inputs` for one team, with zero external forces unless given.
+
+    Parameters
+    ----------
+    f : array_like
+        (n,) thrusts along body z, N.
+    tau : array_like
+        (n, 3) body torques, N m.
+    F : array_like, optional
+        (n, 3) external forces on the UAVs (world), N; default zero.
+    F_L : array_like, optional
+        (3,) external force on the load (world), N; default zero.
+    """
     f = jnp.asarray(f, dtype=float)
     n = f.shape[0]
     F = jnp.zeros((n, 3)) if F is None else jnp.asarray(F, dtype=float)
@@ -163,7 +175,13 @@ def inputs(f, tau, F=None, F_L=None) -> Inputs:
 
 
 def geometry(s: State):
-    """Cable distances r (n,), unit directions alpha (n, 3), relative velocity (n, 3), extension rate (n,)."""
+    """Cable distances r (n,), unit directions alpha (n, 3), relative velocity (n, 3), extension rate (n,).
+
+    Parameters
+    ----------
+    s : State
+        The plant state (SI).
+    """
     d = s.x_L - s.x
     r = jnp.linalg.norm(d, axis=-1)
     alpha = d / r[:, None]
@@ -173,7 +191,15 @@ def geometry(s: State):
 
 
 def at_length(s: State, p: Params):
-    """Cables at their length (all of them for rigid cables). (n,) bool."""
+    """Cables at their length (all of them for rigid cables). (n,) bool.
+
+    Parameters
+    ----------
+    s : State
+        The plant state (SI).
+    p : Params
+        The physical parameters, with the cable model.
+    """
     r, *_ = geometry(s)
     return p.cable.at_length(r, p.L)
 
@@ -190,6 +216,17 @@ def tensions(s: State, u: Inputs, p: Params, K):
 
     Row i of the acceleration constraint is  rdd_i = alpha_i.(a_L0 - a_i0) + (|dv|^2 - rdot^2)/r - (M T)_i,
     and the LCP asks rdd <= 0, T >= 0, T . rdd = 0.
+
+    Parameters
+    ----------
+    s : State
+        The plant state (SI).
+    u : Inputs
+        Thrusts, torques and external forces, held over the step.
+    p : Params
+        The physical parameters, with the cable model.
+    K : jax.Array
+        (n,) bool: the candidate set, the cables that may carry tension (those at their length).
     """
     r, alpha, dv, rdot = geometry(s)
     a0, aL0 = free_accelerations(s, u, p)
@@ -198,7 +235,19 @@ def tensions(s: State, u: Inputs, p: Params, K):
 
 
 def vector_field(s: State, u: Inputs, p: Params, K):
-    """Time derivative of the state with the taut-candidate set K held fixed."""
+    """Time derivative of the state with the taut-candidate set K held fixed.
+
+    Parameters
+    ----------
+    s : State
+        The plant state (SI).
+    u : Inputs
+        Thrusts, torques and external forces, held over the step.
+    p : Params
+        The physical parameters, with the cable model.
+    K : jax.Array
+        (n,) bool: the candidate set, the cables that may carry tension (those at their length).
+    """
     return _field(s, u, p, K)[0]
 
 
@@ -222,6 +271,19 @@ def rk4(s: State, u: Inputs, p: Params, K, h, *, with_tension: bool = False):
 
     With ``with_tension`` also returns the tensions at the start of the step and whether
     every stage's LCP converged.
+
+    Parameters
+    ----------
+    s : State
+        The plant state (SI).
+    u : Inputs
+        Thrusts, torques and external forces, held over the step.
+    p : Params
+        The physical parameters, with the cable model.
+    K : jax.Array
+        (n,) bool: the candidate set, the cables that may carry tension (those at their length).
+    h : float
+        Step length, s.
     """
     # The four stages run in one loop, so the vector field (and its LCP) is compiled once, not
     # four times; the arithmetic is the same: x + h/6 (((k1 + 2 k2) + 2 k3) + k4).
@@ -245,6 +307,15 @@ def impulse(s: State, p: Params, K):
 
     Velocity jumps: v_i += P_i alpha_i / m_i, v_L -= sum P_i alpha_i / m_L, so the total
     momentum sum m_i v_i + m_L v_L is unchanged.
+
+    Parameters
+    ----------
+    s : State
+        The plant state (SI).
+    p : Params
+        The physical parameters, with the cable model.
+    K : jax.Array
+        (n,) bool: the candidate set, the cables that may carry tension (those at their length).
     """
     _, alpha, _, rdot = geometry(s)
     P, ok = p.cable.impulse(p.m, p.m_L, alpha, rdot, K)
@@ -268,6 +339,15 @@ def project(s: State, p: Params, iters: int = 2):
     """Pull over-length cables back to L (mass-weighted), renormalise quaternions.
 
     Returns the projected state and the largest position change (m).
+
+    Parameters
+    ----------
+    s : State
+        The plant state (SI).
+    p : Params
+        The physical parameters, with the cable model.
+    iters : int
+        Projection passes.
     """
     K = jnp.ones(p.L.shape, bool)
     x, x_L = s.x, s.x_L
@@ -288,7 +368,16 @@ def settle(s: State, p: Params, iters: int = 2):
     When the cable model solves its projection and impulse problems with its tension LCP (the
     built-in models do), the ``iters`` projection passes and the impulse run as one loop of
     ``iters + 1`` passes, so the compiled step holds one copy of that LCP instead of three
-    (each copy cost about 0.5 s of XLA compile). The arithmetic is that of the two functions.
+    (each copy lengthened the XLA compile; figures in benchmarks/README.md, *Behind the code*). The arithmetic is that of the two functions.
+
+    Parameters
+    ----------
+    s : State
+        The plant state (SI).
+    p : Params
+        The physical parameters, with the cable model.
+    iters : int
+        Projection passes before the impulse.
     """
     cable = type(p.cable)
     if cable.projection is not CableModel.projection or cable.impulse is not CableModel.impulse:
@@ -384,6 +473,17 @@ def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
     located on the step's cubic Hermite interpolant and the segment is redone up to it; an
     accepted segment is projected, and the cables at length receive the inelastic impulse.
     Without events the loop runs once.
+
+    Parameters
+    ----------
+    s : State
+        The plant state (SI).
+    u : Inputs
+        Thrusts, torques and external forces, held over the step.
+    p : Params
+        The physical parameters, with the cable model.
+    h : float
+        Step length, s.
     """
     n = p.L.shape[0]
 
@@ -408,7 +508,17 @@ def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
 
 
 def energy(s: State, p: Params, include_uav_potential: bool = True):
-    """Kinetic plus gravitational potential energy (J)."""
+    """Kinetic plus gravitational potential energy (J).
+
+    Parameters
+    ----------
+    s : State
+        The plant state (SI).
+    p : Params
+        The physical parameters, with the cable model.
+    include_uav_potential : bool
+        Include the UAVs' gravitational potential (the load's is always in).
+    """
     ke = 0.5 * jnp.sum(p.m * jnp.sum(s.v**2, -1)) + 0.5 * p.m_L * jnp.sum(s.v_L**2)
     ke = ke + 0.5 * jnp.sum(p.J * s.w**2)
     pe = p.m_L * p.g * s.x_L[2]
@@ -418,5 +528,13 @@ def energy(s: State, p: Params, include_uav_potential: bool = True):
 
 
 def momentum(s: State, p: Params):
-    """Total linear momentum (kg m/s), shape (3,)."""
+    """Total linear momentum (kg m/s), shape (3,).
+
+    Parameters
+    ----------
+    s : State
+        The plant state (SI).
+    p : Params
+        The physical parameters, with the cable model.
+    """
     return jnp.sum(p.m[:, None] * s.v, 0) + p.m_L * s.v_L
