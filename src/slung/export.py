@@ -147,7 +147,13 @@ _UNITS = [
 
 
 def column_unit(name: str) -> str:
-    """SI unit of a trajectory column, e.g. ``"N"`` for ``cable2_tension``; ``""`` when unknown."""
+    """SI unit of a trajectory column, e.g. ``"N"`` for ``cable2_tension``; ``""`` when unknown.
+
+    Parameters
+    ----------
+    name : str
+        A trajectory column name.
+    """
     for pat, unit in _UNITS:
         if re.fullmatch(pat, name):
             return unit
@@ -155,7 +161,13 @@ def column_unit(name: str) -> str:
 
 
 def units(columns) -> dict:
-    """``{column: unit}`` for the given column names (see :func:`column_unit`)."""
+    """``{column: unit}`` for the given column names (see :func:`column_unit`).
+
+    Parameters
+    ----------
+    columns : iterable of str
+        Trajectory column names.
+    """
     return {c: column_unit(c) for c in columns}
 
 
@@ -208,6 +220,13 @@ def to_mat(run: RunData, out) -> None:
     * ``metrics_json`` and ``config_toml``: the run's ``metrics.json`` and ``config.toml`` as text.
 
     In MATLAB: ``S = load('run.mat'); plot(S.t, S.load_x); ylabel(S.units.load_x)``.
+
+    Parameters
+    ----------
+    run : slung.export.RunData
+        A run directory loaded with :func:`slung.export.load_run`.
+    out : str or Path
+        The file to write (:func:`export` writes it through a temporary name).
     """
     import numpy as np
     import scipy.io
@@ -225,6 +244,13 @@ def to_csv(run: RunData, out) -> None:
 
     Values are written with 17 significant digits, so they read back bit for bit. Units are those of
     :func:`column_unit` (SI; listed in the docs page "What a run writes").
+
+    Parameters
+    ----------
+    run : slung.export.RunData
+        A run directory loaded with :func:`slung.export.load_run`.
+    out : str or Path
+        The file to write (:func:`export` writes it through a temporary name).
     """
     import pandas as pd
 

@@ -43,7 +43,21 @@ class SpiralParams(NamedTuple):
 
 
 def spiral_params(center=(0.0, 0.0, 0.0), radius=1.0, period=5.0, climb_rate=0.1, warp=0.0):
-    """Parameters of the paper's ascending spiral `eq:traj` (defaults as printed)."""
+    """Parameters of the paper's ascending spiral `eq:traj` (defaults as printed).
+
+    Parameters
+    ----------
+    center : array_like
+        (3,) centre c, m.
+    radius : float
+        Radius r, m.
+    period : float
+        Period of one turn, s.
+    climb_rate : float
+        Climb rate, m/s.
+    warp : float
+        Length of the smooth start T_w, s (0: as printed).
+    """
     f = lambda v: np.asarray(v, dtype=float)
     return SpiralParams(f(center), f(radius), f(2 * np.pi / period), f(climb_rate), f(warp))
 
@@ -94,6 +108,13 @@ def spiral_derivatives(t, p: SpiralParams):
     B_4 = a_1^4 + 6 a_1^2 a_2 + 4 a_1 a_3 + 3 a_2^2 + a_4); cos and sin are its real and
     imaginary parts. Agrees with forward-mode autodiff of :func:`spiral` to rounding
     (``tests/test_control.py``).
+
+    Parameters
+    ----------
+    t : float or jax.Array
+        Time, s.
+    p : SpiralParams
+        The spiral's parameters.
     """
     t = jnp.asarray(t, dtype=float)
     s = _time_warp_derivatives(t, p.warp)
@@ -148,7 +169,17 @@ def reference_derivatives(fn, t, params):
 
 
 def derivatives(ref, t, order: int = 4):
-    """[x, dx, ddx, ..., d^order x] of ``ref`` at t, stacked to shape (order + 1, 3)."""
+    """[x, dx, ddx, ..., d^order x] of ``ref`` at t, stacked to shape (order + 1, 3).
+
+    Parameters
+    ----------
+    ref : callable
+        A reference ``ref(t) -> (3,)``.
+    t : float or jax.Array
+        Time, s.
+    order : int
+        Highest derivative.
+    """
     fs = [ref]
     for _ in range(order):
         prev = fs[-1]
@@ -160,7 +191,13 @@ def derivatives(ref, t, order: int = 4):
 def from_scenario(sc):
     """The scenario's reference as ``(fn, params)``: the spiral `eq:traj` with its ``[reference]``
     fields (``circle`` has no climb, ``hover`` no radius). A reference plug-in has the same form:
-    a pure ``fn(t, params) -> x_Ld`` (3,) m with ``params`` a pytree."""
+    a pure ``fn(t, params) -> x_Ld`` (3,) m with ``params`` a pytree.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+    """
     r = sc.reference
     climb = 0.0 if r.kind in ("circle", "hover") else r.climb_rate
     radius = 0.0 if r.kind == "hover" else r.radius

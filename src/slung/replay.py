@@ -47,7 +47,13 @@ def _b64(a) -> str:
 
 
 def build_html(run) -> str:
-    """The replay page for a loaded run (:class:`slung.export.RunData`), as a string."""
+    """The replay page for a loaded run (:class:`slung.export.RunData`), as a string.
+
+    Parameters
+    ----------
+    run : slung.export.RunData
+        A run directory loaded with :func:`slung.export.load_run`.
+    """
     tab, n = run.table, run.n
     t = np.asarray(run.t, dtype="<f8")
     x = run.stack("uav{i}_{c}").astype("<f4")                        # (rows, n, 3), m

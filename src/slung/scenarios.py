@@ -101,6 +101,11 @@ def ring_counts(n: int) -> np.ndarray:
     outer circle holds 2, so that no circle holds exactly one UAV off the axis (every circle's
     UAVs are evenly spaced, which is what keeps the hover split vertical, see
     :func:`ring_directions`).
+
+    Parameters
+    ----------
+    n : int
+        Number of UAVs of the ring.
     """
     if n <= RING_SINGLE_MAX:
         return np.array([n])
@@ -128,6 +133,11 @@ def ring_geometry(n: int) -> tuple[float, float]:
 
     L = R / sin(RING_CONE): the UAVs lie on a sphere of radius L about the load, the outer circle
     on the 30-degree cone and the inner ones on steeper cones.
+
+    Parameters
+    ----------
+    n : int
+        Number of UAVs of the ring.
     """
     if n <= RING_SINGLE_MAX:
         r = 0.5 if n == 1 else max(0.5, RING_SPACING / (2 * np.sin(np.pi / n)))
@@ -147,6 +157,11 @@ def ring_formation(n: int) -> np.ndarray:
     horizontal one). Up to 12 UAVs this is the single ring on the 30-degree cone with
     neighbours RING_SPACING = 1 m apart, as before; from 13 on the disc is about as wide
     (R = 2.1 m at n = 13, the single ring 2.09 m) and much narrower for large n.
+
+    Parameters
+    ----------
+    n : int
+        Number of UAVs of the ring.
     """
     r, L = ring_geometry(n)
     counts = ring_counts(n)
@@ -184,6 +199,15 @@ def ring_directions(n: int, weight: float = 10.0, positions=None) -> np.ndarray:
     So x_id(0) = x_i(0) exactly and the run starts in equilibrium whatever L (with a_i on the
     cables themselves, x_id starts L * 3.3 degrees off on the 30-degree cone: 0.2 m at n = 12).
     ``positions`` (n, 3), UAVs relative to the load, default :func:`ring_formation`.
+
+    Parameters
+    ----------
+    n : int
+        Number of UAVs of the ring.
+    weight : float
+        The min-norm allocation's weight w (``allocation.weight``).
+    positions : array_like, optional
+        As above.
     """
     w = float(weight)
     if positions is None and n <= RING_SINGLE_MAX:  # the single ring: every cable on the cone
@@ -267,7 +291,13 @@ def _ring_dict(n: int, positions=None) -> dict:
 
 
 def ring_control_dt(n: int) -> float:
-    """The control period of ``ring(n)``, s: 1 ms up to RING_FAST_N agents, 0.5 ms above (see there)."""
+    """The control period of ``ring(n)``, s: 1 ms up to RING_FAST_N agents, 0.5 ms above (see there).
+
+    Parameters
+    ----------
+    n : int
+        Number of UAVs of the ring.
+    """
     return 1e-3 if n <= RING_FAST_N else 5e-4
 
 
@@ -275,7 +305,13 @@ def ring_log_every(n: int) -> int:
     """Control steps per trajectory row of ``ring(n)``: every step up to n = 100, then one row
     every 10^ceil(log10(n / 100)) ms (n = 1000: 10 steps, rows at 100 Hz) at the control period
     of :func:`ring_control_dt`. This keeps the 20 s trajectory (about 30 n columns) near 0.5 GB,
-    inside the default output budget; the metrics still use every step."""
+    inside the default output budget; the metrics still use every step.
+
+    Parameters
+    ----------
+    n : int
+        Number of UAVs of the ring.
+    """
     if n <= 100:
         return 1
     row_ms = 10 ** math.ceil(math.log10(n / 100) - 1e-12)
@@ -359,7 +395,13 @@ def paper_gusty() -> Scenario:
 
 def ring_failure(n: int = 6) -> Scenario:
     """``ring`` with n agents (default 6); agent 1's cable is released at 8 s and the controller
-    knows 0.1 s later, when the allocation redistributes over the live agents."""
+    knows 0.1 s later, when the allocation redistributes over the live agents.
+
+    Parameters
+    ----------
+    n : int
+        Number of UAVs of the ring.
+    """
     d = ring(n).model_dump(exclude_none=True)
     d.update(name="ring-failure",
              description=f"ring of {n} with agent 1's cable released at 8 s, detected 0.1 s later.",

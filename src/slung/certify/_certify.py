@@ -100,7 +100,17 @@ def certify_scenario(scenario, bounds, *, method: str = "lyapunov", **kwargs) ->
 def certify_team(team: Team, c1, c2, c3, *, method: str = "lyapunov", alpha_range=None,
                  solver: str | None = None, form: str | None = None, tol: float = TOL,
                  _t0: float | None = None) -> Certificate:
-    """:func:`certify` for a validated :class:`Team`."""
+    """:func:`certify` for a validated :class:`Team`.
+
+    Parameters
+    ----------
+    team : Team
+        The validated team (:func:`slung.certify.make_team`).
+    c1, c2, c3 : array_like
+        Bounds of Assumptions 1-3, as for :func:`certify`.
+    method, alpha_range, solver, form, tol
+        As for :func:`certify`.
+    """
     t0 = time.perf_counter() if _t0 is None else _t0
     if method not in ("lyapunov", "sdp"):
         raise CertifyError(f"method: must be 'lyapunov' or 'sdp' (got {method!r})")

@@ -282,7 +282,13 @@ class UavOut(NamedTuple):
 
 
 def zero_memory(n: int) -> Memory:
-    """Controller memory at t = 0 for n agents: every PID integral zero."""
+    """Controller memory at t = 0 for n agents: every PID integral zero.
+
+    Parameters
+    ----------
+    n : int
+        Number of agents.
+    """
     return Memory(np.zeros(3), np.zeros((n, 3)))
 
 
@@ -293,7 +299,13 @@ def _normalize_rows(t):
 def desired_attitude(u_hat):
     """Minimal-tilt quaternion taking e3 to hat-u_id, zero rotation about e3 (`qdxy`).
 
-    u_hat (..., 3) unit -> q_d (..., 4), scalar first."""
+    u_hat (..., 3) unit -> q_d (..., 4), scalar first.
+
+    Parameters
+    ----------
+    u_hat : jax.Array
+        (..., 3) unit desired thrust directions.
+    """
     c = jnp.sqrt(2 * u_hat[..., 2] + 2)
     return jnp.stack([0.5 * c, -u_hat[..., 1] / c, u_hat[..., 0] / c, jnp.zeros_like(c)], -1)
 
@@ -305,6 +317,13 @@ def desired_rate(u_hat, du_hat):
     Omega_d3 = (u2 du1 - u1 du2) / (u3 + 1). The printed `omegad` is the world-frame rate
     2 vec(dq_d (x) q_d*) = R_d Omega_d, whose third component (u1 du2 - u2 du1) / (u3 + 1) is the
     negative of this one (both checked against finite differences in the tests).
+
+    Parameters
+    ----------
+    u_hat : jax.Array
+        (..., 3) unit desired thrust directions.
+    du_hat : jax.Array
+        (..., 3) their time derivatives, 1/s.
     """
     u1, u2, u3 = u_hat[..., 0], u_hat[..., 1], u_hat[..., 2]
     d1, d2, d3 = du_hat[..., 0], du_hat[..., 1], du_hat[..., 2]
@@ -324,6 +343,21 @@ def attitude_torque(q, w, q_d, w_d, g: Gains, rate_error: str = "paper"):
     s = Omega_e + rho q_ev with q_e = q_d* (x) q (short way round) and Omega_e = Omega - Omega_d
     (``rate_error="paper"``) or Omega - R_e' Omega_d (``"frame-consistent"``). q, q_d (n, 4);
     w, w_d (n, 3) rad/s.
+
+    Parameters
+    ----------
+    q : jax.Array
+        (n, 4) attitude quaternions, scalar first.
+    w : jax.Array
+        (n, 3) body rates, rad/s.
+    q_d : jax.Array
+        (n, 4) desired attitudes.
+    w_d : jax.Array
+        (n, 3) desired body rates, rad/s.
+    g : Gains
+        The attitude gains rho, K_d, beta, gamma.
+    rate_error : str
+        ``"paper"`` or ``"frame-consistent"``, as above.
     """
     q_e = qmul(qconj(q_d), q)
     q_e = jnp.where(q_e[..., :1] < 0, -q_e, q_e)  # erratum 6: short way round
@@ -541,7 +575,15 @@ class Hierarchical:
 
 
 def paper_params(sc, plant) -> ControlParams:
-    """The hierarchical controller's :class:`ControlParams` for a scenario and its plant params."""
+    """The hierarchical controller's :class:`ControlParams` for a scenario and its plant params.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+    plant : slung.dynamics.Params
+        The plant's parameters (masses and lengths the controller starts from).
+    """
     from .._config import per_agent
 
     n = sc.team.n

@@ -92,7 +92,15 @@ def attitude_errors(R, W, R_d, W_d):
 
 
 def error_function(R, R_d):
-    """Psi = 1/2 tr(I - R_d' R) in [0, 2]; 1 - cos(theta) for a rotation error of theta rad."""
+    """Psi = 1/2 tr(I - R_d' R) in [0, 2]; 1 - cos(theta) for a rotation error of theta rad.
+
+    Parameters
+    ----------
+    R : jax.Array
+        (..., 3, 3) rotation matrices, body to world.
+    R_d : jax.Array
+        (..., 3, 3) desired rotations.
+    """
     return 0.5 * (3.0 - jnp.sum(R_d * R, axis=(-2, -1)))
 
 

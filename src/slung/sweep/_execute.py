@@ -86,6 +86,11 @@ def program_key(sc: Scenario) -> str:
     Trials that differ only in data (masses, gains, a non-zero wind's value) give the same key;
     a value that switches a model on or off (a zero against a non-zero wind), or a change in a
     shape or a static choice (team size, allocation method), gives another.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
     """
     return _key_static(sc)[0]
 
@@ -340,7 +345,17 @@ def varies_reference(spec: Spec) -> bool:
 
 
 def run_part(spec: Spec, p: int, threads: int = 1):
-    """Part ``p`` alone: ``(table, trajectories)`` (see :func:`run_parts`)."""
+    """Part ``p`` alone: ``(table, trajectories)`` (see :func:`run_parts`).
+
+    Parameters
+    ----------
+    spec : Spec
+        A validated sweep specification (:func:`load_spec`).
+    p : int
+        Part index (trials ``p * part_size`` onwards).
+    threads : int
+        Calls in flight at once.
+    """
     _, df, traj = run_parts(spec, [p], threads)[0]
     return df, traj
 

@@ -301,6 +301,13 @@ def load_spec(spec, *, root: Path | None = None) -> Spec:
     ConfigError
         One line naming the spec field: an unknown key, bad distribution parameters, an empty
         grid, a value the scenario schema rejects.
+
+    Parameters
+    ----------
+    spec : Spec, dict, str or Path
+        The specification.
+    root : Path, optional
+        For a dict spec, the folder a relative ``base`` path is looked up in first (a spec file uses its own folder); otherwise the current directory.
     """
     import tomllib
 

@@ -14,6 +14,15 @@ def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float,
     """The Wilson score interval of a binomial proportion.
 
     Returns (p_hat, low, high); for n = 0, (nan, 0, 1). ``z`` defaults to the two-sided 95 % level.
+
+    Parameters
+    ----------
+    successes : int
+        Number of successes.
+    n : int
+        Number of trials.
+    z : float
+        Standard-normal quantile of the interval.
     """
     if n == 0:
         return math.nan, 0.0, 1.0
@@ -39,7 +48,15 @@ def _rate(ok: np.ndarray) -> dict:
 
 
 def summarize(spec: Spec, df) -> dict:
-    """The content of summary.json (see the docs page Sweeps, docs/sweeps.md)."""
+    """The content of summary.json (see the docs page Sweeps, docs/sweeps.md).
+
+    Parameters
+    ----------
+    spec : Spec
+        A validated sweep specification (:func:`load_spec`).
+    df : pandas.DataFrame
+        The trial table, one row per trial.
+    """
     ok = success_mask(spec, df)
     points = spec.points
     pt = df["point"].to_numpy(int) if len(df) else np.zeros(0, int)
