@@ -8,8 +8,8 @@ text; a pydantic model's field is documented by its ``Field(description=...)``, 
 configuration, by the section model's own docstring. The text that Python generates for a NamedTuple
 (``Name(field, ...)``), a dataclass (``Name(field: type, ...)``) or a pydantic model is not documentation.
 
-``KNOWN_GAPS`` lists the arguments that are still undocumented. It may only shrink: a gap that is closed
-must leave the list (the test says so), and nothing rendered on the API page may be in it.
+``KNOWN_GAPS`` lists the arguments that are still undocumented; it is empty, and may only shrink: a gap that
+is closed must leave the list (the test says so), and nothing rendered on the API page may be in it.
 """
 
 import importlib
@@ -26,51 +26,9 @@ SECTION = re.compile(r"^(Parameters|Other Parameters|Attributes|Keyword Argument
                      re.S | re.M)
 API_PAGE = Path(__file__).resolve().parents[1] / "docs" / "reference" / "api.md"
 
-# Still undocumented (object: arguments). Internal building blocks of the plant, the real-world effects,
-# the sweep, the certificate and the constrained allocation, public for tests and power users.
-KNOWN_GAPS = {
-    "slung.allocation_qp.allocate": ["F", "team", "ctx", "objective"],
-    "slung.allocation_qp.ConstrainedAllocation": ["objective"],
-    "slung.allocation_qp.constraints": ["F", "team", "ctx"],
-    "slung.allocation_qp.induced_power": ["f", "rho", "area"],
-    "slung.allocation_qp.min_thrust": ["F", "team", "ctx"],
-    "slung.allocation_qp.neighbour_pairs": ["x", "x_L"],
-    "slung.allocation_qp.polygon_normals": ["sides"],
-    "slung.allocation_qp.problem": ["F", "team", "ctx"],
-    "slung.allocation_qp.qp": ["F", "team", "ctx"],
-    "slung.allocation_qp.reference_split": ["F", "team"],
-    "slung.allocation_qp.residual": ["F", "team", "ctx", "x"],
-    "slung.world.airspeed": ["cfg"],
-    "slung.world.allocation_matrix": ["arm_length", "kappa"],
-    "slung.world.at_limit": ["cmd", "p", "rtol"],
-    "slung.world.cable_lengths": ["L", "attached"],
-    "slung.world.columns": ["n"],
-    "slung.world.controller_plant": ["sc", "plant"],
-    "slung.world.delay": ["buf", "meas", "k"],
-    "slung.world.discretize": ["A", "B", "dt"],
-    "slung.world.dryden_psd": ["omega", "sigma", "L", "V"],
-    "slung.world.enabled": ["sc"],
-    "slung.world.fault_params": ["faults"],
-    "slung.world.filters": ["sigma", "L", "V"],
-    "slung.world.gusts": ["t", "p"],
-    "slung.world.load_drag": ["v_L", "w", "c_L"],
-    "slung.world.masks": ["t", "p", "n"],
-    "slung.world.measure": ["p"],
-    "slung.world.mix": ["f", "tau", "p"],
-    "slung.world.motor_step": ["rotor", "cmd", "p"],
-    "slung.world.preset": ["intensity"],
-    "slung.world.recovery": ["t", "load_err"],
-    "slung.world.rotor_params": ["cfg", "dt"],
-    "slung.world.rotor_positions": ["arm_length"],
-    "slung.world.small_rotation": ["dtheta"],
-    "slung.world.turbulence_init": ["key", "p"],
-    "slung.world.turbulence_record": ["key", "p", "steps"],
-    "slung.world.turbulence_step": ["x", "key", "p"],
-    "slung.world.uav_drag": ["q", "v", "w", "D"],
-    "slung.world.wind": ["t", "x", "p"],
-    "slung.world.wind_params": ["cfg"],
-    "slung.world.wrench": ["rotor", "p"],
-}
+# Arguments still undocumented (object: arguments): empty, and it may only shrink. A new public object
+# documents its arguments; this is not the place to excuse one.
+KNOWN_GAPS: dict[str, list[str]] = {}
 
 
 def _public():

@@ -172,7 +172,13 @@ class Problem(NamedTuple):
 
 
 def polygon_normals(sides: int = SIDES) -> np.ndarray:
-    """(sides, 3) horizontal unit normals c_k of the inscribed regular polygon."""
+    """(sides, 3) horizontal unit normals c_k of the inscribed regular polygon.
+
+    Parameters
+    ----------
+    sides : int
+        Sides of the polygon.
+    """
     phi = 2 * np.pi * np.arange(sides) / sides
     return np.stack([np.cos(phi), np.sin(phi), np.zeros(sides)], 1)
 
@@ -180,7 +186,17 @@ def polygon_normals(sides: int = SIDES) -> np.ndarray:
 def neighbour_pairs(x: np.ndarray, x_L: np.ndarray, reach: float) -> np.ndarray:
     """Pairs (i < j) whose initial UAV positions are closer than ``reach`` (m); all pairs if
     ``reach`` is infinite. x (n, 3), x_L (3,) -> (P, 2) int. For n = 1 there are no pairs; the
-    problem then carries one always-slack dummy row so its shapes stay fixed."""
+    problem then carries one always-slack dummy row so its shapes stay fixed.
+
+    Parameters
+    ----------
+    x : np.ndarray
+        (n, 3) initial UAV positions, m.
+    x_L : np.ndarray
+        (3,) initial load position, m.
+    reach : float
+        Pairs closer than this are kept, m.
+    """
     n = x.shape[0]
     i, j = np.triu_indices(n, 1)
     if math.isfinite(reach):
@@ -190,7 +206,15 @@ def neighbour_pairs(x: np.ndarray, x_L: np.ndarray, reach: float) -> np.ndarray:
 
 
 def reference_split(F, team: QPTeam):
-    """The min-norm split of F (the ``qp`` target and the separation linearisation point)."""
+    """The min-norm split of F (the ``qp`` target and the separation linearisation point).
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    """
     return min_norm(F, _MinNormTeam(team.a, team.m_L, team.g, team.weight))
 
 
@@ -252,7 +276,19 @@ def _rows(F, team: QPTeam, ctx: Context):
 
 def residual(F, team: QPTeam, ctx: Context, x):
     """(G x - h, h) of :func:`constraints` for x = vec(t) (3n,), computed row family by row
-    family without forming G (O(n r + P) work instead of O((n r + P) n))."""
+    family without forming G (O(n r + P) work instead of O((n r + P) n)).
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    x : jax.Array
+        (3n,) vec(t), the split to check.
+    """
     B, h_agent, gi, gj, h_sep, _ = _rows(F, team, ctx)
     t = x.reshape(-1, 3)
     r_agent = jnp.sum(B * t[:, None, :], -1) - h_agent  # element-wise: fuses, unlike a CPU dot
@@ -267,7 +303,17 @@ def residual(F, team: QPTeam, ctx: Context, x):
 def constraints(F, team: QPTeam, ctx: Context):
     """The inequality rows G vec(t) <= h and the reference split, with the row blocks in order:
     tension low (n), tension high (n), cone (SIDES n), thrust vertical (n), thrust horizontal
-    (SIDES n), separation (P, or one slack row when P = 0). Returns (G, h, t_ref, blocks)."""
+    (SIDES n), separation (P, or one slack row when P = 0). Returns (G, h, t_ref, blocks).
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    """
     n = team.a.shape[0]
     B, h_agent, gi, gj, h_sep, t_ref = _rows(F, team, ctx)
     G_agent = _blockdiag(B)
@@ -288,7 +334,19 @@ def constraints(F, team: QPTeam, ctx: Context):
 
 
 def problem(F, team: QPTeam, ctx: Context, objective: str) -> Problem:
-    """The QP of ``objective`` ("qp" or "min-thrust") for F (3,), N."""
+    """The QP of ``objective`` ("qp" or "min-thrust") for F (3,), N.
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    objective : str
+        ``"qp"`` (closest to the min-norm split) or ``"min-thrust"``.
+    """
     n = team.a.shape[0]
     G, h, t_ref, _ = constraints(F, team, ctx)
     A = jnp.tile(jnp.eye(3), (1, n))
@@ -309,6 +367,17 @@ def allocate(F, team: QPTeam, ctx: Context, objective: str = "qp") -> Allocated:
 
     Pure and ``jit``/``vmap``-able; forward-mode differentiable in F (and in the team data)
     away from active-set changes.
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    objective : str
+        ``"qp"`` (closest to the min-norm split) or ``"min-thrust"``.
     """
     sol = _qp.solve_built(lambda args: problem(*args, objective)[:6], (F, team, ctx),
                           check=lambda args, x: residual(*args, x))
@@ -317,12 +386,32 @@ def allocate(F, team: QPTeam, ctx: Context, objective: str = "qp") -> Allocated:
 
 
 def qp(F, team: QPTeam, ctx: Context) -> Allocated:
-    """``qp``: the min-norm split projected (weights w_i) onto the constraints."""
+    """``qp``: the min-norm split projected (weights w_i) onto the constraints.
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    """
     return allocate(F, team, ctx, "qp")
 
 
 def min_thrust(F, team: QPTeam, ctx: Context) -> Allocated:
-    """``min-thrust``: minimise sum_i |u_i^ff|^2 under the same constraints."""
+    """``min-thrust``: minimise sum_i |u_i^ff|^2 under the same constraints.
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    """
     return allocate(F, team, ctx, "min-thrust")
 
 
@@ -337,6 +426,15 @@ def induced_power(f, rho: float = AIR_DENSITY, area: float = DISK_AREA):
 
     f : thrust (N), any shape; rho : air density, kg/m^3; area : total rotor disk area, m^2.
     The energy of a run is the time integral of the sum over the UAVs.
+
+    Parameters
+    ----------
+    f : array_like
+        Thrust, N, any shape.
+    rho : float
+        Air density, kg/m^3.
+    area : float
+        Total rotor disk area, m^2.
     """
     f = np.maximum(np.asarray(f, float), 0.0)
     return f**1.5 / math.sqrt(2 * rho * area)
@@ -354,6 +452,11 @@ class ConstrainedAllocation:
     * ``with_context(F, team, ref) -> (t, infeasible)``: ``ref`` (5, 3) is x_Ld and its
       derivatives, so the thrust rows use the feed-forward a_Ld = ref[2]; ``infeasible`` is 1.0
       when the least-violation split was returned (logged as ``alloc_infeasible``).
+
+    Parameters
+    ----------
+    objective : str
+        ``"qp"`` (closest to the min-norm split) or ``"min-thrust"``.
     """
 
     def __init__(self, objective: str):

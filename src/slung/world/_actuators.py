@@ -68,19 +68,41 @@ class RotorParams(NamedTuple):
 
 
 def rotor_positions(arm_length: float) -> np.ndarray:
-    """Rotor positions (4, 3) in the body frame, m."""
+    """Rotor positions (4, 3) in the body frame, m.
+
+    Parameters
+    ----------
+    arm_length : float
+        Rotor arm length, m.
+    """
     xy = arm_length / np.sqrt(2.0) * _SIGNS
     return np.concatenate([xy, np.zeros((4, 1))], 1)
 
 
 def allocation_matrix(arm_length: float, kappa: float) -> np.ndarray:
-    """M (4, 4): rotor thrusts (N) -> [f (N), tau_x, tau_y, tau_z (N m)]."""
+    """M (4, 4): rotor thrusts (N) -> [f (N), tau_x, tau_y, tau_z (N m)].
+
+    Parameters
+    ----------
+    arm_length : float
+        Rotor arm length, m.
+    kappa : float
+        Torque coefficient k_m / k_eta, m.
+    """
     r = rotor_positions(arm_length)
     return np.stack([np.ones(4), r[:, 1], -r[:, 0], kappa * SPIN])
 
 
 def rotor_params(cfg, dt: float) -> RotorParams:
-    """:class:`RotorParams` from an ``[actuators]`` section and the control period dt (s)."""
+    """:class:`RotorParams` from an ``[actuators]`` section and the control period dt (s).
+
+    Parameters
+    ----------
+    cfg : slung.world.Actuators
+        The scenario's ``[actuators]`` section.
+    dt : float
+        Control period, s.
+    """
     M = allocation_matrix(cfg.arm_length, cfg.torque_coefficient)
     tau = cfg.motor_tau
     decay = float(np.exp(-dt / tau)) if tau > 0 else 0.0
@@ -91,14 +113,32 @@ def rotor_params(cfg, dt: float) -> RotorParams:
 
 
 def wrench(rotor, p: RotorParams):
-    """Collective thrust (n,) N and body torques (n, 3) N m from rotor thrusts (n, 4) N."""
+    """Collective thrust (n,) N and body torques (n, 3) N m from rotor thrusts (n, 4) N.
+
+    Parameters
+    ----------
+    rotor : jax.Array
+        (n, 4) rotor thrusts, N.
+    p : RotorParams
+        The rotors' parameters (:func:`rotor_params`).
+    """
     w = jnp.sum(p.M[None, :, :] * rotor[:, None, :], -1)
     return w[:, 0], w[:, 1:]
 
 
 def mix(f, tau, p: RotorParams):
     """Rotor thrust commands (n, 4) N for thrust f (n,) and torques tau (n, 3), with the limits
-    and priority of the module docstring. Also returns the unclipped exact allocation (n, 4)."""
+    and priority of the module docstring. Also returns the unclipped exact allocation (n, 4).
+
+    Parameters
+    ----------
+    f : jax.Array
+        (n,) collective thrust requests, N.
+    tau : jax.Array
+        (n, 3) body torque requests, N m.
+    p : RotorParams
+        The rotors' parameters (:func:`rotor_params`).
+    """
     cols = p.Minv  # column k: the rotor pattern of unit wrench component k
     c = f[:, None] * cols[None, :, 0]
     r = tau[:, :1] * cols[None, :, 1] + tau[:, 1:2] * cols[None, :, 2]
@@ -117,12 +157,32 @@ def mix(f, tau, p: RotorParams):
 
 def motor_step(rotor, cmd, p: RotorParams):
     """Exact first-order lag over one period: (rotor thrust at the period's end (n, 4),
-    mean rotor thrust over the period (n, 4))."""
+    mean rotor thrust over the period (n, 4)).
+
+    Parameters
+    ----------
+    rotor : jax.Array
+        (n, 4) rotor thrusts at the period's start, N.
+    cmd : jax.Array
+        (n, 4) rotor thrust commands, N.
+    p : RotorParams
+        The rotors' parameters (:func:`rotor_params`).
+    """
     gap = rotor - cmd
     return cmd + gap * p.decay, cmd + gap * p.mean_gain
 
 
 def at_limit(cmd, p: RotorParams, rtol: float = 1e-9):
-    """(n,) bool: some rotor command of the agent is at f_min or f_max."""
+    """(n,) bool: some rotor command of the agent is at f_min or f_max.
+
+    Parameters
+    ----------
+    cmd : jax.Array
+        (n, 4) rotor thrust commands, N.
+    p : RotorParams
+        The rotors' parameters (:func:`rotor_params`).
+    rtol : float
+        Relative tolerance of being at a limit.
+    """
     tol = rtol * jnp.where(jnp.isfinite(p.f_max), p.f_max, 1.0)
     return jnp.any((cmd <= p.f_min + tol) | (cmd >= p.f_max - tol), -1)

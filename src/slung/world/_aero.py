@@ -35,7 +35,19 @@ class AeroParams(NamedTuple):
 
 
 def uav_drag(q, v, w, D):
-    """Linear rotor drag (n, 3), N: -R D R' (v - w) for q (n, 4), v (n, 3), w (3,), D (n, 3)."""
+    """Linear rotor drag (n, 3), N: -R D R' (v - w) for q (n, 4), v (n, 3), w (3,), D (n, 3).
+
+    Parameters
+    ----------
+    q : jax.Array
+        (n, 4) attitude quaternions.
+    v : jax.Array
+        (n, 3) UAV velocities, m/s.
+    w : jax.Array
+        (3,) air velocity, m/s.
+    D : jax.Array
+        (n, 3) drag coefficients per body axis, N s/m.
+    """
     R = rotmat(q)
     rel = v - w
     body = jnp.einsum("nji,nj->ni", R, rel)  # R' (v - w)
@@ -43,6 +55,16 @@ def uav_drag(q, v, w, D):
 
 
 def load_drag(v_L, w, c_L):
-    """Quadratic drag on the load (3,), N: -c_L |v_L - w| (v_L - w), c_L = 1/2 rho C_d A (kg/m)."""
+    """Quadratic drag on the load (3,), N: -c_L |v_L - w| (v_L - w), c_L = 1/2 rho C_d A (kg/m).
+
+    Parameters
+    ----------
+    v_L : jax.Array
+        (3,) load velocity, m/s.
+    w : jax.Array
+        (3,) air velocity, m/s.
+    c_L : float or jax.Array
+        1/2 rho C_d A, kg/m.
+    """
     rel = v_L - w
     return -c_L * jnp.sqrt(jnp.sum(rel * rel)) * rel

@@ -52,7 +52,13 @@ class FaultParams(NamedTuple):
 
 
 def fault_params(faults) -> FaultParams:
-    """:class:`FaultParams` from a list of ``[[faults]]`` entries."""
+    """:class:`FaultParams` from a list of ``[[faults]]`` entries.
+
+    Parameters
+    ----------
+    faults : list of slung.world.Fault
+        The scenario's ``[[faults]]`` entries.
+    """
     f = lambda x, dt=float: jnp.asarray(np.asarray(x, dt))
     return FaultParams(
         f([x.agent - 1 for x in faults], int),
@@ -67,7 +73,17 @@ def fault_params(faults) -> FaultParams:
 def masks(t, p: FaultParams, n: int):
     """(attached (n,) bool, thrust_scale (n,), live (n,)) at time t (s). ``live`` is the agent's
     weight in the allocation: 1, then from the time the controller knows down to 0 over the
-    fault's handover time (at once for a handover of 0)."""
+    fault's handover time (at once for a handover of 0).
+
+    Parameters
+    ----------
+    t : float or jax.Array
+        Time, s.
+    p : FaultParams
+        The faults (:func:`fault_params`).
+    n : int
+        Number of agents.
+    """
     mine = p.agent[None, :] == jnp.arange(n)[:, None]  # (n, F)
     on = mine & (t >= p.time - _EPS_T)[None, :]
     attached = ~jnp.any(on & p.release[None, :], axis=1)
@@ -79,5 +95,13 @@ def masks(t, p: FaultParams, n: int):
 
 
 def cable_lengths(L, attached):
-    """Plant cable lengths (n,) m: a released cable gets an unreachable length."""
+    """Plant cable lengths (n,) m: a released cable gets an unreachable length.
+
+    Parameters
+    ----------
+    L : jax.Array
+        (n,) cable lengths, m.
+    attached : jax.Array
+        (n,) bool: the cable is still attached.
+    """
     return jnp.where(attached, L, RELEASED_LENGTH)

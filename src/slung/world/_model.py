@@ -12,7 +12,15 @@ def controller_plant(sc, plant):
     """The plant parameters as the controller believes them: ``controller.load_mass`` and
     ``controller.uav_mass`` (a shared value or one per agent) replace the true masses. The same
     object comes back when neither is set, so the controller is built exactly as before. The
-    simulated plant always uses the true masses."""
+    simulated plant always uses the true masses.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+    plant : slung.dynamics.Params
+        The true plant parameters.
+    """
     c = sc.controller
     lm, um = getattr(c, "load_mass", None), getattr(c, "uav_mass", None)
     if lm is None and um is None:

@@ -14,6 +14,13 @@ def columns(world: dict, n: int) -> dict[str, np.ndarray]:
     ``world`` holds per-step arrays with a leading time axis, as :meth:`World.act` logs them:
     ``wind`` (T, 3) m/s; ``rotor_cmd``, ``rotor`` (T, n, 4) N; ``alive``, ``attached``,
     ``in_allocation`` (T, n) bool and ``thrust_fraction`` (T, n). Missing keys give no columns.
+
+    Parameters
+    ----------
+    world : dict
+        The logged world signals, as above.
+    n : int
+        Number of UAVs.
     """
     cols: dict[str, np.ndarray] = {}
     if "wind" in world:
@@ -39,7 +46,19 @@ def columns(world: dict, n: int) -> dict[str, np.ndarray]:
 def recovery(t: np.ndarray, load_err: np.ndarray, t_fault: float, threshold: float = RECOVERY_THRESHOLD):
     """Peak load error (m) at or after ``t_fault`` and the time (s) from the fault until the error
     is back under ``threshold`` for good (0 if it never leaves it; None if it is above at the end
-    of the run or the run ends before the fault)."""
+    of the run or the run ends before the fault).
+
+    Parameters
+    ----------
+    t : np.ndarray
+        (T,) times of the rows, s.
+    load_err : np.ndarray
+        (T,) load error |x_L - x_Ld|, m.
+    t_fault : float
+        Time of the fault, s.
+    threshold : float
+        Error that counts as recovered, m.
+    """
     after = t >= t_fault - 1e-9
     if not after.any():
         return {"peak_error": None, "recovery_time": None}

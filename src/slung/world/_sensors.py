@@ -34,7 +34,13 @@ class SensorParams(NamedTuple):
 
 
 def small_rotation(dtheta):
-    """Unit quaternion exp(dtheta/2) (..., 4) of a rotation vector dtheta (..., 3), rad."""
+    """Unit quaternion exp(dtheta/2) (..., 4) of a rotation vector dtheta (..., 3), rad.
+
+    Parameters
+    ----------
+    dtheta : jax.Array
+        (..., 3) rotation vectors, rad.
+    """
     a = jnp.sqrt(jnp.sum(dtheta * dtheta, -1, keepdims=True))
     safe = jnp.where(a > 1e-12, a, 1.0)
     k = jnp.where(a > 1e-12, jnp.sin(0.5 * a) / safe, 0.5 - a * a / 48.0)
@@ -42,7 +48,17 @@ def small_rotation(dtheta):
 
 
 def measure(s, key, p: SensorParams):
-    """A noisy copy of the plant state ``s`` (same pytree) with key ``key``."""
+    """A noisy copy of the plant state ``s`` (same pytree) with key ``key``.
+
+    Parameters
+    ----------
+    s : slung.dynamics.State
+        The plant state.
+    key : jax.Array
+        A ``jax.random`` key.
+    p : SensorParams
+        The noise levels.
+    """
     n = s.x.shape[0]
     k = jax.random.split(key, 7)
     sp, sv, sa, sw = p.sigma[0], p.sigma[1], p.sigma[2], p.sigma[3]
@@ -65,7 +81,17 @@ def buffer_init(s, latency: int):
 
 
 def delay(buf, meas, k):
-    """Read the measurement of step k - latency and store the one of step k: (read, new buffer)."""
+    """Read the measurement of step k - latency and store the one of step k: (read, new buffer).
+
+    Parameters
+    ----------
+    buf : pytree
+        The ring buffer of past measurements (:func:`buffer_init`).
+    meas : pytree
+        This step's measurement.
+    k : int or jax.Array
+        The control step index.
+    """
     lat = jax.tree_util.tree_leaves(buf)[0].shape[0]
     i = jnp.mod(k, lat)
     read = jax.tree_util.tree_map(lambda b: b[i], buf)

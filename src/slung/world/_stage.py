@@ -87,7 +87,13 @@ class Context(NamedTuple):
 
 
 def enabled(sc) -> bool:
-    """Whether any real-world effect of the scenario is on."""
+    """Whether any real-world effect of the scenario is on.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+    """
     return bool(sc.wind.enabled or sc.aero.enabled or sc.actuators.enabled or sc.sensors.enabled or sc.faults)
 
 

@@ -74,7 +74,15 @@ class WindParams(NamedTuple):
 
 
 def preset(intensity: str, altitude: float):
-    """MIL-F-8785C low-altitude sigma (3,) m/s and scale lengths (3,) m at ``altitude`` (m)."""
+    """MIL-F-8785C low-altitude sigma (3,) m/s and scale lengths (3,) m at ``altitude`` (m).
+
+    Parameters
+    ----------
+    intensity : str
+        ``"light"``, ``"moderate"`` or ``"severe"``.
+    altitude : float
+        Altitude, m.
+    """
     h = altitude / FT
     den = 0.177 + 0.000823 * h
     sw = 0.1 * W20[intensity]
@@ -84,7 +92,19 @@ def preset(intensity: str, altitude: float):
 
 
 def dryden_psd(omega, sigma, L, V):
-    """One-sided Dryden PSDs (3, len(omega)) in (m/s)^2 per rad/s, at omega (rad/s)."""
+    """One-sided Dryden PSDs (3, len(omega)) in (m/s)^2 per rad/s, at omega (rad/s).
+
+    Parameters
+    ----------
+    omega : array_like
+        Angular frequencies, rad/s.
+    sigma : array_like
+        (3,) turbulence intensities sigma_u, sigma_v, sigma_w, m/s.
+    L : array_like
+        (3,) scale lengths L_u, L_v, L_w, m.
+    V : float
+        Airspeed of the filters, m/s (:func:`airspeed`).
+    """
     omega = np.asarray(omega, float)
     x = [np.asarray(Li) * omega / V for Li in L]
     pu = sigma[0] ** 2 * 2 * L[0] / (np.pi * V) / (1 + x[0] ** 2)
@@ -95,7 +115,17 @@ def dryden_psd(omega, sigma, L, V):
 
 def filters(sigma, L, V):
     """Continuous state space (A (5,5), B (5,5), C (3,5)) of the three shaping filters,
-    each driven by its own unit-intensity white noise (B is diagonal in the noise inputs)."""
+    each driven by its own unit-intensity white noise (B is diagonal in the noise inputs).
+
+    Parameters
+    ----------
+    sigma : array_like
+        (3,) turbulence intensities sigma_u, sigma_v, sigma_w, m/s.
+    L : array_like
+        (3,) scale lengths L_u, L_v, L_w, m.
+    V : float
+        Airspeed of the filters, m/s (:func:`airspeed`).
+    """
     A, B, C = np.zeros((5, 5)), np.zeros((5, 5)), np.zeros((3, 5))
     tu = L[0] / V
     A[0, 0], B[0, 0], C[0, 0] = -1 / tu, sigma[0] * np.sqrt(2 * tu) / tu, 1.0
@@ -110,7 +140,17 @@ def filters(sigma, L, V):
 
 
 def discretize(A, B, dt):
-    """Exact zero-order discretisation of dx = A x dt + B dW: (Phi, Q_d) by Van Loan."""
+    """Exact zero-order discretisation of dx = A x dt + B dW: (Phi, Q_d) by Van Loan.
+
+    Parameters
+    ----------
+    A : np.ndarray
+        (m, m) drift matrix.
+    B : np.ndarray
+        (m, m) noise input matrix.
+    dt : float
+        Sample period, s.
+    """
     from scipy.linalg import expm
 
     n = A.shape[0]
@@ -136,7 +176,15 @@ def _frame(mean):
 
 
 def wind_params(cfg, dt: float) -> WindParams:
-    """Build :class:`WindParams` from a ``[wind]`` section for control period ``dt`` (s)."""
+    """Build :class:`WindParams` from a ``[wind]`` section for control period ``dt`` (s).
+
+    Parameters
+    ----------
+    cfg : slung.world.Wind
+        The scenario's ``[wind]`` section.
+    dt : float
+        Control period, s.
+    """
     from scipy.linalg import solve_discrete_lyapunov
 
     mean = np.asarray(cfg.mean, float)
@@ -159,22 +207,54 @@ def wind_params(cfg, dt: float) -> WindParams:
 
 
 def airspeed(cfg) -> float:
-    """Airspeed V (m/s) of the Dryden filters: ``wind.airspeed`` or max(|mean|, 1 m/s)."""
+    """Airspeed V (m/s) of the Dryden filters: ``wind.airspeed`` or max(|mean|, 1 m/s).
+
+    Parameters
+    ----------
+    cfg : slung.world.Wind
+        The scenario's ``[wind]`` section.
+    """
     return float(cfg.airspeed) if cfg.airspeed is not None else max(float(np.linalg.norm(cfg.mean)), 1.0)
 
 
 def turbulence_init(key, p: WindParams):
-    """A draw of the filter state from its stationary distribution, (5,)."""
+    """A draw of the filter state from its stationary distribution, (5,).
+
+    Parameters
+    ----------
+    key : jax.Array
+        A ``jax.random`` key.
+    p : WindParams
+        The wind's parameters (:func:`wind_params`).
+    """
     return p.P0 @ jax.random.normal(key, (5,))
 
 
 def turbulence_step(x, key, p: WindParams):
-    """Advance the filter state (5,) by one control period with a fresh key."""
+    """Advance the filter state (5,) by one control period with a fresh key.
+
+    Parameters
+    ----------
+    x : jax.Array
+        (5,) filter state.
+    key : jax.Array
+        A ``jax.random`` key.
+    p : WindParams
+        The wind's parameters (:func:`wind_params`).
+    """
     return p.Phi @ x + p.G @ jax.random.normal(key, (5,))
 
 
 def gusts(t, p: WindParams):
-    """Sum of the 1-cosine gusts at time t (s), (3,) m/s."""
+    """Sum of the 1-cosine gusts at time t (s), (3,) m/s.
+
+    Parameters
+    ----------
+    t : float or jax.Array
+        Time, s.
+    p : WindParams
+        The wind's parameters (:func:`wind_params`).
+    """
     tau = (t - p.gust_start) / p.gust_duration
     on = (tau >= 0) & (tau <= 1)
     shape = jnp.where(on, 0.5 * (1 - jnp.cos(2 * jnp.pi * tau)), 0.0)
@@ -182,12 +262,32 @@ def gusts(t, p: WindParams):
 
 
 def wind(t, x, p: WindParams):
-    """Air velocity (world, m/s), (3,): mean + turbulence C x + gusts."""
+    """Air velocity (world, m/s), (3,): mean + turbulence C x + gusts.
+
+    Parameters
+    ----------
+    t : float or jax.Array
+        Time, s.
+    x : jax.Array
+        (5,) turbulence filter state.
+    p : WindParams
+        The wind's parameters (:func:`wind_params`).
+    """
     return p.mean + p.C @ x + gusts(t, p)
 
 
 def turbulence_record(key, p: WindParams, steps: int):
-    """A (steps, 3) record of the turbulence alone (world frame), jitted; for tests and plots."""
+    """A (steps, 3) record of the turbulence alone (world frame), jitted; for tests and plots.
+
+    Parameters
+    ----------
+    key : jax.Array
+        A ``jax.random`` key.
+    p : WindParams
+        The wind's parameters (:func:`wind_params`).
+    steps : int
+        Control periods to record.
+    """
 
     @jax.jit
     def run(key):
