@@ -14,7 +14,7 @@ from ._config import ConfigError, Scenario
 from ._jaxsetup import environment
 
 def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
-    """The table of a :class:`slung.Log` (rows x columns as documented in the README), SI units."""
+    """The table of a :class:`slung.Log` (rows x columns as documented in docs/outputs.md), SI units."""
     lg, s = log, log.state
     n = sc.team.n
     cols: dict[str, np.ndarray] = {"t": np.asarray(lg.t, float)}
@@ -65,7 +65,7 @@ def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
 def arrow_table(cols: dict):
     """A pyarrow Table of float64 columns, built from the numpy buffers directly.
 
-    ``pa.table`` of numpy arrays imports pandas on first use (about 0.3 s); wrapping each
+    ``pa.table`` of numpy arrays imports pandas on first use (slow); wrapping each
     contiguous float64 buffer does not, and copies nothing more. Other dtypes go through
     ``pa.array``.
     """
@@ -92,9 +92,8 @@ def _empty_log(n: int):
 
 
 #: Parquet writer options for trajectories: no dictionary encoding. Float columns of a run have
-#: few repeated values, so pyarrow builds each dictionary only to drop it; without it a 20 s
-#: paper-smooth trajectory writes in 0.02 s instead of 0.11-0.15 s, and is 18 % smaller (14.0 MB
-#: against 17.1 MB, snappy either way).
+#: few repeated values, so pyarrow builds each dictionary only to drop it; without it a trajectory
+#: writes several times faster and is smaller (figures in benchmarks/README.md, *Behind the code*).
 PARQUET_OPTIONS = {"use_dictionary": False}
 
 
@@ -104,6 +103,13 @@ class TrajectoryWriter:
     ``simulate(sc, sink=TrajectoryWriter(path, sc))`` streams a run to disk with bounded memory;
     close it (or use it as a context manager) to finish the file. A run with no rows leaves a
     file with the columns and no rows.
+
+    Parameters
+    ----------
+    path : str or Path
+        The Parquet file to write.
+    scenario : Scenario
+        The run's scenario; it fixes the team size and so the columns.
     """
 
     def __init__(self, path: str | Path, scenario: Scenario):
@@ -173,6 +179,9 @@ class Result:
         compiled in this process), s.
     acc : slung.Acc
         The metric accumulators, from every control step whatever ``sim.log_every``.
+    built : object
+        What the simulator built from the scenario (plant, controller, reference), for the
+        methods that need it again, such as :meth:`disturbances`; None for a result read back.
     """
 
     scenario: Scenario
@@ -208,19 +217,19 @@ class Result:
 
     # ------------------------------------------------------------------ tables
     def to_pandas(self):
-        """One row per kept control step, SI units, columns as documented in the README."""
+        """One row per kept control step, SI units, columns as documented in docs/outputs.md."""
         import pandas as pd
 
         return pd.DataFrame(self.columns())
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The rows as named columns (see the README's "What a run writes")."""
+        """The rows as named columns (see the docs page "What a run writes", docs/outputs.md)."""
         return columns(self._rows(), self.scenario)
 
     # ------------------------------------------------------------------ metrics
     @cached_property
     def metrics(self) -> dict:
-        """Summary figures of the run (SI units; see the README for each key).
+        """Summary figures of the run (SI units; see docs/outputs.md for each key).
 
         They come from accumulators updated at every control step inside the scan, so they are
         complete whatever ``sim.log_every``, and for a run that kept no rows."""

@@ -58,7 +58,39 @@ E3 = jnp.array([0.0, 0.0, 1.0])
 
 
 class QPTeam(NamedTuple):
-    """What the constrained allocations know about the team (all SI, float64)."""
+    """What the constrained allocations know about the team (all SI, float64).
+
+    Attributes
+    ----------
+    a : jax.Array
+        (n, 3) nominal cable directions, unit, UAV towards load
+    m : jax.Array
+        (n,) UAV masses, kg
+    L : jax.Array
+        (n,) cable lengths, m
+    m_L : jax.Array
+        () load mass, kg
+    g : jax.Array
+        () gravity, m/s^2
+    weight : jax.Array
+        () min-norm off-direction penalty of the reference split (>= 1)
+    w : jax.Array
+        (n,) qp objective weights (> 0)
+    T_min : jax.Array
+        () lower bound of a_i . t_i, N (> 0)
+    T_max : jax.Array
+        () upper bound of a_i . t_i, N
+    theta_max : jax.Array
+        () cone half-angle about the vertical, rad
+    f_max : jax.Array
+        () thrust limit of the feed-forward u_i^ff, N
+    psi_max : jax.Array
+        () half-angle of the inscribed thrust cylinder, rad
+    d_min : jax.Array
+        () minimum distance between desired UAV positions, m
+    pairs : jax.Array
+        (P, 2) int, agent pairs with a separation constraint
+    """
 
     a: jax.Array  # (n, 3) nominal cable directions, unit, UAV towards load
     m: jax.Array  # (n,) UAV masses, kg
@@ -77,14 +109,31 @@ class QPTeam(NamedTuple):
 
 
 class Context(NamedTuple):
-    """What the allocation needs from the controller at this period."""
+    """What the allocation needs from the controller at this period.
+
+    Attributes
+    ----------
+    a_Ld : jax.Array
+        (3,) desired load acceleration (feed-forward), m/s^2
+    """
 
     a_Ld: jax.Array  # (3,) desired load acceleration (feed-forward), m/s^2
 
 
 class Allocated(NamedTuple):
-    """t : (n, 3) cable forces T_id alpha_id, N; infeasible : () bool; status : () int
-    (:data:`slung._qp.STATUS`); violation : () largest constraint violation (units of the row)."""
+    """What a constrained allocation returns.
+
+    Attributes
+    ----------
+    t : jax.Array
+        (n, 3) cable forces T_id alpha_id, N
+    infeasible : jax.Array
+        () bool, the constraints could not all hold (t is then the least-violation split)
+    status : jax.Array
+        () int, :data:`slung._qp.STATUS`
+    violation : jax.Array
+        () largest constraint violation (units of the row)
+    """
 
     t: jax.Array
     infeasible: jax.Array
@@ -93,7 +142,25 @@ class Allocated(NamedTuple):
 
 
 class Problem(NamedTuple):
-    """The QP data (:func:`slung._qp.solve`) for x = vec(t) (3n,), and the reference split."""
+    """The QP data (:func:`slung._qp.solve`) for x = vec(t) (3n,), and the reference split.
+
+    Attributes
+    ----------
+    H : jax.Array
+        (3n,) positive diagonal of the Hessian
+    c : jax.Array
+        (3n,) linear cost
+    A : jax.Array
+        (3, 3n) equality rows: sum_i t_i = F
+    b : jax.Array
+        (3,) F, N
+    G : jax.Array
+        (P, 3n) inequality rows G x <= h (tension, cone, thrust, separation)
+    h : jax.Array
+        (P,) their bounds
+    t_ref : jax.Array
+        (n, 3) the reference (min-norm) split, N
+    """
 
     H: jax.Array
     c: jax.Array
@@ -105,7 +172,13 @@ class Problem(NamedTuple):
 
 
 def polygon_normals(sides: int = SIDES) -> np.ndarray:
-    """(sides, 3) horizontal unit normals c_k of the inscribed regular polygon."""
+    """(sides, 3) horizontal unit normals c_k of the inscribed regular polygon.
+
+    Parameters
+    ----------
+    sides : int
+        Sides of the polygon.
+    """
     phi = 2 * np.pi * np.arange(sides) / sides
     return np.stack([np.cos(phi), np.sin(phi), np.zeros(sides)], 1)
 
@@ -113,7 +186,17 @@ def polygon_normals(sides: int = SIDES) -> np.ndarray:
 def neighbour_pairs(x: np.ndarray, x_L: np.ndarray, reach: float) -> np.ndarray:
     """Pairs (i < j) whose initial UAV positions are closer than ``reach`` (m); all pairs if
     ``reach`` is infinite. x (n, 3), x_L (3,) -> (P, 2) int. For n = 1 there are no pairs; the
-    problem then carries one always-slack dummy row so its shapes stay fixed."""
+    problem then carries one always-slack dummy row so its shapes stay fixed.
+
+    Parameters
+    ----------
+    x : np.ndarray
+        (n, 3) initial UAV positions, m.
+    x_L : np.ndarray
+        (3,) initial load position, m.
+    reach : float
+        Pairs closer than this are kept, m.
+    """
     n = x.shape[0]
     i, j = np.triu_indices(n, 1)
     if math.isfinite(reach):
@@ -123,7 +206,15 @@ def neighbour_pairs(x: np.ndarray, x_L: np.ndarray, reach: float) -> np.ndarray:
 
 
 def reference_split(F, team: QPTeam):
-    """The min-norm split of F (the ``qp`` target and the separation linearisation point)."""
+    """The min-norm split of F (the ``qp`` target and the separation linearisation point).
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    """
     return min_norm(F, _MinNormTeam(team.a, team.m_L, team.g, team.weight))
 
 
@@ -185,7 +276,19 @@ def _rows(F, team: QPTeam, ctx: Context):
 
 def residual(F, team: QPTeam, ctx: Context, x):
     """(G x - h, h) of :func:`constraints` for x = vec(t) (3n,), computed row family by row
-    family without forming G (O(n r + P) work instead of O((n r + P) n))."""
+    family without forming G (O(n r + P) work instead of O((n r + P) n)).
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    x : jax.Array
+        (3n,) vec(t), the split to check.
+    """
     B, h_agent, gi, gj, h_sep, _ = _rows(F, team, ctx)
     t = x.reshape(-1, 3)
     r_agent = jnp.sum(B * t[:, None, :], -1) - h_agent  # element-wise: fuses, unlike a CPU dot
@@ -200,7 +303,17 @@ def residual(F, team: QPTeam, ctx: Context, x):
 def constraints(F, team: QPTeam, ctx: Context):
     """The inequality rows G vec(t) <= h and the reference split, with the row blocks in order:
     tension low (n), tension high (n), cone (SIDES n), thrust vertical (n), thrust horizontal
-    (SIDES n), separation (P, or one slack row when P = 0). Returns (G, h, t_ref, blocks)."""
+    (SIDES n), separation (P, or one slack row when P = 0). Returns (G, h, t_ref, blocks).
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    """
     n = team.a.shape[0]
     B, h_agent, gi, gj, h_sep, t_ref = _rows(F, team, ctx)
     G_agent = _blockdiag(B)
@@ -221,7 +334,19 @@ def constraints(F, team: QPTeam, ctx: Context):
 
 
 def problem(F, team: QPTeam, ctx: Context, objective: str) -> Problem:
-    """The QP of ``objective`` ("qp" or "min-thrust") for F (3,), N."""
+    """The QP of ``objective`` ("qp" or "min-thrust") for F (3,), N.
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    objective : str
+        ``"qp"`` (closest to the min-norm split) or ``"min-thrust"``.
+    """
     n = team.a.shape[0]
     G, h, t_ref, _ = constraints(F, team, ctx)
     A = jnp.tile(jnp.eye(3), (1, n))
@@ -242,6 +367,17 @@ def allocate(F, team: QPTeam, ctx: Context, objective: str = "qp") -> Allocated:
 
     Pure and ``jit``/``vmap``-able; forward-mode differentiable in F (and in the team data)
     away from active-set changes.
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    objective : str
+        ``"qp"`` (closest to the min-norm split) or ``"min-thrust"``.
     """
     sol = _qp.solve_built(lambda args: problem(*args, objective)[:6], (F, team, ctx),
                           check=lambda args, x: residual(*args, x))
@@ -250,12 +386,32 @@ def allocate(F, team: QPTeam, ctx: Context, objective: str = "qp") -> Allocated:
 
 
 def qp(F, team: QPTeam, ctx: Context) -> Allocated:
-    """``qp``: the min-norm split projected (weights w_i) onto the constraints."""
+    """``qp``: the min-norm split projected (weights w_i) onto the constraints.
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    """
     return allocate(F, team, ctx, "qp")
 
 
 def min_thrust(F, team: QPTeam, ctx: Context) -> Allocated:
-    """``min-thrust``: minimise sum_i |u_i^ff|^2 under the same constraints."""
+    """``min-thrust``: minimise sum_i |u_i^ff|^2 under the same constraints.
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : Context
+        What the controller passes each period (the feed-forward a_Ld).
+    """
     return allocate(F, team, ctx, "min-thrust")
 
 
@@ -270,6 +426,15 @@ def induced_power(f, rho: float = AIR_DENSITY, area: float = DISK_AREA):
 
     f : thrust (N), any shape; rho : air density, kg/m^3; area : total rotor disk area, m^2.
     The energy of a run is the time integral of the sum over the UAVs.
+
+    Parameters
+    ----------
+    f : array_like
+        Thrust, N, any shape.
+    rho : float
+        Air density, kg/m^3.
+    area : float
+        Total rotor disk area, m^2.
     """
     f = np.maximum(np.asarray(f, float), 0.0)
     return f**1.5 / math.sqrt(2 * rho * area)
@@ -287,6 +452,11 @@ class ConstrainedAllocation:
     * ``with_context(F, team, ref) -> (t, infeasible)``: ``ref`` (5, 3) is x_Ld and its
       derivatives, so the thrust rows use the feed-forward a_Ld = ref[2]; ``infeasible`` is 1.0
       when the least-violation split was returned (logged as ``alloc_infeasible``).
+
+    Parameters
+    ----------
+    objective : str
+        ``"qp"`` (closest to the min-norm split) or ``"min-thrust"``.
     """
 
     def __init__(self, objective: str):

@@ -5,8 +5,8 @@ A reference is a pure function ``(t, params) -> x_Ld`` (shape (3,), m), ``params
 model-based derivatives of its virtual controls without differencing. A reference that knows its
 derivatives in closed form says so with an attribute ``fn.derivatives(t, params) -> (5, 3)``
 (:func:`reference_derivatives` then uses it); the built-in spiral does, because four nested
-``jvp`` of its sines and time warp are a sizeable part of the compiled step (measured: 0.2-0.7 s
-of a 3.3-4.4 s first compile).
+``jvp`` of its sines and time warp are a sizeable part of the compiled step (measured: see
+benchmarks/README.md, *Behind the code*).
 """
 
 from __future__ import annotations
@@ -19,6 +19,22 @@ import numpy as np
 
 
 class SpiralParams(NamedTuple):
+    """Parameters of the spiral `eq:traj` (see :func:`spiral_params`).
+
+    Attributes
+    ----------
+    center : jax.Array
+        (3,) centre c, m
+    radius : jax.Array
+        () radius r, m
+    omega : jax.Array
+        () angular rate 2 pi / period, rad/s
+    climb : jax.Array
+        () climb rate, m/s
+    warp : jax.Array
+        () smooth-start length T_w, s (0: as printed)
+    """
+
     center: jax.Array  # (3,) m
     radius: jax.Array  # () m
     omega: jax.Array  # () angular rate 2 pi / period, rad/s
@@ -27,7 +43,21 @@ class SpiralParams(NamedTuple):
 
 
 def spiral_params(center=(0.0, 0.0, 0.0), radius=1.0, period=5.0, climb_rate=0.1, warp=0.0):
-    """Parameters of the paper's ascending spiral `eq:traj` (defaults as printed)."""
+    """Parameters of the paper's ascending spiral `eq:traj` (defaults as printed).
+
+    Parameters
+    ----------
+    center : array_like
+        (3,) centre c, m.
+    radius : float
+        Radius r, m.
+    period : float
+        Period of one turn, s.
+    climb_rate : float
+        Climb rate, m/s.
+    warp : float
+        Length of the smooth start T_w, s (0: as printed).
+    """
     f = lambda v: np.asarray(v, dtype=float)
     return SpiralParams(f(center), f(radius), f(2 * np.pi / period), f(climb_rate), f(warp))
 
@@ -37,6 +67,13 @@ def time_warp(t, T_w):
 
     ds/dt is the septic smoothstep 35 u^4 - 84 u^5 + 70 u^6 - 20 u^7, u = t / T_w, whose first
     three derivatives vanish at both ends; T_w = 0 gives s(t) = t.
+
+    Parameters
+    ----------
+    t : float or jax.Array
+        Time, s.
+    T_w : float or jax.Array
+        Length of the smooth start, s.
     """
     Tw = jnp.maximum(T_w, 1e-12)
     u = jnp.clip(t / Tw, 0.0, 1.0)
@@ -71,6 +108,13 @@ def spiral_derivatives(t, p: SpiralParams):
     B_4 = a_1^4 + 6 a_1^2 a_2 + 4 a_1 a_3 + 3 a_2^2 + a_4); cos and sin are its real and
     imaginary parts. Agrees with forward-mode autodiff of :func:`spiral` to rounding
     (``tests/test_control.py``).
+
+    Parameters
+    ----------
+    t : float or jax.Array
+        Time, s.
+    p : SpiralParams
+        The spiral's parameters.
     """
     t = jnp.asarray(t, dtype=float)
     s = _time_warp_derivatives(t, p.warp)
@@ -89,7 +133,15 @@ def spiral_derivatives(t, p: SpiralParams):
 
 
 def spiral(t, p: SpiralParams):
-    """x_Ld(t) = c + [r (1 - cos w s), r sin w s, climb s], s = time_warp(t) (`eq:traj`)."""
+    """x_Ld(t) = c + [r (1 - cos w s), r sin w s, climb s], s = time_warp(t) (`eq:traj`).
+
+    Parameters
+    ----------
+    t : float or jax.Array
+        Time, s.
+    p : SpiralParams
+        The spiral's parameters.
+    """
     s = time_warp(t, p.warp)
     ws = p.omega * s
     return p.center + jnp.stack([p.radius * (1 - jnp.cos(ws)), p.radius * jnp.sin(ws), p.climb * s])
@@ -100,7 +152,16 @@ spiral.derivatives = spiral_derivatives
 
 def reference_derivatives(fn, t, params):
     """[x_Ld, ..., d^4 x_Ld] of the reference ``fn(t, params)`` at t, shape (5, 3): its own
-    closed form ``fn.derivatives`` where it has one, else forward-mode autodiff."""
+    closed form ``fn.derivatives`` where it has one, else forward-mode autodiff.
+
+    Parameters
+    ----------
+    fn : callable
+        The reference ``fn(t, params) -> x_Ld`` (3,) m.
+    t : float or jax.Array
+        Time, s.
+    params : pytree
+        The reference's parameters."""
     closed = getattr(fn, "derivatives", None)
     if closed is not None:
         return closed(t, params)
@@ -108,7 +169,17 @@ def reference_derivatives(fn, t, params):
 
 
 def derivatives(ref, t, order: int = 4):
-    """[x, dx, ddx, ..., d^order x] of ``ref`` at t, stacked to shape (order + 1, 3)."""
+    """[x, dx, ddx, ..., d^order x] of ``ref`` at t, stacked to shape (order + 1, 3).
+
+    Parameters
+    ----------
+    ref : callable
+        A reference ``ref(t) -> (3,)``.
+    t : float or jax.Array
+        Time, s.
+    order : int
+        Highest derivative.
+    """
     fs = [ref]
     for _ in range(order):
         prev = fs[-1]
@@ -120,7 +191,13 @@ def derivatives(ref, t, order: int = 4):
 def from_scenario(sc):
     """The scenario's reference as ``(fn, params)``: the spiral `eq:traj` with its ``[reference]``
     fields (``circle`` has no climb, ``hover`` no radius). A reference plug-in has the same form:
-    a pure ``fn(t, params) -> x_Ld`` (3,) m with ``params`` a pytree."""
+    a pure ``fn(t, params) -> x_Ld`` (3,) m with ``params`` a pytree.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+    """
     r = sc.reference
     climb = 0.0 if r.kind in ("circle", "hover") else r.climb_rate
     radius = 0.0 if r.kind == "hover" else r.radius

@@ -43,7 +43,15 @@ from .._quaternion import rotmat
 
 
 class SO3Gains(NamedTuple):
-    """Gains of the SO(3) attitude law (diagonals, per agent)."""
+    """Gains of the SO(3) attitude law (diagonals, per agent).
+
+    Attributes
+    ----------
+    k_R : jax.Array
+        (n, 3) attitude gain, N m/rad
+    k_W : jax.Array
+        (n, 3) rate gain, N m s/rad
+    """
 
     k_R: jax.Array  # (n, 3) attitude gain, N m/rad
     k_W: jax.Array  # (n, 3) rate gain, N m s/rad
@@ -84,7 +92,15 @@ def attitude_errors(R, W, R_d, W_d):
 
 
 def error_function(R, R_d):
-    """Psi = 1/2 tr(I - R_d' R) in [0, 2]; 1 - cos(theta) for a rotation error of theta rad."""
+    """Psi = 1/2 tr(I - R_d' R) in [0, 2]; 1 - cos(theta) for a rotation error of theta rad.
+
+    Parameters
+    ----------
+    R : jax.Array
+        (..., 3, 3) rotation matrices, body to world.
+    R_d : jax.Array
+        (..., 3, 3) desired rotations.
+    """
     return 0.5 * (3.0 - jnp.sum(R_d * R, axis=(-2, -1)))
 
 

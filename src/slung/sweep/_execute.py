@@ -37,7 +37,7 @@ def _stable(x) -> str:
     return repr(x)
 
 
-_DTYPES: dict = {}  # dtype -> its name (str(dtype) costs about 10 us, and a trial has about 33 leaves)
+_DTYPES: dict = {}  # dtype -> its name (str(dtype) is slow, and a trial has about 33 leaves)
 
 
 def _dtype(x) -> str:
@@ -57,7 +57,8 @@ def _key_static(sc: Scenario):
     beyond array shapes, :attr:`slung.Built.static`, which the simulator itself compares) and the
     structure, shapes and dtypes of its per-trial trees. A scenario's other strings and switches
     (its name, what to plot) change no program and split no group. The text is made once per
-    distinct key in a process (it cost about 0.2 ms a trial with the scenario's skeleton in it).
+    distinct key in a process (made per trial with the scenario's skeleton in it, it was a large
+    part of a short trial's host time).
     """
     from .._simulate import build
 
@@ -85,6 +86,11 @@ def program_key(sc: Scenario) -> str:
     Trials that differ only in data (masses, gains, a non-zero wind's value) give the same key;
     a value that switches a model on or off (a zero against a non-zero wind), or a change in a
     shape or a static choice (team size, allocation method), gives another.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
     """
     return _key_static(sc)[0]
 
@@ -339,7 +345,17 @@ def varies_reference(spec: Spec) -> bool:
 
 
 def run_part(spec: Spec, p: int, threads: int = 1):
-    """Part ``p`` alone: ``(table, trajectories)`` (see :func:`run_parts`)."""
+    """Part ``p`` alone: ``(table, trajectories)`` (see :func:`run_parts`).
+
+    Parameters
+    ----------
+    spec : Spec
+        A validated sweep specification (:func:`load_spec`).
+    p : int
+        Part index (trials ``p * part_size`` onwards).
+    threads : int
+        Calls in flight at once.
+    """
     _, df, traj = run_parts(spec, [p], threads)[0]
     return df, traj
 

@@ -57,7 +57,21 @@ KEEP = ("none", "failed", "all")
 
 @dataclass(frozen=True)
 class Random:
-    """One sampled parameter: ``dist`` with its two parameters, relative or absolute."""
+    """One sampled parameter: ``dist`` with its two parameters, relative or absolute.
+
+    Attributes
+    ----------
+    key : str
+        the scenario key sampled, as a dotted path
+    dist : str
+        ``uniform``, ``normal`` or ``lognormal``
+    a : float
+        low or mean
+    b : float
+        high or std
+    relative : bool
+        the value is the base value times the draw
+    """
 
     key: str
     dist: str
@@ -84,10 +98,10 @@ class Spec:
         Lanes of the compiled vmap-ed program (1: the unbatched program of ``slung.simulate``).
         Part of the spec because XLA's batched code rounds a lane's arithmetic differently at
         another width or lane (about 1e-14 relative): fixing it makes the trial table exactly
-        the same whatever the batch size, the workers and the order. Default 64: measured here
-        10-19 % more system-steps per second than 32 lanes at 256 and 1024 trials (benchmarks/
-        bench_sweep.py and the README's Sweeps section); a program with fewer trials than the
-        tile still runs the whole tile.
+        the same whatever the batch size, the workers and the order. Default 64: the fastest
+        width measured (``benchmarks/bench_sweep.py --compare-tiles``; figures on the docs' Speed
+        page and in benchmarks/README.md); a program with fewer trials than the tile still runs
+        the whole tile.
     keep : str
         ``none``, ``failed`` or ``all``.
     every : int
@@ -287,6 +301,13 @@ def load_spec(spec, *, root: Path | None = None) -> Spec:
     ConfigError
         One line naming the spec field: an unknown key, bad distribution parameters, an empty
         grid, a value the scenario schema rejects.
+
+    Parameters
+    ----------
+    spec : Spec, dict, str or Path
+        The specification.
+    root : Path, optional
+        For a dict spec, the folder a relative ``base`` path is looked up in first (a spec file uses its own folder); otherwise the current directory.
     """
     import tomllib
 
