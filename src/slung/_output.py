@@ -26,7 +26,10 @@ ones) goes through :func:`prepare`, then :meth:`Staged.commit` or :meth:`Staged.
 
 Only a directory that slung wrote (it holds a ``.slung-output`` marker, or, from versions
 before the marker, ``config.toml`` and ``metrics.json``) or an empty one is ever replaced,
-even with ``force``: ``--out ~ --force`` is refused, not obeyed.
+even with ``force``: ``--out ~ --force`` is refused, not obeyed. Likewise only a regular file
+is ever replaced by a file output (``kind="files"``): never a symbolic link (or what it points
+to), a device node (``--out /dev/null --force``), a FIFO or a socket; this is checked in
+:func:`prepare` and again just before the commit.
 
 Errors are :class:`slung.ConfigError` with a one-line message naming ``field`` (``--out``,
 ``--json``, ...).
@@ -41,6 +44,7 @@ import os
 import secrets
 import shutil
 import socket
+import stat
 from pathlib import Path
 
 from ._config import ConfigError
@@ -66,6 +70,14 @@ def is_slung_output(path: Path) -> bool:
     return p.is_dir() and not p.is_symlink() and (
         (p / OUTPUT_MARKER).is_file() or ((p / "config.toml").is_file() and (p / "metrics.json").is_file())
     )
+
+
+def _regular(path: Path) -> bool:
+    """True for a regular file itself (not a link to one, a device, a FIFO or a socket)."""
+    try:
+        return stat.S_ISREG(os.lstat(path).st_mode)
+    except OSError:
+        return False
 
 
 def _pid_alive(pid: int) -> bool:
@@ -206,6 +218,8 @@ class Staged:
             dst = self.target.parent / name
             if dst.is_dir() and not dst.is_symlink():
                 self._refuse(f"{dst} is a directory and was left as it is")
+            if self.force and os.path.lexists(dst) and not _regular(dst):
+                self._refuse(f"{dst} is not a regular file and was left as it is")
         try:
             for name in self.names:
                 dst = self.target.parent / name
@@ -351,8 +365,9 @@ def prepare(target: str | os.PathLike, *, force: bool = False, field: str = "--o
                 raise ConfigError(f"{field}: {t} is a directory, not a file")
             if os.path.lexists(t) and not force:
                 raise ConfigError(f"{field}: {t} already exists (use --force to replace it)")
-            if os.path.lexists(t) and not t.is_file():
-                raise ConfigError(f"{field}: {t} exists and is not a regular file")
+            if os.path.lexists(t) and not _regular(t):
+                raise ConfigError(f"{field}: {t} exists and is not a regular file (a device, FIFO or "
+                                  f"socket is never replaced, even with --force)")
     # the parent: create what is missing (remembered, so that abort removes it again)
     created: list[Path] = []
     missing = []

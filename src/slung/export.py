@@ -4,120 +4,29 @@ A *run directory* is what ``slung run`` (or :meth:`slung.Result.save`) writes: `
 (one row per control step, SI units), ``metrics.json`` and ``config.toml``. The video, the browser
 replay and the exports read only these files, so they work on any run, old or new, and they use the
 optional columns (``wind_x/_y/_z``, ``uav{i}_alive``, ``cable{i}_attached``, rotor thrusts) when a run
-has them.
+has them. All three read it through one reader, :func:`load_run` (``slung._rundir``), which checks
+the whole directory once and refuses a damaged or foreign one in one line naming the file and the
+column.
 
-Every output file follows one rule: it is written to a temporary name in the target folder and then
-moved into place, so a failure leaves nothing half-written; an existing file is never replaced
-unless ``force`` is set.
+Every output file follows one rule (:func:`atomic_output`): it is staged in a hidden directory beside
+the target and then moved into place, so a failure leaves nothing half-written; an existing file is
+never replaced unless ``force`` is set, and then only a regular file.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
-import os
 import re
-import tempfile
+import sys
 from pathlib import Path
-from typing import NamedTuple
 
 from ._config import ConfigError
+from ._rundir import RunData, load_run
 
 __all__ = ["RunData", "load_run", "column_unit", "units", "export", "to_mat", "to_csv"]
 
 FORMATS = ("mat", "csv")
-
-
-class RunData(NamedTuple):
-    """The contents of a run directory.
-
-    Attributes
-    ----------
-    path : Path
-        The run directory.
-    table : dict[str, numpy.ndarray]
-        Every Parquet column by name, each of shape (rows,), SI units (see :func:`column_unit`).
-    columns : list[str]
-        Column names in file order.
-    metrics : dict
-        ``metrics.json`` (empty when the file is missing).
-    config : str
-        ``config.toml`` as text (empty when missing).
-    n : int
-        Number of UAVs (from the ``uav{i}_x`` columns).
-    """
-
-    path: Path
-    table: dict
-    columns: list
-    metrics: dict
-    config: str
-    n: int
-
-    @property
-    def t(self):
-        """Time of each row, s. Shape (rows,)."""
-        return self.table["t"]
-
-    def has(self, name: str) -> bool:
-        """Whether the run logged column ``name``."""
-        return name in self.table
-
-    def stack(self, fmt: str, suffixes=("x", "y", "z")):
-        """Columns ``fmt.format(i=i, c=c)`` for agents i = 1..n and each suffix c, shape (rows, n, k)."""
-        import numpy as np
-
-        return np.stack([np.stack([self.table[fmt.format(i=i, c=c)] for c in suffixes], -1)
-                         for i in range(1, self.n + 1)], 1)
-
-
-def load_run(run_dir) -> RunData:
-    """Read a run directory written by ``slung run``.
-
-    Parameters
-    ----------
-    run_dir : str or Path
-        The directory holding ``trajectory.parquet`` (required), ``metrics.json`` and ``config.toml``.
-
-    Raises
-    ------
-    ConfigError
-        ``run_dir: ...`` when the directory is missing, is not a run directory, or its trajectory is
-        unreadable or empty.
-    """
-    import numpy as np
-    import pyarrow.parquet as pq
-
-    p = Path(run_dir)
-    if not p.exists():
-        raise ConfigError(f"run_dir: {p} does not exist")
-    if not p.is_dir():
-        raise ConfigError(f"run_dir: {p} is not a directory")
-    traj = p / "trajectory.parquet"
-    if not traj.is_file():
-        raise ConfigError(f"run_dir: {p} is not a run directory (no trajectory.parquet)")
-    try:
-        tab = pq.read_table(traj)
-    except Exception as err:  # pyarrow raises several types for a damaged file
-        raise ConfigError(f"run_dir: cannot read {traj}: {str(err).splitlines()[0]}") from None
-    cols = list(tab.column_names)
-    need = {"t", "load_x", "load_y", "load_z", "uav1_x"}
-    if not need <= set(cols):
-        raise ConfigError(f"run_dir: {traj} lacks the columns {sorted(need - set(cols))}")
-    if tab.num_rows == 0:
-        raise ConfigError(f"run_dir: {traj} has no rows")
-    table = {c: np.asarray(tab.column(c).to_numpy(zero_copy_only=False)) for c in cols}
-    n = 0
-    while f"uav{n + 1}_x" in table:
-        n += 1
-    metrics = {}
-    if (p / "metrics.json").is_file():
-        try:
-            metrics = json.loads((p / "metrics.json").read_text())
-        except (OSError, ValueError) as err:
-            raise ConfigError(f"run_dir: cannot read {p / 'metrics.json'}: {err}") from None
-    config = (p / "config.toml").read_text() if (p / "config.toml").is_file() else ""
-    return RunData(p, table, cols, metrics, config, n)
 
 
 # Unit of each column family; the first matching pattern wins. Documented in README "What a run writes".
@@ -161,40 +70,68 @@ def units(columns) -> dict:
 
 @contextlib.contextmanager
 def atomic_output(out, force: bool = False, field: str = "--out"):
-    """Yield a temporary path beside ``out``; on success move it to ``out``.
+    """Yield a path to write ``out`` to; on success put it in place, on any failure leave nothing.
 
-    The temporary file keeps ``out``'s suffix (ffmpeg and savemat pick the format from it). Without
-    ``force`` an existing ``out`` is an error, checked before any work and again at the move, which
-    uses a hard link so that a file created meanwhile is not replaced either.
+    The file is staged as slung stages every output (:func:`slung._output.prepare`): the yielded
+    path has ``out``'s own name (ffmpeg and savemat pick the format from its suffix) inside a hidden
+    ``.slung-tmp.<name>.<random>`` directory beside ``out`` that carries a ``.slung-partial``
+    marker, so a command killed midway (even by SIGKILL or SIGTERM) leaves only that directory, and
+    the next command writing ``out`` removes it. An existing ``out`` is an error unless ``force``;
+    even with ``force`` only a regular file is replaced, never a directory, a symbolic link, a
+    device, a FIFO or a socket. A write that fails is reported against ``field``, never against the
+    staging path.
     """
-    out = Path(out)
-    if out.exists() and not force:
-        raise ConfigError(f"{field}: {out} already exists (use --force to replace it)")
-    if out.exists() and out.is_dir():
-        raise ConfigError(f"{field}: {out} is a directory")
-    if not out.parent.exists():
-        out.parent.mkdir(parents=True, exist_ok=True)
-    fd, name = tempfile.mkstemp(prefix=f".{out.stem}.", suffix=out.suffix or ".tmp", dir=out.parent)
-    os.close(fd)
-    tmp = Path(name)
+    from . import _output
+
+    staged = _output.prepare(out, force=force, field=field, kind="files")
+    for note in staged.notes:
+        print(f"note: {note}", file=sys.stderr)
+    tmp = staged.path / staged.target.name
     try:
         yield tmp
-        umask = os.umask(0)
-        os.umask(umask)
-        tmp.chmod(0o666 & ~umask)  # mkstemp makes it private; the finished file should not be
-        if force:
-            os.replace(tmp, out)
-        else:
-            try:
-                os.link(tmp, out)
-            except FileExistsError:
-                raise ConfigError(f"{field}: {out} already exists (use --force to replace it)") from None
-            except OSError:  # a file system without hard links
-                if out.exists():
-                    raise ConfigError(f"{field}: {out} already exists (use --force to replace it)") from None
-                os.replace(tmp, out)
+    except OSError as err:
+        staged.abort()
+        raise ConfigError(f"{field}: could not write {staged.target} ({err.strerror or type(err).__name__})") from None
+    except BaseException:
+        staged.abort()
+        raise
+    if not tmp.is_file():
+        staged.abort()
+        raise ConfigError(f"{field}: nothing was written to {staged.target}")
+    try:
+        staged.commit()
     finally:
-        tmp.unlink(missing_ok=True)
+        staged.abort()  # a no-op after a commit; otherwise the staging directory goes
+
+
+# MATLAB variable names (``isvarname``): a letter, then letters, digits or underscores, at most
+# ``namelengthmax`` = 63 characters, and not a keyword (``iskeyword``).
+_MATLAB_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,62}")
+_MATLAB_KEYWORDS = frozenset(
+    "break case catch classdef continue else elseif end for function global if otherwise parfor "
+    "persistent return spmd switch try while".split())
+_MAT_RESERVED = ("units", "columns", "metrics_json", "config_toml")
+
+
+def check_mat_names(run: RunData) -> None:
+    """Refuse a run whose columns cannot each be a MATLAB variable of their own.
+
+    savemat would drop a name that starts with ``_``, MATLAB cannot load one longer than 63
+    characters, and the names :func:`to_mat` adds (``units``, ``columns``, ``metrics_json``,
+    ``config_toml``) would be overwritten. Such a column is refused, not renamed, so that every
+    variable in the file has its Parquet name; CSV keeps any name.
+    """
+    traj = run.path / "trajectory.parquet"
+    for c in run.columns:
+        shown = json.dumps(c)
+        if not _MATLAB_NAME.fullmatch(c) or c in _MATLAB_KEYWORDS:
+            why = "longer than MATLAB's 63 characters" if len(c) > 63 and _MATLAB_NAME.fullmatch(c[:63]) \
+                else "not a MATLAB variable name (a letter, then letters, digits or _)"
+            raise ConfigError(f"run_dir: {traj}: column {shown[:80]}{'...' if len(shown) > 80 else ''} is {why}; "
+                              "the .mat export keeps every name as it is, so export this run with --format csv")
+        if c in _MAT_RESERVED:
+            raise ConfigError(f"run_dir: {traj}: column {shown} has the name of the .mat file's own "
+                              f"'{c}' variable; export this run with --format csv")
 
 
 def to_mat(run: RunData, out) -> None:
@@ -208,10 +145,15 @@ def to_mat(run: RunData, out) -> None:
     * ``metrics_json`` and ``config_toml``: the run's ``metrics.json`` and ``config.toml`` as text.
 
     In MATLAB: ``S = load('run.mat'); plot(S.t, S.load_x); ylabel(S.units.load_x)``.
+
+    A column that cannot be a MATLAB variable under its own name (``_x``, a name of 64 or more
+    characters, a keyword) or that has the name of one of the four variables above is refused (see
+    :func:`check_mat_names`), never dropped, renamed or overwritten.
     """
     import numpy as np
     import scipy.io
 
+    check_mat_names(run)
     data = {c: np.asarray(run.table[c], dtype=float).reshape(-1, 1) for c in run.columns}
     data["units"] = {c: column_unit(c) for c in run.columns}
     data["columns"] = np.array(run.columns, dtype=object).reshape(-1, 1)
@@ -252,8 +194,12 @@ def export(run_dir, fmt: str = "csv", out=None, force: bool = False) -> Path:
     """
     if fmt not in FORMATS:
         raise ConfigError(f"--format: must be one of {', '.join(FORMATS)}, got '{fmt}'")
-    run = load_run(run_dir)
     out = Path(run_dir) / f"trajectory.{fmt}" if out is None else Path(out)
+    if out.suffix.lower() != f".{fmt}":
+        raise ConfigError(f"--out: --format {fmt} writes a .{fmt} file; got '{out.name}'")
+    run = load_run(run_dir)
+    if fmt == "mat":
+        check_mat_names(run)
     with atomic_output(out, force) as tmp:
         (to_mat if fmt == "mat" else to_csv)(run, tmp)
     return out

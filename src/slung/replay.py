@@ -25,7 +25,10 @@ Scripting and tests use ``window.slungReplay``: ``setTime(t)``, ``time()``, ``in
 from __future__ import annotations
 
 import base64
+import hashlib
+import html
 import json
+import re
 from importlib import resources
 from pathlib import Path
 
@@ -86,20 +89,55 @@ def build_html(run) -> str:
     meta.update(center=((lo + hi) / 2).tolist(), span=span, floor=float(lo[2]) - 0.1 * span,
                 arm=float(np.clip(0.05 * span, 0.12, 1.0)),
                 tension_max=float(np.nanmax(T)) if np.isfinite(T).any() and np.nanmax(T) > 0 else 1.0)
-    name = run.path.name
-    for line in run.config.splitlines():
-        if line.startswith("name"):
-            name = line.split("=", 1)[1].split("#")[0].strip().strip('"') or name
-            break
-    meta["name"] = name
-
-    html = _asset("replay.html")
+    meta["name"] = run.name or run.path.name
     blob_tags = "\n".join(f'<script id="d-{k}" type="application/octet-stream">{_b64(v)}</script>'
                           for k, v in blobs.items())
-    title = name.replace("&", "&amp;").replace("<", "&lt;")
-    html = html.replace("__TITLE__", title).replace("__META__", json.dumps(meta).replace("</", "<\\/"))
-    html = html.replace("__BLOBS__", blob_tags)
-    return html.replace("__THREE__", _asset("three.min.js"))  # last: its text is not scanned again
+    return fill(_asset("replay.html"), {
+        "TITLE": html.escape(meta["name"], quote=True),
+        "META": script_json(meta),
+        "BLOBS": blob_tags,
+        "THREE": _asset("three.min.js"),
+    })
+
+
+_MARKER = re.compile(r"__(TITLE|META|BLOBS|THREE|CSP)__")
+_SCRIPT = re.compile(r"<script>(.*?)</script>", re.S)  # the page's own code: plain <script> elements
+
+
+def script_json(value) -> str:
+    """``value`` as JSON that is safe inside a ``<script type="application/json">`` element.
+
+    ``<``, ``>`` and ``&`` are written as ``\\u003c``, ``\\u003e`` and ``\\u0026`` (so no text can
+    close the element or open a comment), every non-ASCII character as a ``\\u`` escape (U+2028 and
+    U+2029 included), and a non-finite number is an error rather than JSON that ``JSON.parse``
+    rejects.
+    """
+    text = json.dumps(value, ensure_ascii=True, allow_nan=False, separators=(",", ":"))
+    return text.replace("<", "\\u003c").replace(">", "\\u003e").replace("&", "\\u0026")
+
+
+def fill(template: str, values: dict) -> str:
+    """Fill the page's markers in one pass, then add its Content-Security-Policy.
+
+    Each ``__KEY__`` of the template is replaced by ``values[KEY]``, already escaped for its place;
+    a value's own text is never scanned for markers, so a name that contains ``__BLOBS__`` stays text.
+    ``__CSP__`` becomes a policy that allows nothing but the page's own inline scripts, by their
+    SHA-256 hashes: no other script, no inline event handler, no eval, no network request, no
+    plugin; inline styles and ``data:``/``blob:`` images are allowed, as the page uses them.
+    """
+    def one(m):
+        key = m.group(1)
+        return "__CSP__" if key == "CSP" else values[key]
+
+    page = _MARKER.sub(one, template)
+    hashes = " ".join("'sha256-" + base64.b64encode(hashlib.sha256(code.encode("utf-8")).digest()).decode("ascii") + "'"
+                      for code in _SCRIPT.findall(page))
+    csp = (f"default-src 'none'; script-src {hashes}; style-src 'unsafe-inline'; img-src data: blob:; "
+           "connect-src 'none'; object-src 'none'; base-uri 'none'; form-action 'none'")
+    head, sep, rest = page.partition("__CSP__")  # the one in the template's <head>, before any value
+    if not sep:
+        raise RuntimeError("the replay template has no __CSP__ marker")
+    return head + csp + rest
 
 
 def write_html(run_dir, out=None, force: bool = False) -> Path:
@@ -126,7 +164,10 @@ def write_html(run_dir, out=None, force: bool = False) -> Path:
     out = Path(run_dir) / "replay.html" if out is None else Path(out)
     if out.suffix.lower() not in (".html", ".htm"):
         raise ConfigError(f"--out: the replay is an HTML file; got '{out.name}'")
-    text = build_html(run)
+    try:
+        text = build_html(run)
+    except ValueError as err:  # a value JSON cannot carry; the run directory was checked already
+        raise ConfigError(f"run_dir: {run.path}: cannot be shown ({err})") from None
     with atomic_output(out, force) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return out

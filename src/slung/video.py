@@ -97,6 +97,9 @@ def frame_times(t, fps: float = 30.0, speed: float = 1.0, t_from=None, t_to=None
         Index of the row nearest to each t_k.
     """
     t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or len(t) == 0 or not np.isfinite(t).all() or (len(t) > 1 and not (np.diff(t) > 0).all()):
+        # the run's fault, not an option's (load_run refuses such a run before this)
+        raise ConfigError("run_dir: the time column t must be finite and strictly increasing")
     fps = _check_number("--fps", fps, lo=0.0, hi=240.0)
     speed = _check_number("--speed", speed, lo=0.0, hi=1e4)
     t0 = float(t[0]) if t_from is None else _check_number("--from", t_from)
@@ -106,6 +109,10 @@ def frame_times(t, fps: float = 30.0, speed: float = 1.0, t_from=None, t_to=None
     if t_to is not None and (t1 < t[0] - 1e-12 or t1 > t[-1] + 1e-12):
         raise ConfigError(f"--to: {t1:g} s is outside the run (t = {t[0]:g} .. {t[-1]:g} s)")
     if t1 < t0:
+        if t_from is None:
+            raise ConfigError(f"--to: {t1:g} s is before the start of the run ({t0:g} s)")
+        if t_to is None:
+            raise ConfigError(f"--from: {t0:g} s is after the end of the run ({t1:g} s)")
         raise ConfigError(f"--from: {t0:g} s is after --to ({t1:g} s)")
     step = speed / fps
     n = int(math.floor((t1 - t0) / step + 1e-9)) + 1
@@ -225,12 +232,9 @@ class _Scene:
         self.status = fig.text(0.015, 0.84, "", fontsize=10, family="monospace", va="top",
                                color="#34495e")
         title = run.metrics.get("status", "")
-        name = ""
-        for line in run.config.splitlines():
-            if line.startswith("name"):
-                name = line.split("=", 1)[1].split("#")[0].strip().strip('"')
-                break
-        fig.text(0.62, 0.965, f"slung: {name or run.path.name}, n = {n}", fontsize=11, va="top", ha="right")
+        name = getattr(run, "name", "") or run.path.name
+        fig.text(0.62, 0.965, f"slung: {name}, n = {n}", fontsize=11, va="top", ha="right",
+                 usetex=False, parse_math=False)  # the name is shown as it is, never as TeX
         self.final_status = title
 
         # time plots on the right, decimated for display; the cursor follows t
@@ -397,7 +401,8 @@ def _concat(parts, out):
     finally:
         lst.unlink(missing_ok=True)
     if r.returncode != 0:
-        raise RuntimeError(f"ffmpeg could not join the video segments: {r.stderr.strip()[:300]}")
+        why = r.stderr.strip().splitlines()[-1] if r.stderr.strip() else f"exit status {r.returncode}"
+        raise ConfigError(f"--out: ffmpeg could not join the video segments ({why.replace(str(Path(out).parent), '...')[:200]})")
 
 
 def default_workers(frames: int) -> int:
@@ -477,7 +482,8 @@ def render(run_dir, out=None, fps: float = 30.0, speed: float = 1.0, t_from=None
             from concurrent.futures import ProcessPoolExecutor
 
             chunks = [(i, min(i + _SEGMENT, nf)) for i in range(0, nf, _SEGMENT)]
-            with tempfile.TemporaryDirectory(prefix=".slung-video-", dir=out.parent) as d:
+            # the segments live inside the output's staging directory, so they go with it
+            with tempfile.TemporaryDirectory(prefix="segments-", dir=tmp.parent) as d:
                 parts = [Path(d) / f"part{j:05d}.mp4" for j in range(len(chunks))]
                 with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
                     futs = [pool.submit(_render_segment, str(run.path), rows[a:b], times[a:b], parts[j], fps)
