@@ -28,7 +28,7 @@ import tomli_w
 from click.testing import CliRunner
 
 from slung import ConfigError
-from slung._rundir import load_run
+from slung.export import load_run
 from slung.cli import main
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"

@@ -39,6 +39,7 @@ from ._config import ConfigError
 __all__ = ["write_html", "build_html"]
 
 _SLACK = 1e-9  # N, as in metrics.json
+_DRAWN = re.compile(r"load_(ref_)?[xyz]|uav\d+_([xyz]|q[wxyz]|rotor\d+_thrust)|cable\d+_tension|wind_[xyz]")
 
 
 def _asset(name: str) -> str:
@@ -52,6 +53,11 @@ def _b64(a) -> str:
 def build_html(run) -> str:
     """The replay page for a loaded run (:class:`slung.export.RunData`), as a string."""
     tab, n = run.table, run.n
+    f4 = float(np.finfo(np.float32).max)
+    for c in run.columns:  # every drawn value is float32 in the page
+        if _DRAWN.fullmatch(c) and np.abs(np.asarray(tab[c], dtype=float)).max() > f4:
+            raise ConfigError(f"run_dir: {run.path / 'trajectory.parquet'}: column {json.dumps(c)} holds values "
+                              f"beyond {f4:.3g}, which the replay cannot show (its values are float32)")
     t = np.asarray(run.t, dtype="<f8")
     x = run.stack("uav{i}_{c}").astype("<f4")                        # (rows, n, 3), m
     q = run.stack("uav{i}_q{c}", ("w", "x", "y", "z")).astype("<f4")  # (rows, n, 4)
