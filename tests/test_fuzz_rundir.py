@@ -16,6 +16,7 @@ import re
 import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -183,7 +184,11 @@ def test_fuzz_malformed_run_directories_end_in_a_contract_outcome(base_run, tmp_
         for name, args, fname in cmds:
             out = work / fname
             before = sorted(p.name for p in work.iterdir())
-            r = CliRunner().invoke(main, [str(a) for a in args] + ["--out", str(out)])
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                r = CliRunner().invoke(main, [str(a) for a in args] + ["--out", str(out)])
+            caught = [str(w.message) for w in caught if not str(w.message).startswith("os.fork()")]
+            assert caught == [], (what, name, caught)
             outcomes[r.exit_code] = outcomes.get(r.exit_code, 0) + 1
             assert r.exception is None or isinstance(r.exception, SystemExit), (what, name, repr(r.exception))
             assert "Traceback" not in r.output, (what, name, r.output)

@@ -145,9 +145,22 @@ def _ffmpeg():
     return imageio_ffmpeg
 
 
+def _quiet_fp(fn):
+    """Run ``fn`` without numpy's floating-point warnings: a run with huge (finite) values draws
+    what it can, and a warning line from deep inside numpy would tell the user nothing."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapped(*a, **k):
+        with np.errstate(all="ignore"):
+            return fn(*a, **k)
+    return wrapped
+
+
 class _Scene:
     """One figure whose artists are updated for each frame."""
 
+    @_quiet_fp
     def __init__(self, run):
         import matplotlib
 
@@ -282,6 +295,7 @@ class _Scene:
         axis = np.stack([p, p + 0.6 * self.arm * R[:, 2]])
         return arms, rot, axis
 
+    @_quiet_fp
     def draw(self, k: int, t_show: float) -> np.ndarray:
         """Update the artists to row k and return the RGBA frame, shape (720, 1280, 4), uint8.
 
