@@ -458,3 +458,16 @@ def test_video_killed_by_sigterm_leaves_only_a_marked_staging_dir_that_the_next_
     assert r.exit_code == 0, r.output
     assert "note: removed" in r.stderr and left[0] in r.stderr
     assert [x.name for x in tmp_path.iterdir()] == ["v.mp4"]
+
+
+def test_directory_name_that_is_not_utf8(run_dir, tmp_path):
+    d = Path(os.fsdecode(os.fsencode(tmp_path) + b"/run\xff"))
+    d.mkdir()
+    for f in ("trajectory.parquet", "metrics.json"):
+        shutil.copy(run_dir / f, d / f)
+    assert load_run(d).name == "run\ufffd"
+    for args, out in ((["replay", d], "p.html"), (["export", d, "--format", "csv"], "x.csv")):
+        r = invoke(*args, "--out", tmp_path / out)
+        assert r.exit_code == 0, r.output
+    page = (tmp_path / "p.html").read_text(encoding="utf-8")
+    assert "<title>slung replay: run\ufffd</title>" in page

@@ -194,15 +194,20 @@ def load_run(run_dir) -> RunData:
     if not traj.is_file():
         raise ConfigError(f"{FIELD}: {p} is not a run directory (no trajectory.parquet)")
     try:
-        pf = pq.ParquetFile(traj)
-        schema = pf.schema_arrow
-    except Exception as err:  # pyarrow raises several types for a damaged file
-        raise ConfigError(f"{FIELD}: cannot read {traj}: {_first_line(err)}") from None
-    n = _check_columns(traj, schema)
-    try:
-        tab = pf.read()
-    except Exception as err:
-        raise ConfigError(f"{FIELD}: cannot read {traj}: {_first_line(err)}") from None
+        fh = open(traj, "rb")  # opened here, so that a path that is not UTF-8 works too
+    except OSError as err:
+        raise ConfigError(f"{FIELD}: cannot read {traj}: {err.strerror or err}") from None
+    with fh:
+        try:
+            pf = pq.ParquetFile(fh)
+            schema = pf.schema_arrow
+        except Exception as err:  # pyarrow raises several types for a damaged file
+            raise ConfigError(f"{FIELD}: cannot read {traj}: {_first_line(err)}") from None
+        n = _check_columns(traj, schema)
+        try:
+            tab = pf.read()
+        except Exception as err:
+            raise ConfigError(f"{FIELD}: cannot read {traj}: {_first_line(err)}") from None
     if tab.num_rows == 0:
         raise ConfigError(f"{FIELD}: {traj} has no rows")
     table = _check_values(traj, tab)
@@ -221,7 +226,9 @@ def load_run(run_dir) -> RunData:
         if "status" in metrics and not isinstance(metrics["status"], str):
             _refuse(mfile, f"status: expected a string, got {_json_kind(metrics['status'])}")
 
-    config, name = "", p.resolve().name or str(p)
+    # a directory name that is not UTF-8 is shown with U+FFFD for its undecodable bytes
+    dirname = p.resolve().name or str(p)
+    config, name = "", dirname.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
     cfile = p / "config.toml"
     if cfile.is_file():
         config = _text(cfile)
