@@ -1,8 +1,11 @@
 """Command line: ``slung video``, ``slung replay`` and ``slung export``, which read a run directory.
 
-Each writes one file, to a temporary name first and then moved into place; an existing file is kept
-unless ``--force`` is given. Bad input raises :class:`slung.ConfigError`, which the CLI prints as a
-one-line ``error: <field>: <problem>`` with exit status 2.
+Each reads the run directory through one checked reader (``slung._rundir.load_run``), then writes one
+file, staged in a hidden directory beside it and moved into place (``slung.export.atomic_output``); an
+existing file is kept unless ``--force`` is given, and ``--force`` replaces only a regular file. Bad
+input raises :class:`slung.ConfigError`, which the CLI prints as a one-line
+``error: <field>: <problem>`` with exit status 2: the field is the option (``--out``, ``--fps``, ...)
+or ``run_dir`` with the file and the column at fault.
 """
 
 from __future__ import annotations
