@@ -157,7 +157,7 @@ def test_fuzz_malformed_run_directories_end_in_a_contract_outcome(base_run, tmp_
     except ImportError:
         video = False
     rng = random.Random(20261218)
-    outcomes = {}
+    outcomes, pages = {}, []
     base_tab = pq.read_table(base_run / "trajectory.parquet")
     for case in range(40):
         work = tmp_path / f"c{case}"
@@ -199,8 +199,41 @@ def test_fuzz_malformed_run_directories_end_in_a_contract_outcome(base_run, tmp_
             elif r.exit_code == 0:
                 _check_output(name, out, d, f"{what} ({name})")
                 assert sorted(p.name for p in work.iterdir()) == sorted(before + [fname]), (what, name)
-                out.unlink()
+                if name == "replay" and len(pages) < 4:
+                    pages.append((what, out.rename(tmp_path / f"page{len(pages)}.html")))
+                else:
+                    out.unlink()
             else:
                 pytest.fail(f"{what} ({name}): exit {r.exit_code}: {r.output}")
     # the fuzzer reaches both outcomes, many times
     assert outcomes.get(2, 0) >= 40 and outcomes.get(0, 0) >= 10, outcomes
+    _pages_work_in_chromium(pages)
+
+
+def _pages_work_in_chromium(pages):
+    """The first few replay pages the fuzzer wrote open and play in a real headless Chromium."""
+    chromium = shutil.which("chromium") or "/usr/bin/chromium"
+    if not Path(chromium).exists():
+        return
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        return
+    assert pages
+    args = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+            "--disable-component-update", "--disable-sync", "--no-first-run"]
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=chromium, args=args)
+        try:
+            for what, html in pages:
+                page = b.new_page()
+                errors = []
+                page.on("pageerror", lambda e, errors=errors: errors.append(str(e)))
+                page.add_init_script("window.alert = () => { window.alerted = 1; }")
+                page.goto(html.as_uri())
+                page.wait_for_function("window.slungReplay && window.slungReplay.ready", timeout=30000)
+                page.evaluate("slungReplay.setTime(slungReplay.t1)")
+                assert page.evaluate("window.alerted") is None and errors == [], (what, errors)
+                page.close()
+        finally:
+            b.close()
