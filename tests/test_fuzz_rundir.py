@@ -205,6 +205,7 @@ def test_fuzz_malformed_run_directories_end_in_a_contract_outcome(base_run, tmp_
                     out.unlink()
             else:
                 pytest.fail(f"{what} ({name}): exit {r.exit_code}: {r.output}")
+    print(f"run-directory fuzzer: {sum(outcomes.values())} commands, outcomes by exit status {outcomes}")
     # the fuzzer reaches both outcomes, many times
     assert outcomes.get(2, 0) >= 40 and outcomes.get(0, 0) >= 10, outcomes
     _pages_work_in_chromium(pages)
