@@ -17,6 +17,11 @@ float32 (7 significant digits: 0.1 um at 1 m), base64-encoded. Only the display 
 reference trail keeps at most about 4,000 points and the plot one min/max bar per pixel column,
 so the page's cost per frame does not grow with the run's length.
 
+The page is a file that people share, so it runs nothing it was not written with: the template is
+filled in one pass (:func:`fill`), each value escaped for its place (the name as HTML text, the
+metadata by :func:`script_json`), the name is read by the TOML parser (:func:`slung._rundir.load_run`),
+and a Content-Security-Policy allows only the page's own two inline scripts, by their SHA-256 hashes.
+
 Scripting and tests use ``window.slungReplay``: ``setTime(t)``, ``time()``, ``index()``,
 ``shownTime()``, ``uavPositions()``, ``uavQuaternions()``, ``loadPosition()``, ``tensions()``,
 ``cableVisible()``, ``rotorColors()``, ``play()``, ``pause()``, ``setSpeed(s)``, ``setOrbit(on)``, ``frameCost(k)``.
