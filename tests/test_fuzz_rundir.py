@@ -187,7 +187,9 @@ def test_fuzz_malformed_run_directories_end_in_a_contract_outcome(base_run, tmp_
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 r = CliRunner().invoke(main, [str(a) for a in args] + ["--out", str(out)])
-            caught = [str(w.message) for w in caught if not str(w.message).startswith("os.fork()")]
+            # (a ResourceWarning is garbage collection finding some earlier test's file, not this command)
+            caught = [str(w.message) for w in caught
+                      if not str(w.message).startswith("os.fork()") and w.category is not ResourceWarning]
             assert caught == [], (what, name, caught)
             outcomes[r.exit_code] = outcomes.get(r.exit_code, 0) + 1
             assert r.exception is None or isinstance(r.exception, SystemExit), (what, name, repr(r.exception))

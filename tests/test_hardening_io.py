@@ -434,7 +434,7 @@ def test_video_killed_by_sigterm_leaves_only_a_marked_staging_dir_that_the_next_
     out = tmp_path / "v.mp4"
     p = subprocess.Popen([sys.executable, "-m", "slung.cli", "video", str(run_dir), "--out", str(out),
                           "--fps", "240", "--speed", "0.02", "--workers", "1", "--quiet"],
-                         env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                         env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 120
         # wait until frames are being encoded into the staged file
@@ -443,7 +443,7 @@ def test_video_killed_by_sigterm_leaves_only_a_marked_staging_dir_that_the_next_
             if staged:
                 break
             time.sleep(0.2)
-        assert p.poll() is None, p.stderr.read()
+        assert p.poll() is None, f"video ended (exit {p.returncode}) before it could be interrupted"
         p.send_signal(signal.SIGTERM)
         p.wait(30)
     finally:
