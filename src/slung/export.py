@@ -56,7 +56,13 @@ _UNITS = [
 
 
 def column_unit(name: str) -> str:
-    """SI unit of a trajectory column, e.g. ``"N"`` for ``cable2_tension``; ``""`` when unknown."""
+    """SI unit of a trajectory column, e.g. ``"N"`` for ``cable2_tension``; ``""`` when unknown.
+
+    Parameters
+    ----------
+    name : str
+        A trajectory column name.
+    """
     for pat, unit in _UNITS:
         if re.fullmatch(pat, name):
             return unit
@@ -64,7 +70,13 @@ def column_unit(name: str) -> str:
 
 
 def units(columns) -> dict:
-    """``{column: unit}`` for the given column names (see :func:`column_unit`)."""
+    """``{column: unit}`` for the given column names (see :func:`column_unit`).
+
+    Parameters
+    ----------
+    columns : iterable of str
+        Trajectory column names.
+    """
     return {c: column_unit(c) for c in columns}
 
 
@@ -149,6 +161,13 @@ def to_mat(run: RunData, out) -> None:
     A column that cannot be a MATLAB variable under its own name (``_x``, a name of 64 or more
     characters, a keyword) or that has the name of one of the four variables above is refused (see
     :func:`check_mat_names`), never dropped, renamed or overwritten.
+
+    Parameters
+    ----------
+    run : slung.export.RunData
+        A run directory loaded with :func:`slung.export.load_run`.
+    out : str or Path
+        The file to write (:func:`export` writes it through a temporary name).
     """
     import numpy as np
     import scipy.io
@@ -166,7 +185,14 @@ def to_csv(run: RunData, out) -> None:
     """Write ``run`` as CSV: a header of the Parquet column names, then one row per step.
 
     Values are written with 17 significant digits, so they read back bit for bit. Units are those of
-    :func:`column_unit` (SI; listed in README "What a run writes").
+    :func:`column_unit` (SI; listed in the docs page "What a run writes").
+
+    Parameters
+    ----------
+    run : slung.export.RunData
+        A run directory loaded with :func:`slung.export.load_run`.
+    out : str or Path
+        The file to write (:func:`export` writes it through a temporary name).
     """
     import pandas as pd
 
