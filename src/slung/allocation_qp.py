@@ -49,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _qp
+from .allocation import LEFT_OUT_FORCE
 from .allocation import Team as _MinNormTeam
 from .allocation import min_norm
 
@@ -74,6 +75,7 @@ class QPTeam(NamedTuple):
     psi_max: jax.Array  # () half-angle of the inscribed thrust cylinder, rad
     d_min: jax.Array  # () minimum distance between desired UAV positions, m
     pairs: jax.Array  # (P, 2) int, agent pairs with a separation constraint
+    live: jax.Array | None = None  # (n,) bool or weights in [0, 1]: agents the allocation may use (None: all)
 
 
 class Context(NamedTuple):
@@ -123,8 +125,18 @@ def neighbour_pairs(x: np.ndarray, x_L: np.ndarray, reach: float) -> np.ndarray:
 
 
 def reference_split(F, team: QPTeam):
-    """The min-norm split of F (the ``qp`` target and the separation linearisation point)."""
-    return min_norm(F, _MinNormTeam(team.a, team.m_L, team.g, team.weight))
+    """The min-norm split of F (the ``qp`` target and the separation linearisation point), over
+    the live agents when ``team.live`` is set."""
+    return min_norm(F, _MinNormTeam(team.a, team.m_L, team.g, team.weight, team.live))
+
+
+#: Smallest live weight in the hand-over penalty (1 - w) / max(w, LIVE_FLOOR) of :func:`problem`.
+LIVE_FLOOR = 1e-9
+
+
+def _live(team: QPTeam):
+    """The allocation weights (n,) in [0, 1] as floats, or None when every agent is live."""
+    return None if team.live is None else jnp.asarray(team.live, team.a.dtype)
 
 
 def _blockdiag(B):
@@ -152,9 +164,13 @@ def _rows(F, team: QPTeam, ctx: Context):
     thr_v = jnp.broadcast_to(-E3, (n, 1, 3))  # e3 . (b - t) <= f cos psi
     thr_h = jnp.broadcast_to(-ck, (n, SIDES, 3))  # c_k . (b - t) <= f sin psi cos(pi/K)
     B = jnp.concatenate([ten_lo, ten_hi, cone, thr_v, thr_h], 1)
+    w = _live(team)
+    # an agent being left out (live weight w < 1) keeps the upper bound but its lower bound fades
+    # to 0 with w, so that the hand-over penalty of :func:`problem` can take its share to the token
+    lo = team.T_min * one if w is None else team.T_min * w
     h_agent = jnp.concatenate(
         [
-            -team.T_min * one[:, None],
+            -lo[:, None],
             team.T_max * one[:, None],
             jnp.zeros((n, SIDES)),
             (team.f_max * jnp.cos(team.psi_max) - b_ff[:, 2])[:, None],
@@ -179,6 +195,10 @@ def _rows(F, team: QPTeam, ctx: Context):
         # n . L P dt / |t| with P symmetric: the row is (L/|t|) P n.
         Pn = lambda k: (team.L[k] / T_ref[k])[:, None] * (nij - al[k] * jnp.sum(al[k] * nij, -1, keepdims=True))
         gi, gj = Pn(i), Pn(j)
+        if w is not None:
+            # a left-out agent's direction is pinned to its a_i (its force is the token along a_i):
+            # its side of the row fades with its weight, so the row keeps the others away from it
+            gi, gj = w[i][:, None] * gi, w[j][:, None] * gj
         h_sep = D - team.d_min
     return B, h_agent, gi, gj, h_sep, t_ref
 
@@ -234,6 +254,14 @@ def problem(F, team: QPTeam, ctx: Context, objective: str) -> Problem:
         c = -2.0 * b_ff.reshape(-1)
     else:
         raise ValueError(f"objective: unknown {objective!r}")
+    w = _live(team)
+    if w is not None:
+        # hand-over: rho_i |t_i - tok a_i|^2 with rho_i = (1 - w_i) / w_i, 0 for a live agent and
+        # growing without bound as w_i -> 0, so its share falls continuously to the token
+        # LEFT_OUT_FORCE along a_i (the force min-norm and paper give a left-out agent)
+        rho = jnp.repeat((1.0 - w) / jnp.maximum(w, LIVE_FLOOR), 3)
+        H = H + 2.0 * rho
+        c = c - 2.0 * rho * (LEFT_OUT_FORCE * team.a).reshape(-1)
     return Problem(H, c, A, F, G, h, t_ref)
 
 
@@ -317,6 +345,117 @@ class ConstrainedAllocation:
 
     def __call__(self, F, team: QPTeam):
         return self.with_context(F, team, jnp.zeros((5, 3)))[0]
+
+    def start(self, sc):
+        """The scenario the run starts from (the simulator's hook, called once per run).
+
+        ``min-thrust`` starts from its own hover formation (:func:`hover_formation`) when the given
+        formation is not it: the UAVs then sit where the allocation's hover split puts them, and
+        the nominal directions are those whose min-norm split lies along the new cables (the
+        separation rows' linearisation point), so the run starts in equilibrium instead of
+        pulling every desired position towards the centre at the first step (the ring of 12,
+        built for min-norm, would see its desired positions move 1.28 m inward). ``qp`` returns
+        the min-norm split at hover whenever that is feasible, so a formation built for min-norm
+        is already its own and is kept as given. The load's position and the UAVs' velocities,
+        attitudes and rates are kept; a formation within 1e-9 m of the hover formation is kept
+        bit for bit."""
+        if self.objective != "min-thrust" or sc.team.n == 1:
+            return sc
+        x, a = hover_formation(sc)
+        if np.max(np.abs(x - np.asarray(sc.team.position, float))) <= 1e-9:
+            return sc
+        return sc.updated(**{"team.position": x.tolist(), "allocation.directions": a.tolist()})
+
+
+def _host_qp(prob: Problem, x0: np.ndarray) -> np.ndarray:
+    """Solve (:mod:`slung._qp`'s) QP on the host with SciPy's SLSQP (a one-off problem at set-up,
+    where compiling the in-loop solver would cost more than the solve); raises when it fails."""
+    from scipy.optimize import minimize
+
+    H, c, A, b, G, h = (np.asarray(v, float) for v in prob[:6])
+    res = minimize(lambda x: 0.5 * x @ (H * x) + c @ x, x0, jac=lambda x: H * x + c, method="SLSQP",
+                   constraints=[{"type": "eq", "fun": lambda x: A @ x - b, "jac": lambda x: A},
+                                {"type": "ineq", "fun": lambda x: h - G @ x, "jac": lambda x: -G}],
+                   options={"ftol": 1e-15, "maxiter": 500})
+    viol = max(np.max(np.abs(A @ res.x - b)), np.max(G @ res.x - h, initial=0.0))
+    if not res.success and viol > 1e-8:
+        raise ValueError(f"allocation.method: the hover split of min-thrust has no solution ({res.message})")
+    return res.x
+
+
+def hover_formation(sc) -> tuple[np.ndarray, np.ndarray]:
+    """The min-thrust allocation's own hover formation: (UAV positions (n, 3), m; nominal
+    directions (n, 3), unit).
+
+    At hover (load at rest, F = -m_L g e3, a_Ld = 0) the formation X (UAVs relative to the load)
+    is a fixed point of X -> -L_i t_i/|t_i|, t = min-thrust split of F with the separation rows
+    linearised about X itself. Each iteration solves the hover QP of :func:`problem` on the host
+    and moves the nominal directions so that the min-norm split (the linearisation point) lies
+    along the new cables (:func:`slung.scenarios.ring_directions`'s closed form, checked; where
+    the formation is not made of evenly spaced circles the cables' own directions are used).
+    At the fixed point every linearised separation row is exact, so the hover formation keeps
+    ``allocation.separation`` between desired positions. Iterates until X moves by at most
+    HOVER_TOL m; a formation that does not settle in HOVER_ITER iterations is refused."""
+    import json
+
+    al = sc.allocation
+    key = json.dumps([sc.team.position, sc.team.mass, sc.team.cable_length, sc.load.mass, sc.load.position,
+                      sc.sim.gravity, al.model_dump(mode="json")], default=str)
+    x, a = _hover_formation(key)
+    return x.copy(), a.copy()
+
+
+def _directions_along(X: np.ndarray, weight: float, F: np.ndarray) -> np.ndarray:
+    """Nominal directions whose min-norm split of F lies along the cables X (n, 3) (UAV -> load is -X)."""
+    from . import scenarios
+
+    alpha = -X / np.linalg.norm(X, axis=1, keepdims=True)
+    try:
+        a = scenarios.ring_directions(X.shape[0], weight, positions=X)
+    except Exception:  # noqa: BLE001 - a tilt min-norm cannot reach: use the cables themselves
+        return alpha
+    t = np.asarray(min_norm(jnp.asarray(F), _MinNormTeam(jnp.asarray(a), 0.0, 0.0, jnp.asarray(weight))))
+    ok = np.max(np.abs(t / np.linalg.norm(t, axis=1, keepdims=True) - alpha)) < 1e-9
+    return a if ok else alpha
+
+
+import functools  # noqa: E402
+
+#: Convergence of :func:`hover_formation`: largest move of a UAV between iterations, m; iterations.
+HOVER_TOL = 1e-10
+HOVER_ITER = 60
+
+
+@functools.lru_cache(maxsize=16)
+def _hover_formation(key: str):
+    import json
+
+    pos, mass, length, m_L, x_L, g, al = json.loads(key)
+    n = len(pos)
+    x_L = np.asarray(x_L, float)
+    X = np.asarray(pos, float) - x_L
+    L = np.asarray(length, float) if isinstance(length, list) else np.full(n, float(length))
+    m = np.asarray(mass, float) if isinstance(mass, list) else np.full(n, float(mass))
+    F = np.array([0.0, 0.0, -float(m_L) * float(g)])
+    w = float(al["weight"])
+    reach = al.get("separation_reach")
+    reach = (math.inf if n <= 20 else 4 * al["separation"]) if reach is None else reach
+    pairs = neighbour_pairs(X, np.zeros(3), reach)
+    f = lambda v: jnp.asarray(v, float)
+    a = np.asarray(al["directions"], float) if al.get("directions") else -X / np.linalg.norm(X, axis=1, keepdims=True)
+    x_prev = None
+    for _ in range(HOVER_ITER):
+        team = QPTeam(f(a), f(m), f(L), f(m_L), f(g), f(w), jnp.ones(n), f(al["tension_min"]), f(al["tension_max"]),
+                      f(math.radians(al["cone_deg"])), f(al["thrust_max"]), f(math.radians(al["thrust_tilt_deg"])),
+                      f(al["separation"]), jnp.asarray(pairs))
+        prob = problem(f(F), team, Context(jnp.zeros(3)), "min-thrust")
+        t = _host_qp(prob, np.asarray(prob.t_ref).reshape(-1)).reshape(n, 3)
+        X = -L[:, None] * t / np.linalg.norm(t, axis=1, keepdims=True)
+        a = _directions_along(X, w, F)
+        if x_prev is not None and np.max(np.abs(X - x_prev)) <= HOVER_TOL:
+            return x_L + X, a
+        x_prev = X
+    raise ValueError("team.position: the min-thrust hover formation did not settle (start from it by hand)")
 
 
 QP = ConstrainedAllocation("qp")

@@ -113,10 +113,19 @@ class World:
         return meas, live, Context(k_turb, live), ws._replace(key=key)
 
     def with_live(self, cp, live):
-        """Controller params with the allocation's live mask set (unchanged without faults, or for a
-        controller whose params have no allocation ``team``)."""
+        """Controller params with the allocation's live weights set (unchanged without faults, or for
+        a controller whose params have no allocation ``team``).
+
+        Every built-in allocation's team (:class:`slung.allocation.Team`,
+        :class:`slung.allocation_qp.QPTeam`) has a ``live`` field. A plug-in allocation whose team
+        has none cannot be told of a fault: that is refused here, naming ``allocation.method``,
+        rather than flown as if the controller never learned."""
         if not self.has_faults or not hasattr(cp, "team"):
             return cp
+        fields = getattr(type(cp.team), "_fields", ())
+        if "live" not in fields:
+            raise ValueError(f"allocation.method: its team ({type(cp.team).__name__}) has no 'live' field, so it "
+                             f"cannot leave a failed agent out ([[faults]] with detect_delay)")
         return cp._replace(team=cp.team._replace(live=live))
 
     def act(self, k, t, s, u, pp, ctx: Context, ws: WorldState, wp: WorldParams):
