@@ -354,7 +354,8 @@ def paper_gusty() -> Scenario:
 
 def ring_failure(n: int = 6) -> Scenario:
     """``ring`` with n agents (default 6); agent 1's cable is released at 8 s and the controller
-    knows 0.1 s later, when the allocation redistributes over the live agents."""
+    knows 0.1 s later, when the allocation hands its share over to the live agents along the
+    default hand-over (a smooth step over ``faults.handover`` = 3 s; see ``docs/faults.md``)."""
     d = ring(n).model_dump(exclude_none=True)
     d.update(name="ring-failure",
              description=f"ring of {n} with agent 1's cable released at 8 s, detected 0.1 s later.",

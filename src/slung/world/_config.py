@@ -204,8 +204,9 @@ class Fault(_Strict):
 
     ``release``: the agent's cable detaches at ``time`` (tension zero from then on).
     ``thrust-loss``: its thrust and torques are scaled by ``fraction`` (0 = a dead UAV).
-    After ``detect_delay`` the controller knows and the allocation leaves the agent out, at once or
-    over ``handover`` seconds; without ``detect_delay`` (the default) the controller never learns.
+    After ``detect_delay`` the controller knows and the allocation hands the agent's share to the
+    others over ``handover`` seconds along a smooth step (default 3 s, see ``docs/faults.md``; 0 moves
+    it in one step); without ``detect_delay`` (the default) the controller never learns.
     """
 
     agent: int = Field(description="agent number, 1..n")
@@ -213,7 +214,8 @@ class Fault(_Strict):
     kind: Literal["release", "thrust-loss"] = Field(description="release | thrust-loss")
     fraction: float = Field(0.0, description="thrust-loss: remaining fraction of thrust, in [0, 1]")
     detect_delay: float | None = Field(None, description="delay before the controller knows, s (default never)")
-    handover: float = Field(0.0, description="time to hand the agent's share to the others once known, s (0 = at once)")
+    handover: float = Field(3.0, description="time to hand the agent's share to the others once known, along a "
+                            "smooth step, s (0 = at once)")
 
     _t = field_validator("time")(lambda cls, v: _nonneg(v))
     _dd = field_validator("detect_delay")(lambda cls, v: None if v is None else _nonneg(v))
