@@ -234,9 +234,9 @@ def test_latency_ring_buffer_delays_by_k_periods():
 
 
 def test_fault_masks():
-    faults = [W.Fault(agent=2, time=1.0, kind="release", detect_delay=0.1),
+    faults = [W.Fault(agent=2, time=1.0, kind="release", detect_delay=0.1, handover=0.0),
               W.Fault(agent=3, time=2.0, kind="thrust-loss", fraction=0.25),
-              W.Fault(agent=3, time=3.0, kind="thrust-loss", fraction=0.5, detect_delay=0.0)]
+              W.Fault(agent=3, time=3.0, kind="thrust-loss", fraction=0.5, detect_delay=0.0, handover=0.0)]
     p = W.fault_params(faults)
     att, scale, live = (np.asarray(a) for a in W.masks(0.5, p, 3))
     assert att.all() and live.all() and (scale == 1).all()
@@ -251,7 +251,8 @@ def test_fault_masks():
 
 def test_fault_handover_ramps_the_allocation_weight():
     p = W.fault_params([W.Fault(agent=1, time=1.0, kind="release", detect_delay=0.5, handover=2.0)])
-    for t, w in ((1.4, 1.0), (1.5, 1.0), (2.0, 0.75), (2.5, 0.5), (3.5, 0.0), (9.0, 0.0)):
+    # the quintic smooth step 1 - S(s), s = (t - 1.5) / 2: S(1/4) = 0.103515625
+    for t, w in ((1.4, 1.0), (1.5, 1.0), (2.0, 0.896484375), (2.5, 0.5), (3.5, 0.0), (9.0, 0.0)):
         np.testing.assert_allclose(np.asarray(W.masks(t, p, 2)[2]), [w, 1.0], rtol=0, atol=1e-12)
 
 
@@ -403,7 +404,7 @@ def test_release_zero_tension_and_momentum_continuity():
     rotating thrust axis); the step before the release shows that whole cable impulse."""
     t_r, dt = 0.1, 1e-3
     sc = _smooth(**{"sim.duration": 0.2, "faults": [{"agent": 1, "time": t_r, "kind": "release",
-                                                     "detect_delay": 0.0}]})
+                                                     "detect_delay": 0.0, "handover": 0.0}]})
     r = slung.simulate(sc)
     assert r.status == "ok"
     c, t = r.columns(), r.t
