@@ -209,6 +209,9 @@ def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cab
     reference : callable or (callable, params), optional
         ``fn(t, params) -> x_Ld`` (3,) m; a bare callable receives the scenario's spiral parameters.
     """
+    start = getattr(_lookup(ALLOCATIONS, allocation, sc.allocation.method), "start", None)
+    if start is not None:  # an allocation that starts from its own hover formation (allocation_qp)
+        sc = start(sc)
     n = sc.team.n
     # Host (numpy) arrays: a batch builds one trial per scenario, and every jax constructor is a
     # device dispatch; the compiled program takes numpy leaves as they are.

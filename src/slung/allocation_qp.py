@@ -368,17 +368,27 @@ class ConstrainedAllocation:
 
 
 def _host_qp(prob: Problem, x0: np.ndarray) -> np.ndarray:
-    """Solve (:mod:`slung._qp`'s) QP on the host with SciPy's SLSQP (a one-off problem at set-up,
-    where compiling the in-loop solver would cost more than the solve); raises when it fails."""
+    """Solve (:mod:`slung._qp`'s) QP on the host (a one-off problem at set-up, where compiling the
+    in-loop solver would cost more than the solve): SciPy's SLSQP finds the active set, then the
+    KKT system of the equalities and the active rows gives the point to round-off (kept when it
+    is feasible, else SLSQP's own point). Raises when neither is feasible to 1e-8."""
     from scipy.optimize import minimize
 
     H, c, A, b, G, h = (np.asarray(v, float) for v in prob[:6])
     res = minimize(lambda x: 0.5 * x @ (H * x) + c @ x, x0, jac=lambda x: H * x + c, method="SLSQP",
                    constraints=[{"type": "eq", "fun": lambda x: A @ x - b, "jac": lambda x: A},
                                 {"type": "ineq", "fun": lambda x: h - G @ x, "jac": lambda x: -G}],
-                   options={"ftol": 1e-15, "maxiter": 500})
-    viol = max(np.max(np.abs(A @ res.x - b)), np.max(G @ res.x - h, initial=0.0))
-    if not res.success and viol > 1e-8:
+                   options={"ftol": 1e-10, "maxiter": 200})
+    scale = 1 + np.abs(h)
+    viol = lambda x: max(np.max(np.abs(A @ x - b)), np.max((G @ x - h) / scale, initial=0.0))
+    act = (h - G @ res.x) / scale < 1e-7
+    C, d = np.vstack([A, G[act]]), np.concatenate([b, h[act]])
+    Hi = 1.0 / H
+    lam = np.linalg.lstsq((C * Hi) @ C.T, -(C * Hi) @ c - d, rcond=1e-13)[0]
+    x = Hi * (-c - C.T @ lam)
+    if viol(x) <= 1e-10:
+        return x
+    if viol(res.x) > 1e-8:
         raise ValueError(f"allocation.method: the hover split of min-thrust has no solution ({res.message})")
     return res.x
 
@@ -426,6 +436,12 @@ HOVER_TOL = 1e-10
 HOVER_ITER = 60
 
 
+@functools.lru_cache(maxsize=1)
+def _hover_problem():
+    """The hover QP of min-thrust, compiled (its rows are many small operations: traced once)."""
+    return jax.jit(lambda F, team: problem(F, team, Context(jnp.zeros(3)), "min-thrust"))
+
+
 @functools.lru_cache(maxsize=16)
 def _hover_formation(key: str):
     import json
@@ -441,14 +457,15 @@ def _hover_formation(key: str):
     reach = al.get("separation_reach")
     reach = (math.inf if n <= 20 else 4 * al["separation"]) if reach is None else reach
     pairs = neighbour_pairs(X, np.zeros(3), reach)
-    f = lambda v: jnp.asarray(v, float)
+    f = lambda v: np.asarray(v, float)
+    build = _hover_problem()
     a = np.asarray(al["directions"], float) if al.get("directions") else -X / np.linalg.norm(X, axis=1, keepdims=True)
     x_prev = None
     for _ in range(HOVER_ITER):
-        team = QPTeam(f(a), f(m), f(L), f(m_L), f(g), f(w), jnp.ones(n), f(al["tension_min"]), f(al["tension_max"]),
+        team = QPTeam(f(a), f(m), f(L), f(m_L), f(g), f(w), np.ones(n), f(al["tension_min"]), f(al["tension_max"]),
                       f(math.radians(al["cone_deg"])), f(al["thrust_max"]), f(math.radians(al["thrust_tilt_deg"])),
-                      f(al["separation"]), jnp.asarray(pairs))
-        prob = problem(f(F), team, Context(jnp.zeros(3)), "min-thrust")
+                      f(al["separation"]), pairs)
+        prob = build(f(F), team)
         t = _host_qp(prob, np.asarray(prob.t_ref).reshape(-1)).reshape(n, 3)
         X = -L[:, None] * t / np.linalg.norm(t, axis=1, keepdims=True)
         a = _directions_along(X, w, F)
