@@ -90,8 +90,8 @@ def test_handover_weight_is_a_smooth_step():
 def _demand_steps(r, t0, t1):
     """Largest per-step change (over t0 <= t < t1) of desired positions (m), desired tensions (N)
     and thrust (N) of every UAV, and the peak thrust (N) there."""
-    c = r.columns
-    t = np.asarray(c["t"])
+    c = r.columns()
+    t = np.asarray(r.t)
     sel = (t >= t0) & (t < t1)
     n = r.scenario.team.n
     xd = np.stack([np.stack([c[f"uav{i}_ref_{a}"] for a in "xyz"], -1) for i in range(1, n + 1)], 1)[sel]

@@ -389,7 +389,9 @@ def _host_qp(prob: Problem, x0: np.ndarray) -> np.ndarray:
     if viol(x) <= 1e-10:
         return x
     if viol(res.x) > 1e-8:
-        raise ValueError(f"allocation.method: the hover split of min-thrust has no solution ({res.message})")
+        from ._config import ConfigError
+
+        raise ConfigError(f"allocation.method: the hover split of min-thrust has no solution ({res.message})")
     return res.x
 
 
@@ -472,7 +474,9 @@ def _hover_formation(key: str):
         if x_prev is not None and np.max(np.abs(X - x_prev)) <= HOVER_TOL:
             return x_L + X, a
         x_prev = X
-    raise ValueError("team.position: the min-thrust hover formation did not settle (start from it by hand)")
+    from ._config import ConfigError
+
+    raise ConfigError("team.position: the min-thrust hover formation did not settle (start from it by hand)")
 
 
 QP = ConstrainedAllocation("qp")
