@@ -52,6 +52,7 @@ nav:
       - Allocation: allocation.md
       - Controllers: controllers.md
       - Real-world effects: realworld.md
+      - Faults and the hand-over: faults.md
       - Certification and tuning: certification.md
       - Sweeps: sweeps.md
       - Speed: speed.md
