@@ -302,12 +302,13 @@ class Result:
     # ------------------------------------------------------------------ figures / files
     def plot(self):
         """The six figures as a dict of matplotlib figures (nothing is shown)."""
-        from .plotting import figures
+        from .plotting import figures, marks
 
-        return figures(self.to_pandas(), title=self.scenario.name)
+        return figures(self.to_pandas(), title=self.scenario.name,
+                       marks=marks(self.status, self.t_fail, self.scenario.faults))
 
     def save(self, directory: str | Path, plots: bool = True, trajectory: bool = True,
-             figure_worker=None) -> Path:
+             figure_worker=None, figure_format: str = "png") -> Path:
         """Write trajectory.parquet, metrics.json, config.toml and figures/ into ``directory``.
 
         A run that kept no rows writes metrics.json and config.toml only (stream its rows with
@@ -327,11 +328,12 @@ class Result:
         if plots and cols is not None:
             import pandas as pd
 
-            from .plotting import save_figures
+            from .plotting import marks, save_figures
 
             pq_path = out / "trajectory.parquet"
             save_figures(pd.DataFrame(cols), out / "figures", title=self.scenario.name, worker=figure_worker,
-                         parquet=pq_path if figure_worker is not None and pq_path.exists() else None)
+                         parquet=pq_path if figure_worker is not None and pq_path.exists() else None,
+                         marks=marks(self.status, self.t_fail, self.scenario.faults), fmt=figure_format)
         return out
 
 

@@ -23,6 +23,18 @@ Velocity and body-rate columns may be present; they are not drawn.
 made. Long runs are thinned by a constant stride to at most ``max_points`` samples per line,
 and for large teams the per-UAV figures show a subset of the agents (the first six and the
 last); the trajectories figure always draws every path.
+
+Honest scales. Every time plot is scaled to the bulk of its samples, not to its extremes: the
+y-range covers the 0.5-99.5 % quantiles of the lines drawn in the panel, widened by 10 % of that
+span, and is left as matplotlib draws it when no sample lies more than one such span beyond.
+Samples outside the range (a start-up spike of the torque, a diverged end) are drawn as red
+triangles on the panel's edge, and the panel's legend says how many were clipped and how far
+they went. Pass ``robust=False`` for plain full-range scaling.
+
+Failures and faults. Given the run's ``status`` and ``t_fail`` (as :meth:`slung.Result.plot` and
+``slung run`` do), every figure's title ends with the status (and ``t_fail`` when the run
+failed), and every time plot has a vertical red line at ``t_fail`` and grey lines at each fault
+time (release, thrust loss) and at the time the controller learns of it (detection).
 """
 
 from __future__ import annotations
@@ -38,7 +50,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
     from matplotlib.figure import Figure
 
-__all__ = ["FIGURE_FILES", "FigureWorker", "figures", "save_figures"]
+__all__ = ["FIGURE_FILES", "FIGURE_FORMATS", "FigureWorker", "figure_file", "figures", "marks", "save_figures"]
 
 #: File name of each figure written by :func:`save_figures`, in the paper's order.
 FIGURE_FILES: dict[str, str] = {
@@ -49,6 +61,9 @@ FIGURE_FILES: dict[str, str] = {
     "control_inputs": "05_control_inputs.png",
     "trajectories": "06_trajectories.png",
 }
+
+#: File formats :func:`save_figures` writes: raster PNG, or vector PDF and SVG.
+FIGURE_FORMATS = ("png", "pdf", "svg")
 
 _TITLES = {
     "load_position": "Load position $x_L$ and transportation error $x_e = x_L - x_{Ld}$",
@@ -118,7 +133,10 @@ def _shown_agents(ids: list[int], max_uavs: int) -> tuple[list[int], str]:
 class _Run:
     """A thinned, validated view of a run log with numpy accessors."""
 
-    def __init__(self, df: pd.DataFrame, max_points: int, max_uavs: int) -> None:
+    def __init__(self, df: pd.DataFrame, max_points: int, max_uavs: int, marks: dict | None = None,
+                 robust: bool = True) -> None:
+        self.marks = _check_marks(marks)
+        self.robust = bool(robust)
         self.ids = _agent_ids(df)
         missing = [c for c in _required_columns(self.ids) if c not in df.columns]
         if missing:
@@ -140,6 +158,40 @@ class _Run:
     def vec(self, fmt: str) -> np.ndarray:
         """Stack the three columns ``fmt.format(a)`` for a in x, y, z into (rows, 3)."""
         return np.column_stack([self.arr(fmt.format(a)) for a in _AXES])
+
+
+def marks(status: str | None = None, t_fail: float | None = None, faults=()) -> dict:
+    """What a figure marks of a run: its status, its failure time and its fault events.
+
+    ``faults`` are the scenario's ``[[faults]]`` entries (objects or dicts with ``agent``,
+    ``kind``, ``time`` and optional ``detect_delay``). Returns a plain dict (JSON-able) for
+    :func:`figures` and :func:`save_figures`; each event is ``[time_s, label, kind]``, with kind
+    ``"fault"`` or ``"detect"``."""
+    events = []
+    for f in faults or ():
+        g = (lambda k, d=None: f.get(k, d)) if isinstance(f, dict) else (lambda k, d=None: getattr(f, k, d))
+        t, agent, kind = float(g("time")), int(g("agent")), str(g("kind"))
+        events.append([t, f"{kind} UAV {agent} ({t:g} s)", "fault"])
+        if g("detect_delay") is not None:
+            td = t + float(g("detect_delay"))
+            events.append([td, f"{kind} UAV {agent} detected ({td:g} s)", "detect"])
+    tf = None if t_fail is None or not math.isfinite(float(t_fail)) else float(t_fail)
+    return {"status": status, "t_fail": tf, "events": events}
+
+
+def _check_marks(m: dict | None) -> dict:
+    if m is None:
+        return {"status": None, "t_fail": None, "events": []}
+    return {"status": m.get("status"), "t_fail": m.get("t_fail"), "events": list(m.get("events") or [])}
+
+
+def _status_text(m: dict) -> str:
+    """`` [status: diverged at t_fail = 1.23 s]`` (empty if the status is unknown)."""
+    if not m["status"]:
+        return ""
+    if m["status"] == "ok" or m["t_fail"] is None:
+        return f" [status: {m['status']}]"
+    return f" [status: {m['status']} at t_fail = {m['t_fail']:.4g} s]"
 
 
 def _agent_colors(ids: list[int], shown: list[int]) -> dict[int, object]:
@@ -167,7 +219,7 @@ def _new_figure(run: _Run, key: str, title: str | None, size: tuple[float, float
         text = f"{text} ({run.note})"
     if title:
         text = f"{title}: {text}"
-    fig.suptitle(text)
+    fig.suptitle(text + _status_text(run.marks))
     return fig
 
 
@@ -198,11 +250,99 @@ def _figure_legend(fig: Figure, handles: list, title: str | None = None) -> None
                title=title, title_fontsize="small")
 
 
-def _set_time_limits(run: _Run, axes) -> None:
+_CLIP_Q = 0.005  # quantiles (each side) that set a panel's robust y-range
+_CLIP_PAD = 0.1  # range padding, share of the quantile span
+_CLIP_SLACK = 1.0  # samples up to this many spans beyond the quantiles do not trigger clipping
+
+
+def _robust_limits(y: np.ndarray) -> tuple[float, float] | None:
+    """The y-limits of a panel with samples ``y``, or None when full-range scaling is honest."""
+    y = y[np.isfinite(y)]
+    if y.size < 3:
+        return None
+    lo, hi = np.quantile(y, [_CLIP_Q, 1 - _CLIP_Q])
+    span = hi - lo
+    if not span > 0:
+        span = max(1e-6 * max(abs(lo), abs(hi)), 1e-12)
+    ymin, ymax = float(y.min()), float(y.max())
+    if ymin >= lo - _CLIP_SLACK * span and ymax <= hi + _CLIP_SLACK * span:
+        return None
+    return max(ymin, lo - _CLIP_PAD * span), min(ymax, hi + _CLIP_PAD * span)
+
+
+def _clip_panel(ax) -> object | None:
+    """Scale one time panel to the bulk of its lines; mark what is clipped. Returns a legend handle."""
+    from matplotlib.lines import Line2D
+
+    lines = [ln for ln in ax.get_lines() if ln.get_gid() not in ("t_fail", "event")]
+    if not lines:
+        return None
+    ys = np.concatenate([np.asarray(ln.get_ydata(), float) for ln in lines])
+    lim = _robust_limits(ys)
+    if lim is None:
+        return None
+    lo, hi = lim
+    n_clip, worst = 0, 0.0
+    for sign, edge, marker in ((1, hi, "^"), (-1, lo, "v")):
+        ts, vs = [], []
+        for ln in lines:
+            t, y = np.asarray(ln.get_xdata(), float), np.asarray(ln.get_ydata(), float)
+            out = np.isfinite(y) & (sign * (y - edge) > 0)
+            ts.append(t[out])
+            vs.append(y[out])
+        t_out, v_out = np.concatenate(ts), np.concatenate(vs)
+        if t_out.size:
+            n_clip += t_out.size
+            far = v_out[np.argmax(np.abs(v_out))]
+            worst = far if abs(far) > abs(worst) else worst
+            ax.plot(t_out, np.full(t_out.shape, edge), marker, ls="", color="red", ms=5, clip_on=False,
+                    zorder=6, gid="clipped")
+    pad = 0.02 * (hi - lo)
+    ax.set_ylim(lo - pad, hi + pad)
+    return Line2D([], [], color="red", marker="^", ls="", ms=5,
+                  label=f"clipped: {n_clip} samples beyond the axis (to {worst:.3g})")
+
+
+def _finish_time_axes(run: _Run, axes) -> tuple[list, dict]:
+    """Robust scales and the t_fail / fault lines on every time panel.
+
+    Returns the handles of the event lines (for the figure's legend) and, per clipped panel
+    (by its position in ``axes``), the handle that says what was clipped (for its own legend)."""
+    from matplotlib.lines import Line2D
+
+    axes = list(np.atleast_1d(axes))
+    clipped = {}
+    if run.robust:
+        for k, ax in enumerate(axes):
+            h = _clip_panel(ax)
+            if h is not None:
+                clipped[k] = h
+    handles = []
     t0, t1 = float(np.nanmin(run.t)), float(np.nanmax(run.t))
-    if t1 > t0:
+    m = run.marks
+    for t, label, kind in m["events"]:
+        style = dict(color="0.35", ls=":" if kind == "detect" else "-.", lw=1.1)
         for ax in axes:
-            ax.set_xlim(t0, t1)
+            ax.axvline(t, gid="event", **style)
+        handles.append(Line2D([], [], label=label, **style))
+    failed = m["t_fail"] is not None and m["status"] not in (None, "ok")
+    if failed:
+        style = dict(color="red", ls="--", lw=1.4)
+        for ax in axes:
+            ax.axvline(m["t_fail"], gid="t_fail", **style)
+        handles.append(Line2D([], [], label=f"t_fail = {m['t_fail']:.4g} s ({m['status']})", **style))
+    t_end = max(t1, m["t_fail"]) if failed else t1
+    if t_end > t0:  # the fault lines must not widen the time axis
+        for ax in axes:
+            ax.set_xlim(t0, t_end)
+    return handles, clipped
+
+
+def _clip_legends(axes, clipped: dict) -> None:
+    """A small legend on each clipped panel saying what was clipped."""
+    axes = list(np.atleast_1d(axes))
+    for k, h in clipped.items():
+        axes[k].legend(handles=[h], loc="upper right", fontsize="small")
 
 
 # --------------------------------------------------------------------------------------------
@@ -222,9 +362,14 @@ def _fig_load_position(run: _Run, title: str | None) -> Figure:
                   label=f"$x_{{e,{a}}}$")
     _style_axes(ax_p, "load position $x_L$ (m)")
     _style_axes(ax_e, "load error $x_e$ (m)")
-    ax_p.legend(loc="upper left", fontsize="small", ncols=3)
-    ax_e.legend(loc="upper right", fontsize="small", ncols=3)
-    _set_time_limits(run, (ax_p, ax_e))
+    events, clipped = _finish_time_axes(run, (ax_p, ax_e))
+    for k, (ax, loc) in enumerate(((ax_p, "upper left"), (ax_e, "upper right"))):
+        h, lab = ax.get_legend_handles_labels()
+        if k in clipped:
+            h, lab = h + [clipped[k]], lab + [clipped[k].get_label()]
+        ax.legend(h, lab, loc=loc, fontsize="small", ncols=3)
+    if events:
+        _figure_legend(fig, events)
     return fig
 
 
@@ -239,8 +384,9 @@ def _fig_uav_positions(run: _Run, title: str | None) -> Figure:
             ax.plot(run.t, xd[:, k], _DESIRED, color=c, lw=1.0, gid=f"uav{i}_ref")
     for ax, a in zip(axes, _AXES):
         _style_axes(ax, f"${a}_i$ (m)")
-    _figure_legend(fig, _agent_handles(run, run.shown) + _style_handles("desired $x_{id}$"))
-    _set_time_limits(run, axes)
+    events, clipped = _finish_time_axes(run, axes)
+    _clip_legends(axes, clipped)
+    _figure_legend(fig, _agent_handles(run, run.shown) + _style_handles("desired $x_{id}$") + events)
     return fig
 
 
@@ -254,8 +400,9 @@ def _fig_uav_quaternions(run: _Run, title: str | None) -> Figure:
                     gid=f"uav{i}")
     for k, ax in enumerate(axes):
         _style_axes(ax, f"$q_{k}$ (-)")
-    _figure_legend(fig, _agent_handles(run, run.shown))
-    _set_time_limits(run, axes)
+    events, clipped = _finish_time_axes(run, axes)
+    _clip_legends(axes, clipped)
+    _figure_legend(fig, _agent_handles(run, run.shown) + events)
     return fig
 
 
@@ -296,8 +443,9 @@ def _fig_tensions(run: _Run, title: str | None) -> Figure:
         for ax, a in zip(axes[1:], _AXES):
             _style_axes(ax, rf"$(T_i\alpha_i)_{a}$ (N)")
     handles = _agent_handles(run, run.shown, "cable") + extra
-    _figure_legend(fig, handles + _style_handles("desired ($T_{id}$)"))
-    _set_time_limits(run, axes)
+    events, clipped = _finish_time_axes(run, axes)
+    _clip_legends(axes, clipped)
+    _figure_legend(fig, handles + _style_handles("desired ($T_{id}$)") + events)
     return fig
 
 
@@ -314,8 +462,9 @@ def _fig_control_inputs(run: _Run, title: str | None) -> Figure:
     _style_axes(axes[0], "thrust $f_i$ (N)")
     for ax, a in zip(axes[1:], _AXES):
         _style_axes(ax, rf"$\tau_{{i,{a}}}$ (N m)")
-    _figure_legend(fig, _agent_handles(run, run.shown))
-    _set_time_limits(run, axes)
+    events, clipped = _finish_time_axes(run, axes)
+    _clip_legends(axes, clipped)
+    _figure_legend(fig, _agent_handles(run, run.shown) + events)
     return fig
 
 
@@ -404,7 +553,7 @@ _BUILDERS = {
 
 
 def figures(df: pd.DataFrame, title: str | None = None, *, max_points: int = 4000,
-            max_uavs: int = 12) -> dict[str, Figure]:
+            max_uavs: int = 12, marks: dict | None = None, robust: bool = True) -> dict[str, Figure]:
     """Make the six figures of a run.
 
     Parameters
@@ -423,6 +572,12 @@ def figures(df: pd.DataFrame, title: str | None = None, *, max_points: int = 400
         Largest team drawn in full in the per-UAV figures (positions, quaternions,
         tensions, control inputs). Larger teams show UAVs 1-6 and the last one, and the
         figure title says so. The trajectories figure always draws every UAV.
+    marks : dict, optional
+        The run's status, failure time and fault events, from :func:`marks`. With them each
+        title ends with ``[status: ...]`` and each time plot has lines at t_fail and the faults.
+    robust : bool, default True
+        Scale each time plot to the bulk of its samples and mark clipped spikes (see the
+        module docstring); False scales to the full range.
 
     Returns
     -------
@@ -444,15 +599,16 @@ def figures(df: pd.DataFrame, title: str | None = None, *, max_points: int = 400
     KeyError
         If a required column is missing.
     """
-    run = _Run(df, max_points=max_points, max_uavs=max_uavs)
+    run = _Run(df, max_points=max_points, max_uavs=max_uavs, marks=marks, robust=robust)
     return {key: build(run, title) for key, build in _BUILDERS.items()}
 
 
 def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
                  title: str | None = None, max_points: int = 4000,
                  max_uavs: int = 12, worker: FigureWorker | None = None,
-                 parquet: str | Path | None = None) -> list[Path]:
-    """Write the six figures of a run as PNG files.
+                 parquet: str | Path | None = None, marks: dict | None = None,
+                 fmt: str = "png", robust: bool = True) -> list[Path]:
+    """Write the six figures of a run as PNG (or PDF or SVG) files.
 
     Parameters
     ----------
@@ -463,8 +619,12 @@ def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
         same names are overwritten.
     dpi : int, default 120
         Resolution of the PNG files, dots per inch.
-    title, max_points, max_uavs
+    title, max_points, max_uavs, marks, robust
         As for :func:`figures`.
+    fmt : {"png", "pdf", "svg"}, default "png"
+        File format; the names of :data:`FIGURE_FILES` take this suffix. PDF and SVG are
+        vector graphics (``dpi`` then only sets the resolution of rasterised parts) and are
+        written without a creation date, so the same run gives the same bytes.
     worker : FigureWorker, optional
         A started :class:`FigureWorker`: it draws four of the figures from ``parquet`` (the
         same rows as ``df``, written to disk) while this process draws the others. The files
@@ -479,27 +639,42 @@ def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
         ``02_uav_positions.png``, ``03_uav_quaternions.png``, ``04_tensions.png``,
         ``05_control_inputs.png``, ``06_trajectories.png``.
     """
+    if fmt not in FIGURE_FORMATS:
+        raise ValueError(f"fmt: must be one of {', '.join(FIGURE_FORMATS)} (got {fmt!r})")
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
-    run = _Run(df, max_points=max_points, max_uavs=max_uavs)
+    run = _Run(df, max_points=max_points, max_uavs=max_uavs, marks=marks, robust=robust)
     keys = list(FIGURE_FILES)
     theirs: list[str] = []
     if worker is not None and parquet is not None and worker.submit(
-            parquet, out, _WORKER_KEYS, dpi=dpi, title=title, max_points=max_points, max_uavs=max_uavs):
+            parquet, out, _WORKER_KEYS, dpi=dpi, title=title, max_points=max_points, max_uavs=max_uavs,
+            marks=run.marks, fmt=fmt, robust=robust):
         theirs = list(_WORKER_KEYS)
     for key in keys:
         if key not in theirs:
-            _save_one(run, key, out, dpi, title)
+            _save_one(run, key, out, dpi, title, fmt)
     if theirs and not worker.wait():
         for key in theirs:  # the worker failed: draw its figures here
-            _save_one(run, key, out, dpi, title)
-    return [out / FIGURE_FILES[k] for k in keys]
+            _save_one(run, key, out, dpi, title, fmt)
+    return [out / figure_file(k, fmt) for k in keys]
 
 
-def _save_one(run: _Run, key: str, out: Path, dpi: int, title: str | None) -> None:
+def figure_file(key: str, fmt: str = "png") -> str:
+    """File name of figure ``key`` in format ``fmt`` (``04_tensions.svg``)."""
+    return str(Path(FIGURE_FILES[key]).with_suffix("." + fmt))
+
+
+def _save_one(run: _Run, key: str, out: Path, dpi: int, title: str | None, fmt: str = "png") -> None:
     fig = _BUILDERS[key](run, title)
-    # zlib level 1 instead of 6: half the savefig time here for files about 10 % larger
-    fig.savefig(out / FIGURE_FILES[key], dpi=dpi, pil_kwargs={"compress_level": 1})
+    if fmt == "png":
+        # zlib level 1 instead of 6: half the savefig time here for files about 10 % larger
+        kw = {"pil_kwargs": {"compress_level": 1}}
+    else:  # no creation date and fixed SVG ids: the same run gives the same file
+        kw = {"metadata": {"CreationDate": None} if fmt == "pdf" else {"Date": None}}
+    import matplotlib
+
+    with matplotlib.rc_context({"svg.hashsalt": "slung"}):
+        fig.savefig(out / figure_file(key, fmt), dpi=dpi, format=fmt, **kw)
     fig.clear()  # release the artists; the figure is not registered with pyplot
 
 
@@ -527,10 +702,11 @@ if not line.strip():
     sys.exit(0)
 job = json.loads(line)
 df = pq.read_table(job["parquet"]).to_pandas()
-run = mod._Run(df, max_points=job["max_points"], max_uavs=job["max_uavs"])
+run = mod._Run(df, max_points=job["max_points"], max_uavs=job["max_uavs"], marks=job["marks"],
+               robust=job["robust"])
 from pathlib import Path
 for key in job["keys"]:
-    mod._save_one(run, key, Path(job["directory"]), job["dpi"], job["title"])
+    mod._save_one(run, key, Path(job["directory"]), job["dpi"], job["title"], job["fmt"])
 sys.stdout.write("done\n")
 """
 
@@ -554,7 +730,8 @@ class FigureWorker:
                                       text=True)
         self._busy = False
 
-    def submit(self, parquet, directory, keys, *, dpi, title, max_points, max_uavs) -> bool:
+    def submit(self, parquet, directory, keys, *, dpi, title, max_points, max_uavs, marks=None, fmt="png",
+               robust=True) -> bool:
         """Hand over one job; False if the worker is gone or already has one."""
         import json
 
@@ -562,7 +739,7 @@ class FigureWorker:
             return False
         job = {"parquet": str(Path(parquet).resolve()), "directory": str(Path(directory).resolve()),
                "keys": list(keys), "dpi": int(dpi), "title": title, "max_points": int(max_points),
-               "max_uavs": int(max_uavs)}
+               "max_uavs": int(max_uavs), "marks": _check_marks(marks), "fmt": fmt, "robust": bool(robust)}
         try:
             self._proc.stdin.write(json.dumps(job) + "\n")
             self._proc.stdin.flush()
