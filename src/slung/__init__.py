@@ -28,6 +28,7 @@ from ._registry import (  # noqa: E402
     register_controller,
 )
 from ._result import Result, TrajectoryWriter  # noqa: E402
+from ._load import LoadedResult, load  # noqa: E402
 from ._simulate import STATUS, Acc, Log, Runner, build, simulate  # noqa: E402
 from . import scenarios  # noqa: E402
 from .sweep import sweep  # noqa: E402  (the function; the package is slung.sweep)
@@ -35,5 +36,5 @@ from . import allocation_qp as _allocation_qp  # noqa: E402,F401  (registers the
 
 __version__ = "0.1.0"
 __all__ = ["Acc", "ConfigError", "Log", "Result", "Runner", "STATUS", "Scenario", "TrajectoryWriter", "build",
-           "load_scenario", "register_allocation", "register_attitude", "register_cables", "register_controller",
+           "LoadedResult", "load", "load_scenario", "register_allocation", "register_attitude", "register_cables", "register_controller",
            "run", "scenarios", "simulate", "sweep", "validate_scenario"]

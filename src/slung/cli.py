@@ -169,7 +169,9 @@ def check_budget(sc, max_output: str | None) -> int:
 @click.option("--no-cache", is_flag=True,
               help="Do not read or write the compilation cache (also SLUNG_NO_CACHE=1).")
 @click.option("--video", is_flag=True, help="Also render video.mp4 into the output (needs slung[video]).")
-def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_cache, video):
+@click.option("--figure-format", type=click.Choice(["png", "pdf", "svg"]), default="png", show_default=True,
+              help="File format of the figures (pdf and svg are vector graphics).")
+def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_cache, video, figure_format):
     """Run SCENARIO (a built-in name or a .toml file; default paper-smooth) and write its outputs."""
     if no_cache:
         from ._jaxsetup import configure_cache
@@ -221,7 +223,8 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_ca
                     # rows stream into the staging directory chunk by chunk; the figures need them in memory
                     result = simulate(sc, progress=on_progress, out=staged.path, keep_rows=not no_plots)
                 if not no_plots:
-                    result.save(staged.path, plots=True, trajectory=False, figure_worker=worker)
+                    result.save(staged.path, plots=True, trajectory=False, figure_worker=worker,
+                                figure_format=figure_format)
                 if video:
                     from .video import render
 
