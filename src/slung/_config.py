@@ -97,6 +97,8 @@ class Team(_Strict):
     """The quadrotors and their cables. Every list has one entry per agent."""
 
     n: int = Field(3, description="number of UAVs")
+    preset: Literal["crazyflie-2.1", "hummingbird", "paper"] | None = Field(
+        None, description="vehicle preset (slung.presets): fills mass, inertia and [actuators] figures left out")
     mass: list[float] = Field(description="UAV masses m_i, kg")
     inertia: list[Vec3] = Field(description="diagonal of each inertia J_i, kg m^2")
     cable_length: list[float] = Field(description="cable lengths L_i, m")
@@ -423,6 +425,13 @@ class Scenario(_Strict):
     actuators: Actuators = Actuators()
     sensors: Sensors = Sensors()
     faults: list[Fault] = Field([], description="agent failures")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _preset(cls, data):  # team.preset fills what the scenario leaves out (slung.presets)
+        from .presets import fill
+
+        return fill(data)
 
     @model_validator(mode="after")
     def _world(self):

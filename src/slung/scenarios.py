@@ -362,14 +362,23 @@ def ring_failure(n: int = 6) -> Scenario:
     return validate_scenario(d)
 
 
+def crazyflie_trio() -> Scenario:
+    """Three Crazyflie 2.1s carrying a 10 g payload (see :func:`slung.presets.crazyflie_trio`)."""
+    from .presets import crazyflie_trio as build
+
+    return build()
+
+
 BUILTINS = {"paper": paper, "paper-smooth": paper_smooth, "ring": ring, "paper-gusty": paper_gusty,
-            "ring-failure": ring_failure}
+            "ring-failure": ring_failure, "crazyflie-trio": crazyflie_trio}
 DESCRIPTIONS = {
     "paper": "the paper's 3-UAV spiral exactly as printed (20 s)",
     "paper-smooth": "the same spiral, time-warped to start at rest (default)",
     "ring": "n UAVs on a cone (a disc of rings above 12) around a slow circle (--n N, default 12)",
     "paper-gusty": "paper-smooth with wind, turbulence, drag, rotor limits, motor lag, sensor noise and latency",
     "ring-failure": "ring of 6 (--n N) with agent 1's cable released at 8 s, detected 0.1 s later",
+    "crazyflie-trio": "three Crazyflie 2.1s (preset, rotor limits on), 10 g payload; fails today (event_limit "
+                      "at 3.3 s: hover takes 85 % of rotor thrust, which saturates), kept to show the failure",
 }
 
 
