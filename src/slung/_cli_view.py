@@ -53,12 +53,13 @@ def replay_cmd(run_dir, out, force):
 
 @click.command("export")
 @_RUN_DIR
-@click.option("--format", "fmt", type=str, required=True, help="mat (MATLAB, with units) or csv.")
+@click.option("--format", "fmt", type=str, required=True,
+              help="mat (MATLAB, with units), csv, mcap (Foxglove) or rerun (.rrd); mcap and rerun need slung[logs].")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="File to write (default RUN_DIR/trajectory.<format>).")
 @_FORCE
 def export_cmd(run_dir, fmt, out, force):
-    """Export RUN_DIR's trajectory as a MATLAB .mat file or as CSV."""
+    """Export RUN_DIR's trajectory as a MATLAB .mat file, CSV, MCAP (Foxglove) or a Rerun recording."""
     from .export import export
 
     path = export(run_dir, fmt, out, force=force)

@@ -25,7 +25,7 @@ from ._config import ConfigError
 
 __all__ = ["RunData", "load_run", "column_unit", "units", "export", "to_mat", "to_csv"]
 
-FORMATS = ("mat", "csv")
+FORMATS = ("mat", "csv", "mcap", "rerun")  # mcap and rerun: slung.export_logs (slung[logs])
 
 
 class RunData(NamedTuple):
@@ -238,10 +238,11 @@ def export(run_dir, fmt: str = "csv", out=None, force: bool = False) -> Path:
     ----------
     run_dir : str or Path
         A run directory (see :func:`load_run`).
-    fmt : {"mat", "csv"}
-        MATLAB ``.mat`` (:func:`to_mat`) or CSV (:func:`to_csv`).
+    fmt : {"mat", "csv", "mcap", "rerun"}
+        MATLAB ``.mat`` (:func:`to_mat`), CSV (:func:`to_csv`), MCAP for Foxglove or a Rerun
+        ``.rrd`` recording (:mod:`slung.export_logs`).
     out : str or Path, optional
-        Output file; default ``RUN_DIR/trajectory.<fmt>``.
+        Output file; default ``RUN_DIR/trajectory.<fmt>`` (``trajectory.rrd`` for rerun).
     force : bool
         Replace an existing output file.
 
@@ -252,8 +253,13 @@ def export(run_dir, fmt: str = "csv", out=None, force: bool = False) -> Path:
     """
     if fmt not in FORMATS:
         raise ConfigError(f"--format: must be one of {', '.join(FORMATS)}, got '{fmt}'")
+    write = {"mat": to_mat, "csv": to_csv}.get(fmt)
+    if write is None:
+        from . import export_logs
+
+        write = export_logs.writer(fmt)  # checks the optional packages before anything is read or written
     run = load_run(run_dir)
-    out = Path(run_dir) / f"trajectory.{fmt}" if out is None else Path(out)
+    out = Path(run_dir) / f"trajectory.{'rrd' if fmt == 'rerun' else fmt}" if out is None else Path(out)
     with atomic_output(out, force) as tmp:
-        (to_mat if fmt == "mat" else to_csv)(run, tmp)
+        write(run, tmp)
     return out
