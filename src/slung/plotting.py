@@ -24,12 +24,12 @@ made. Long runs are thinned by a constant stride to at most ``max_points`` sampl
 and for large teams the per-UAV figures show a subset of the agents (the first six and the
 last); the trajectories figure always draws every path.
 
-Honest scales. Every time plot is scaled to the bulk of its samples, not to its extremes: the
-y-range covers the 0.5-99.5 % quantiles of the lines drawn in the panel, widened by 10 % of that
-span, and is left as matplotlib draws it when no sample lies more than one such span beyond.
-Samples outside the range (a start-up spike of the torque, a diverged end) are drawn as red
-triangles on the panel's edge, and the panel's legend says how many were clipped and how far
-they went. Pass ``robust=False`` for plain full-range scaling.
+Honest scales. Every time plot is scaled to its samples without their outliers: the bulk of a
+panel is the 0.5-99.5 % quantile range [lo, hi] of the lines drawn in it, and samples more than
+5 (hi - lo) beyond the bulk are outliers (a start-up spike of the torque, a diverged end). Without
+outliers the panel shows its full range; with them it shows the range of the other samples, and
+the outliers are drawn as red triangles on the panel's edge, with a legend entry that says how
+many were clipped and how far they went. Pass ``robust=False`` for plain full-range scaling.
 
 Failures and faults. Given the run's ``status`` and ``t_fail`` (as :meth:`slung.Result.plot` and
 ``slung run`` do), every figure's title ends with the status (and ``t_fail`` when the run
@@ -250,13 +250,15 @@ def _figure_legend(fig: Figure, handles: list, title: str | None = None) -> None
                title=title, title_fontsize="small")
 
 
-_CLIP_Q = 0.005  # quantiles (each side) that set a panel's robust y-range
-_CLIP_PAD = 0.1  # range padding, share of the quantile span
-_CLIP_SLACK = 1.0  # samples up to this many spans beyond the quantiles do not trigger clipping
+_CLIP_Q = 0.005  # quantiles (each side) that set a panel's bulk
+_CLIP_SLACK = 5.0  # samples more than this many bulk spans beyond the bulk are clipped
 
 
 def _robust_limits(y: np.ndarray) -> tuple[float, float] | None:
-    """The y-limits of a panel with samples ``y``, or None when full-range scaling is honest."""
+    """The y-limits of a panel with samples ``y``, or None when full-range scaling is honest.
+
+    The bulk is the 0.5-99.5 % quantile range [lo, hi]; samples more than 5 (hi - lo) beyond it
+    are outliers. Without outliers: None. With them: the range of the other samples."""
     y = y[np.isfinite(y)]
     if y.size < 3:
         return None
@@ -264,10 +266,10 @@ def _robust_limits(y: np.ndarray) -> tuple[float, float] | None:
     span = hi - lo
     if not span > 0:
         span = max(1e-6 * max(abs(lo), abs(hi)), 1e-12)
-    ymin, ymax = float(y.min()), float(y.max())
-    if ymin >= lo - _CLIP_SLACK * span and ymax <= hi + _CLIP_SLACK * span:
+    inside = (y >= lo - _CLIP_SLACK * span) & (y <= hi + _CLIP_SLACK * span)
+    if inside.all():
         return None
-    return max(ymin, lo - _CLIP_PAD * span), min(ymax, hi + _CLIP_PAD * span)
+    return float(y[inside].min()), float(y[inside].max())
 
 
 def _clip_panel(ax) -> object | None:
@@ -297,8 +299,9 @@ def _clip_panel(ax) -> object | None:
             worst = far if abs(far) > abs(worst) else worst
             ax.plot(t_out, np.full(t_out.shape, edge), marker, ls="", color="red", ms=5, clip_on=False,
                     zorder=6, gid="clipped")
-    pad = 0.02 * (hi - lo)
-    ax.set_ylim(lo - pad, hi + pad)
+    pad = 0.05 * (hi - lo) if hi > lo else max(1e-12, 1e-6 * abs(hi))
+    lo, hi = lo - pad, hi + pad
+    ax.set_ylim(lo, hi)
     return Line2D([], [], color="red", marker="^", ls="", ms=5,
                   label=f"clipped: {n_clip} samples beyond the axis (to {worst:.3g})")
 
