@@ -191,8 +191,8 @@ class Result:
 
     def _rows(self):
         if self.log is None:
-            raise ValueError("rows: this run kept no rows (run it with keep_rows=True, or read its "
-                             "trajectory.parquet)")
+            raise ValueError("rows: this run kept no rows (run it with keep_rows=True, or read its run "
+                             "directory back with slung.load(RUN_DIR))")
         return self.log
 
     @property
