@@ -26,7 +26,7 @@ from ._rundir import RunData, load_run
 
 __all__ = ["RunData", "load_run", "column_unit", "units", "export", "to_mat", "to_csv"]
 
-FORMATS = ("mat", "csv")
+FORMATS = ("mat", "csv", "mcap", "rerun")  # mcap and rerun: slung.export_logs (slung[logs])
 
 
 # Unit of each column family; the first matching pattern wins. Documented in README "What a run writes".
@@ -206,10 +206,11 @@ def export(run_dir, fmt: str = "csv", out=None, force: bool = False) -> Path:
     ----------
     run_dir : str or Path
         A run directory (see :func:`load_run`).
-    fmt : {"mat", "csv"}
-        MATLAB ``.mat`` (:func:`to_mat`) or CSV (:func:`to_csv`).
+    fmt : {"mat", "csv", "mcap", "rerun"}
+        MATLAB ``.mat`` (:func:`to_mat`), CSV (:func:`to_csv`), MCAP for Foxglove or a Rerun
+        ``.rrd`` recording (:mod:`slung.export_logs`).
     out : str or Path, optional
-        Output file; default ``RUN_DIR/trajectory.<fmt>``.
+        Output file; default ``RUN_DIR/trajectory.<fmt>`` (``trajectory.rrd`` for rerun).
     force : bool
         Replace an existing output file.
 
@@ -220,12 +221,18 @@ def export(run_dir, fmt: str = "csv", out=None, force: bool = False) -> Path:
     """
     if fmt not in FORMATS:
         raise ConfigError(f"--format: must be one of {', '.join(FORMATS)}, got '{fmt}'")
-    out = Path(run_dir) / f"trajectory.{fmt}" if out is None else Path(out)
-    if out.suffix.lower() != f".{fmt}":
-        raise ConfigError(f"--out: --format {fmt} writes a .{fmt} file; got '{out.name}'")
+    write = {"mat": to_mat, "csv": to_csv}.get(fmt)
+    if write is None:
+        from . import export_logs
+
+        write = export_logs.writer(fmt)  # checks the optional packages before anything is read or written
+    suffix = "rrd" if fmt == "rerun" else fmt
+    out = Path(run_dir) / f"trajectory.{suffix}" if out is None else Path(out)
+    if out.suffix.lower() != f".{suffix}":
+        raise ConfigError(f"--out: --format {fmt} writes a .{suffix} file; got '{out.name}'")
     run = load_run(run_dir)
     if fmt == "mat":
         check_mat_names(run)
     with atomic_output(out, force) as tmp:
-        (to_mat if fmt == "mat" else to_csv)(run, tmp)
+        write(run, tmp)
     return out
