@@ -325,7 +325,9 @@ def paper_gusty() -> Scenario:
 
     Figures for a 0.5 kg quadrotor, the AscTec Hummingbird of RotorPy's
     ``hummingbird_params.py`` (Folk et al., RotorPy, 2023), unless stated:
-    * wind: 3 m/s mean along x, moderate MIL-F-8785C turbulence at 10 m (the preset);
+    * wind: 3 m/s mean along x, with MIL-F-8785C low-altitude turbulence that fits it (``mean-wind``:
+      W20 from the mean wind through the standard's log profile) at the team's height, clamped to the
+      model's 10 ft floor: sigma = 0.69, 0.69, 0.35 m/s, L = 23.0, 23.0, 3.05 m;
     * rotor drag d_x = d_y = 4 k_d omega_h = 0.223 N s/m (k_d = 1.19e-4 kg/rad, hover rotor speed
       omega_h = sqrt(m g / (4 k_eta)) = 469 rad/s with k_eta = 5.57e-6 N/(rad/s)^2; Faessler et al.,
       RA-L 2018, identified 0.43-0.46 1/s per unit mass, 0.22 N s/m at 0.5 kg) and
@@ -339,10 +341,10 @@ def paper_gusty() -> Scenario:
       period of latency.
     """
     d = _paper_dict(4.0, "paper-gusty",
-                    "paper-smooth in a 3 m/s wind with moderate turbulence, drag, rotor limits, motor lag, "
+                    "paper-smooth in a 3 m/s wind with turbulence that fits it, drag, rotor limits, motor lag, "
                     "sensor noise and one period of latency.")
     d.update(
-        wind={"mean": [3.0, 0.0, 0.0], "turbulence": "moderate", "altitude": 10.0},
+        wind={"mean": [3.0, 0.0, 0.0], "turbulence": "mean-wind"},
         aero={"uav_drag": [0.223, 0.223, 0.436], "load_cd": 0.47, "load_area": 7.854e-3, "air_density": 1.225},
         actuators={"enabled": True, "arm_length": 0.17, "torque_coefficient": 0.0244, "thrust_min": 0.0,
                    "thrust_max": 2.5 * 0.5 * 9.81 / 4, "motor_tau": 0.02},

@@ -57,20 +57,27 @@ class Gust(_Strict):
 class Wind(_Strict):
     """Air velocity, uniform over the team: mean + Dryden turbulence + discrete gusts.
 
-    ``turbulence`` is ``none``, a MIL-F-8785C low-altitude intensity preset (``light``,
-    ``moderate``, ``severe``: W20 = 15, 30, 45 kt) evaluated at ``altitude``, or ``custom``
-    with explicit ``sigma`` and ``scale_length``. The filters convert the spatial spectrum to
-    time with the airspeed V (Taylor's frozen turbulence): ``airspeed``, or by default
-    max(|mean|, 1 m/s), the speed at which a hovering team sees the field go by.
+    ``turbulence`` is ``none``; ``mean-wind``, MIL-F-8785C's low-altitude model with its wind at
+    20 ft W20 taken from the mean wind through the standard's logarithmic profile (z0 = 0.15 ft),
+    so that the intensity fits the mean wind; a preset with a fixed W20 (``light``, ``moderate``,
+    ``severe``: 15, 30, 45 kt); or ``custom`` with explicit ``sigma`` and ``scale_length``. With a
+    named intensity, ``sigma`` or ``scale_length`` given replaces the derived one. The model is
+    evaluated at ``altitude``, by default the team's height (the mean initial UAV height above
+    z = 0) clamped to the model's floor of 10 ft (and its ceiling of 1000 ft). The filters
+    convert the spatial spectrum to time with the airspeed V (Taylor's frozen turbulence):
+    ``airspeed``, or by default max(|mean|, 1 m/s), the speed at which a hovering team sees the
+    field go by. What the filters cannot discretise for the control period is refused (see
+    :mod:`slung.world._wind`).
     """
 
     mean: Vec3 = Field([0.0, 0.0, 0.0], description="mean wind velocity (world), m/s")
-    turbulence: Literal["none", "light", "moderate", "severe", "custom"] = Field(
-        "none", description="none | light | moderate | severe (MIL-F-8785C) | custom"
+    turbulence: Literal["none", "mean-wind", "light", "moderate", "severe", "custom"] = Field(
+        "none", description="none | mean-wind | light | moderate | severe (MIL-F-8785C) | custom"
     )
-    sigma: Vec3 | None = Field(None, description="custom intensities sigma_u, sigma_v, sigma_w, m/s")
-    scale_length: Vec3 | None = Field(None, description="custom scale lengths L_u, L_v, L_w, m")
-    altitude: float = Field(10.0, description="altitude for the presets' scale lengths and intensities, m")
+    sigma: Vec3 | None = Field(None, description="intensities sigma_u, sigma_v, sigma_w (replace the derived), m/s")
+    scale_length: Vec3 | None = Field(None, description="scale lengths L_u, L_v, L_w (replace the derived), m")
+    altitude: float | None = Field(
+        None, description="altitude of the low-altitude model, m (default the team's height, at least 10 ft)")
     airspeed: float | None = Field(None, description="airspeed V in the Dryden filters, m/s (default max(|mean|, 1))")
     gusts: list[Gust] = Field([], description="discrete 1-cosine gusts")
 
@@ -91,7 +98,7 @@ class Wind(_Strict):
     @classmethod
     def _alt(cls, v):
         # MIL-F-8785C's low-altitude model holds from 10 ft to 1000 ft
-        if not (math.isfinite(v) and 3.048 <= v <= 304.8):
+        if v is not None and not (math.isfinite(v) and 3.048 <= v <= 304.8):
             raise ValueError("must be between 3.048 m (10 ft) and 304.8 m (1000 ft), the low-altitude model's range")
         return v
 
@@ -101,8 +108,8 @@ class Wind(_Strict):
     def _custom(self):
         if self.turbulence == "custom" and (self.sigma is None or self.scale_length is None):
             raise ValueError("wind.turbulence: 'custom' needs wind.sigma and wind.scale_length")
-        if self.turbulence != "custom" and (self.sigma is not None or self.scale_length is not None):
-            raise ValueError("wind.sigma: explicit sigma and scale_length need wind.turbulence = 'custom'")
+        if self.turbulence == "none" and (self.sigma is not None or self.scale_length is not None):
+            raise ValueError("wind.sigma: explicit sigma and scale_length need a wind.turbulence other than 'none'")
         return self
 
     @property
@@ -236,6 +243,9 @@ class Fault(_Strict):
 
 def check_world(sc) -> None:
     """Cross-section checks that need the team (raise ValueError with the dotted field)."""
+    from . import _wind
+
+    _wind.check(sc.wind, sc.sim.control_dt, _wind.team_height(sc))
     n = sc.team.n
     D = np.asarray(sc.aero.uav_drag, float)
     if D.ndim == 2 and D.shape[0] != n:

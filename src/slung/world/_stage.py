@@ -85,7 +85,7 @@ class World:
         D = np.broadcast_to(np.asarray(a.uav_drag, float), (n, 3))
         s = sc.sensors
         self.params = WorldParams(
-            _wind.wind_params(sc.wind, dt) if self.has_wind or self.has_aero else None,
+            _wind.wind_params(sc.wind, dt, _wind.team_height(sc)) if self.has_wind or self.has_aero else None,
             _aero.AeroParams(f(D), f(0.5 * a.air_density * a.load_cd * a.load_area)) if self.has_aero else None,
             _actuators.rotor_params(sc.actuators, dt) if self.has_rotor else None,
             _sensors.SensorParams(f([s.position_noise, s.velocity_noise, s.attitude_noise, s.rate_noise]))

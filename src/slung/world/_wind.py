@@ -22,9 +22,31 @@ Frame: u is along the horizontal mean wind (world x when there is none), v is ho
 to its left, w is up. The field is uniform over the team (every UAV and the load feel the
 same wind): the team spans a few metres, much less than the scale lengths at low altitude.
 
-Low-altitude presets (h in ft; MIL-F-8785C): L_w = h, L_u = L_v = h / (0.177 + 0.000823 h)^1.2,
-sigma_w = 0.1 W20, sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4, with the wind speed
-at 20 ft W20 = 15, 30, 45 kt for light, moderate, severe.
+Low-altitude model (h in ft; MIL-F-8785C): L_w = h, L_u = L_v = h / (0.177 + 0.000823 h)^1.2,
+sigma_w = 0.1 W20, sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4, where W20 is the
+wind speed at 20 ft. The presets fix W20 = 15, 30, 45 kt (light, moderate, severe). The
+``mean-wind`` intensity takes W20 from the scenario's own mean wind instead, so that the
+turbulence fits it: the mean wind is the wind at the team's height h, and MIL-F-8785C's
+logarithmic wind-shear profile
+
+    W(h) = W20 ln(h / z0) / ln(20 ft / z0),   z0 = 0.15 ft (its figure for Category C, the
+                                              terminal flight phases near the ground)
+
+gives W20 = |mean_horizontal| ln(20 ft / z0) / ln(h / z0). At h = 10 ft (the model's floor)
+W20 = 1.165 |mean|; at 10 m, 0.908 |mean|. Then sigma_u / |mean| = 0.229 at 10 ft and
+0.172 at 10 m, inside Taylor's frozen-turbulence assumption (sigma << V).
+
+The altitude h is ``wind.altitude`` when given; otherwise the team's height, the mean initial
+height of the UAVs above z = 0 (world z up, the ground at z = 0), clamped to the model's range
+[10 ft, 1000 ft]. Explicit ``sigma`` and ``scale_length`` replace the derived ones (either or
+both), and ``custom`` takes both from the configuration alone.
+
+What the filters can discretise (checked when the scenario is validated, :func:`check`): each
+filter time constant tau = L / V must lie in [dt / 100, 1e6 dt] for the control period dt
+(within it the discrete stationary variance matches sigma^2 to 1e-9 relative; beyond dt/tau ~
+700 the matrix exponential overflows, and as dt/tau -> 0 the filter's pole reaches 1 and the
+stationary covariance is lost to rounding); sigma <= 100 m/s and |mean| <= 100 m/s (far
+above any wind a quadrotor flies in: severe turbulence at 10 ft is sigma_u = 4.6 m/s).
 """
 
 from __future__ import annotations
@@ -38,6 +60,11 @@ import numpy as np
 FT = 0.3048  # m
 KT = 0.514444  # m/s
 W20 = {"light": 15.0 * KT, "moderate": 30.0 * KT, "severe": 45.0 * KT}
+Z0 = 0.15 * FT  # m, MIL-F-8785C's roughness length of the wind-shear profile (Category C)
+ALT_MIN, ALT_MAX = 10.0 * FT, 1000.0 * FT  # m, the low-altitude model's range
+SIGMA_MAX = 100.0  # m/s, the largest turbulence intensity accepted
+MEAN_MAX = 100.0  # m/s, the largest mean wind speed accepted
+DT_OVER_TAU_MAX, DT_OVER_TAU_MIN = 100.0, 1e-6  # the filters' discretisable range of dt / (L / V)
 
 
 class WindParams(NamedTuple):
@@ -53,11 +80,18 @@ class WindParams(NamedTuple):
     gust_peak: jax.Array  # (G, 3) m/s
 
 
-def preset(intensity: str, altitude: float):
-    """MIL-F-8785C low-altitude sigma (3,) m/s and scale lengths (3,) m at ``altitude`` (m)."""
+def w20_from_mean(speed: float, altitude: float) -> float:
+    """The wind at 20 ft (m/s) of MIL-F-8785C's logarithmic profile whose speed at ``altitude``
+    (m) is ``speed`` (m/s): W20 = speed ln(20 ft / z0) / ln(h / z0), z0 = 0.15 ft."""
+    return float(speed) * np.log(20.0 * FT / Z0) / np.log(altitude / Z0)
+
+
+def preset(intensity, altitude: float):
+    """MIL-F-8785C low-altitude sigma (3,) m/s and scale lengths (3,) m at ``altitude`` (m).
+    ``intensity`` is a preset name (light, moderate, severe) or W20 itself in m/s."""
     h = altitude / FT
     den = 0.177 + 0.000823 * h
-    sw = 0.1 * W20[intensity]
+    sw = 0.1 * (W20[intensity] if isinstance(intensity, str) else float(intensity))
     su = sw / den**0.4
     Lw, Lu = h * FT, h / den**1.2 * FT
     return np.array([su, su, sw]), np.array([Lu, Lu, Lw])
@@ -115,18 +149,78 @@ def _frame(mean):
     return np.stack([eu, ev, [0.0, 0.0, 1.0]], 1)  # columns: u, v, w directions in the world
 
 
-def wind_params(cfg, dt: float) -> WindParams:
-    """Build :class:`WindParams` from a ``[wind]`` section for control period ``dt`` (s)."""
+def team_height(sc) -> float:
+    """The team's height (m): the mean initial height of the UAVs above z = 0."""
+    return float(np.mean(np.asarray(sc.team.position, float)[:, 2]))
+
+
+def altitude(cfg, height: float | None = None) -> float:
+    """The altitude (m) of the low-altitude model: ``wind.altitude`` when given, else the team's
+    ``height`` (m; None: the floor) clamped to [10 ft, 1000 ft]."""
+    if cfg.altitude is not None:
+        return float(cfg.altitude)
+    h = ALT_MIN if height is None or not np.isfinite(height) else float(height)
+    return float(np.clip(h, ALT_MIN, ALT_MAX))
+
+
+def intensity(cfg, height: float | None = None):
+    """Turbulence sigma (3,) m/s and scale lengths (3,) m of a ``[wind]`` section for a team at
+    ``height`` (m): the preset or the mean-wind model at :func:`altitude`, then the explicit
+    ``sigma`` and ``scale_length`` in their place where given. ``none``: zeros and unit lengths."""
+    if cfg.turbulence == "none":
+        return np.zeros(3), np.ones(3)
+    if cfg.turbulence == "custom":
+        return np.asarray(cfg.sigma, float), np.asarray(cfg.scale_length, float)
+    h = altitude(cfg, height)
+    if cfg.turbulence == "mean-wind":
+        sigma, L = preset(w20_from_mean(np.linalg.norm(np.asarray(cfg.mean, float)[:2]), h), h)
+    else:
+        sigma, L = preset(cfg.turbulence, h)
+    if cfg.sigma is not None:
+        sigma = np.asarray(cfg.sigma, float)
+    if cfg.scale_length is not None:
+        L = np.asarray(cfg.scale_length, float)
+    return sigma, L
+
+
+def check(cfg, dt: float, height: float | None = None) -> None:
+    """Refuse (``ValueError`` naming the field) a ``[wind]`` section whose turbulence the filters
+    cannot discretise for the control period ``dt`` (s); see the module docstring."""
+    speed = float(np.linalg.norm(np.asarray(cfg.mean, float)))
+    if speed > MEAN_MAX:
+        raise ValueError(f"wind.mean: |mean| = {speed:.3g} m/s is more than the {MEAN_MAX:g} m/s accepted")
+    if cfg.turbulence == "none":
+        return
+    sigma, L = intensity(cfg, height)
+    if np.max(sigma) > SIGMA_MAX:
+        field = "wind.sigma" if cfg.sigma is not None else "wind.mean"
+        raise ValueError(f"{field}: turbulence intensity sigma = {np.max(sigma):.3g} m/s is more than the "
+                         f"{SIGMA_MAX:g} m/s accepted")
+    V = airspeed(cfg)
+    for k, name in enumerate("uvw"):
+        if sigma[k] == 0:
+            continue  # a component that is off needs no filter
+        r = dt / (L[k] / V)
+        if DT_OVER_TAU_MIN <= r <= DT_OVER_TAU_MAX:
+            continue
+        field = ("wind.scale_length" if cfg.scale_length is not None else
+                 "wind.airspeed" if cfg.airspeed is not None else
+                 "wind.mean" if r > 1 else "sim.control_dt")
+        bound = (f"shorter than dt / {DT_OVER_TAU_MAX:g}" if r > DT_OVER_TAU_MAX
+                 else f"longer than {1 / DT_OVER_TAU_MIN:.0e} dt")
+        raise ValueError(f"{field}: the {name} filter's time constant L_{name} / V = {L[k]:.3g} m / {V:.3g} m/s "
+                         f"= {L[k] / V:.3g} s is {bound} (dt = {dt:g} s), which the turbulence filters "
+                         f"cannot discretise")
+
+
+def wind_params(cfg, dt: float, height: float | None = None) -> WindParams:
+    """Build :class:`WindParams` from a ``[wind]`` section for control period ``dt`` (s) and a
+    team at ``height`` (m; see :func:`altitude`)."""
     from scipy.linalg import solve_discrete_lyapunov
 
     mean = np.asarray(cfg.mean, float)
-    if cfg.turbulence == "none":
-        sigma, L = np.zeros(3), np.ones(3)
-    elif cfg.turbulence == "custom":
-        sigma, L = np.asarray(cfg.sigma, float), np.asarray(cfg.scale_length, float)
-    else:
-        sigma, L = preset(cfg.turbulence, cfg.altitude)
-    V = airspeed(cfg)
+    sigma, L = intensity(cfg, height)
+    V = airspeed(cfg) if cfg.turbulence != "none" else 1.0  # no turbulence: the (zero) filters' V is moot
     A, B, C = filters(sigma, L, V)
     Phi, Qd = discretize(A, B, dt)
     Pinf = solve_discrete_lyapunov(Phi, Qd)
