@@ -204,6 +204,13 @@ class Geometric(_Strict):
 
 
 class Gains(_Strict):
+    """The controllers' gains, and which named set a run flies with (``set``): ``printed`` (these
+    values as they are; the paper's Table by default), ``hardware`` (derived from the actuators,
+    sensing and control period, :mod:`slung.control._gains`; these values are then not used) or
+    ``auto`` (``hardware`` when ``[actuators]`` is on, else ``printed``)."""
+
+    set: Literal["auto", "printed", "hardware"] = Field(
+        "auto", description="gain set: auto (hardware with [actuators], else printed) | printed | hardware")
     load: PID = PID(kp=[9.0] * 3, kd=[3.5] * 3, ki=[0.2] * 3)
     uav: UavPID = UavPID(kp=[40.0, 40.0, 60.0], kd=[10.0, 10.0, 12.0], ki=[2.0, 2.0, 4.0])
     attitude: Attitude = Attitude()

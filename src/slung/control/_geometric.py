@@ -71,7 +71,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Callable, NamedTuple
+from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -111,6 +111,7 @@ class GeometricParams(NamedTuple):
     g: jax.Array  # () gravity, m/s^2
     team: Team  # allocation data
     dt: jax.Array  # () control period, s (integrator)
+    int_limit: Any = None  # (3,) anti-windup bound of the load integral, m s (None: no clamp)
 
 
 class GeometricMemory(NamedTuple):
@@ -281,13 +282,17 @@ class Geometric:
         x_id = ref[0] - p.L[:, None] * q_d
         extra = GeometricSignals(q_d, dq_d, e_q, u, quat_from_rotmat(R_d), W_d, e_R)
         new_mem = GeometricMemory(mem.int_eL + p.dt * e)
+        if p.int_limit is not None:  # anti-windup (the hardware gain set)
+            new_mem = GeometricMemory(jnp.clip(new_mem.int_eL, -p.int_limit, p.int_limit))
         return Inputs(f, torque, jnp.zeros((n, 3)), jnp.zeros(3)), new_mem, ControlOut(ref[0], x_id, t_d, extra)
 
 
 def geometric_gains(sc) -> GeometricGains:
-    """:class:`GeometricGains` from a scenario's ``gains.geometric``."""
+    """:class:`GeometricGains` from a scenario's ``gains.geometric`` (of its named gain set)."""
     from .._config import per_agent
+    from ._gains import resolve
 
+    sc = resolve(sc)
     n = sc.team.n
     f = lambda v: jnp.asarray(np.asarray(v, dtype=float))
     gg = sc.gains.geometric
@@ -303,8 +308,11 @@ def geometric_params(sc, plant) -> GeometricParams:
         a = np.asarray(sc.load.position, float) - np.asarray(sc.team.position, float)
     a = a / np.linalg.norm(a, axis=1, keepdims=True)
     team = Team(jnp.asarray(a), plant.m_L, plant.g, jnp.asarray(float(sc.allocation.weight)))
+    from ._gains import geometric_integral_limit
+
+    lim = geometric_integral_limit(sc)
     return GeometricParams(geometric_gains(sc), plant.m, plant.J, plant.L, plant.m_L, plant.g, team,
-                           jnp.asarray(float(sc.sim.control_dt)))
+                           jnp.asarray(float(sc.sim.control_dt)), None if lim is None else jnp.asarray(lim))
 
 
 GEOMETRIC = Geometric()

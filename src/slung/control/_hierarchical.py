@@ -86,6 +86,7 @@ class ControlParams(NamedTuple):
     team: Team  # allocation data
     dt: jax.Array  # () control period, s (integrators)
     attitude: Any = None  # parameters of a custom attitude law (None: the law receives ``gains``)
+    int_limits: Any = None  # anti-windup bounds (load (3,), UAVs (n, 3)) of the integrals, m s (None: no clamp)
 
 
 class Memory(NamedTuple):
@@ -218,7 +219,9 @@ class QuaternionAttitude:
 
     def specialise(self, sc) -> "QuaternionAttitude":
         """The law with the scenario's ``gains.attitude.rate_error``."""
-        return QuaternionAttitude(sc.gains.attitude.rate_error)
+        from ._gains import resolve
+
+        return QuaternionAttitude(resolve(sc).gains.attitude.rate_error)
 
 
 def load_law(ref, s: State, p: ControlParams, mem: Memory, accel: dict | None = None,
@@ -316,9 +319,11 @@ class Hierarchical:
     def specialise(self, sc, allocate=None, attitude=None) -> "Hierarchical":
         """Fill the layers left unset with the ones the scenario (or the simulate keywords) names,
         and take ``controller.load_sign`` and ``gains.uav.alpha_rate_term`` (both static)."""
+        from ._gains import resolve
+
         return dataclasses.replace(self, allocate=self.allocate or allocate, attitude=self.attitude or attitude,
                                    load_sign=sc.controller.load_sign,
-                                   alpha_rate_term=bool(sc.gains.uav.alpha_rate_term))
+                                   alpha_rate_term=bool(resolve(sc).gains.uav.alpha_rate_term))
 
     def init(self, sc, plant):
         """Parameters (:class:`ControlParams`) and memory (:class:`Memory`) for a scenario."""
@@ -349,6 +354,9 @@ class Hierarchical:
             [jnp.stack([mem.int_eL, ld.e, ld.de]), jnp.stack([mem.int_e, uo.e_i, uo.de_i], 1).reshape(3 * n, 3)]
         ).reshape(-1)
         new_mem = Memory(mem.int_eL + p.dt * ld.e, mem.int_e + p.dt * uo.e_i)
+        if p.int_limits is not None:  # anti-windup (the hardware gain set): clamp every integral
+            lim_L, lim_u = p.int_limits
+            new_mem = Memory(jnp.clip(new_mem.int_eL, -lim_L, lim_L), jnp.clip(new_mem.int_e, -lim_u, lim_u))
         u = Inputs(f_d, tau, jnp.zeros((n, 3)), jnp.zeros(3))
         extra = PaperSignals(al.dalpha_d, al.ddalpha_d, uo.v_id, uo.u_i, q_d, w_d, chi, al.infeasible)
         return u, new_mem, ControlOut(ref[0], uo.x_id, al.t_d, extra)
@@ -357,7 +365,10 @@ class Hierarchical:
 def paper_params(sc, plant) -> ControlParams:
     """The hierarchical controller's :class:`ControlParams` for a scenario and its plant params."""
     from .._config import per_agent
+    from ._gains import integral_limits, resolve
 
+    limits = integral_limits(sc)
+    sc = resolve(sc)  # the named gain set the scenario flies with
     n = sc.team.n
     f = lambda v: np.asarray(v, dtype=float)  # host arrays: no device dispatch per trial
     if sc.allocation.directions is not None:
@@ -372,7 +383,9 @@ def paper_params(sc, plant) -> ControlParams:
         f(per_agent(gu.kp, n)), f(per_agent(gu.kd, n)), f(per_agent(gu.ki, n)),
         f(per_agent(ga.rho, n)), f(per_agent(ga.kd, n)), f(per_agent(ga.beta, n)), f(per_agent(ga.gamma, n)),
     )
-    return ControlParams(gains, plant.m, plant.L, plant.J, plant.m_L, plant.g, team, f(sc.sim.control_dt))
+    limits = None if limits is None else (f(limits[0]), f(limits[1]))
+    return ControlParams(gains, plant.m, plant.L, plant.J, plant.m_L, plant.g, team, f(sc.sim.control_dt),
+                         None, limits)
 
 
 PAPER = Hierarchical()

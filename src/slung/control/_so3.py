@@ -158,8 +158,9 @@ class SO3Attitude:
     def params(self, sc) -> SO3Gains:
         """k_R (n, 3) N m/rad and k_W (n, 3) N m s/rad from the scenario's ``gains.attitude``."""
         from .._config import per_agent
+        from ._gains import resolve
 
-        n, a = sc.team.n, sc.gains.attitude
+        n, a = sc.team.n, resolve(sc).gains.attitude
         return SO3Gains(jnp.asarray(per_agent(a.k_R, n)), jnp.asarray(per_agent(a.k_W, n)))
 
 

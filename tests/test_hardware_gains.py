@@ -1,0 +1,123 @@
+"""Gains that fit the hardware: the derived bandwidths, the linearised loop margins they give
+(pinned), the named gain sets and their automatic choice, anti-windup, and the printed gains'
+failure kept reproducible."""
+
+import math
+
+import numpy as np
+import pytest
+
+import slung
+from slung.control import _gains as G
+
+
+@pytest.fixture(scope="module")
+def gusty():
+    return slung.scenarios.get("paper-gusty")
+
+
+@pytest.fixture(scope="module")
+def margins(gusty):
+    return G.margins(gusty)
+
+
+def test_loop_margins_of_the_hardware_gains_are_pinned(margins):
+    """paper-gusty (20 ms motors, 0.68 N m of roll torque about hover, 1 ms period, one period of
+    latency): attitude PM 45.0 deg (the design's floor) and GM 28.2; UAV loop PM 34.0 deg, GM 3.08;
+    load loop PM 69.9 deg, GM 3.43; the discrete closed attitude loop has spectral radius 0.985."""
+    want = {"attitude": (45.0, 28.18), "yaw": (60.5, 90.2), "uav": (34.0, 3.08), "load": (69.9, 3.43)}
+    for loop, (pm, gm) in want.items():
+        assert abs(margins[loop]["pm"] - pm) < 0.5, (loop, margins[loop])
+        assert abs(margins[loop]["gm"] / gm - 1) < 0.02, (loop, margins[loop])
+        assert margins[loop]["pm"] >= 30 and margins[loop]["gm"] >= 2  # every loop: robust
+    assert 0.98 < margins["rho"] < 0.99
+
+
+def test_gain_margin_agrees_with_the_closed_loop_eigenvalues(gusty):
+    """Two routes to one fact: the attitude loop with its gains scaled by the gain margin (from the
+    frequency response) is on the edge of stability (closed-loop spectral radius 1, from the
+    eigenvalues), and 10 % below it is stable, 10 % above unstable."""
+    d = G.design(gusty)
+    J, w = d.J[0], d.w_att[0]
+    Kp, Kd = J * w**2, 2 * G.ZETA * J * w
+    gm = G.margins(gusty)["attitude"]["gm"]
+    rho = lambda k: np.max(np.abs(np.linalg.eigvals(G.attitude_closed_loop(J, k * Kp, k * Kd, d.tau_m, d.dt,
+                                                                              d.latency)[0])))
+    assert abs(rho(gm) - 1) < 2e-3
+    assert rho(0.9 * gm) < 1 < rho(1.1 * gm)
+
+
+def test_printed_attitude_gains_are_unstable_on_the_same_model(gusty):
+    """The paper's K_d = 16, rho = 62.5 (K_p = 500 N m/rad) on the discrete axis with one period of
+    latency: spectral radius 1.016 with the 20 ms motor and 1.013 with 5 ms, unstable before any
+    saturation, where the hardware design gives 0.985."""
+    J = 0.0232
+    for tau_m, want in ((0.02, 1.016), (0.005, 1.013)):
+        A = G.attitude_closed_loop(J, 500.0, 16.0, tau_m, 1e-3, 1)[0]
+        assert abs(np.max(np.abs(np.linalg.eigvals(A))) - want) < 1e-3
+
+
+def test_bandwidths_follow_the_actuators(gusty):
+    """The attitude bandwidth is set by the margins for a 20 ms motor (12.6 rad/s), rises as the
+    motor gets faster, and is capped by the torque authority when the motor is ideal; each outer
+    loop is SEPARATION times slower."""
+    d = G.design(gusty)
+    assert abs(d.w_att[0] - 12.59) < 0.05 and d.limits["attitudex"] == "margin"
+    assert d.w_uav == pytest.approx(d.w_att[0] / G.SEPARATION) and d.w_load == pytest.approx(d.w_uav / G.SEPARATION)
+    f_h = (0.5 + 0.225 / 3) * 9.81 / 4  # hover rotor thrust, N; the room below it (to 0) is the smaller
+    np.testing.assert_allclose(d.tau_max[:2], 4 * 0.17 / math.sqrt(2) * min(2.5 * 0.5 * 9.81 / 4 - f_h, f_h))
+    fast = G.design(gusty.updated(**{"actuators.motor_tau": 0.005}))
+    assert fast.w_att[0] > d.w_att[0]
+    ideal = G.design(gusty.updated(**{"actuators.motor_tau": 0.0}))
+    assert ideal.limits["attitudex"] == "authority"
+    assert ideal.w_att[0] == pytest.approx(math.sqrt(ideal.tau_max[0] / (0.0232 * G.THETA_LIN)))
+
+
+def test_gain_set_is_chosen_automatically_and_printed_stays_reachable(gusty):
+    smooth = slung.scenarios.get("paper-smooth")
+    assert G.chosen(smooth) == "printed" and G.resolve(smooth) is smooth  # no [actuators]: untouched
+    assert G.chosen(gusty) == "hardware"
+    hw = G.resolve(gusty).gains
+    assert hw.set == "hardware" and hw.uav.alpha_rate_term is False and hw.attitude.beta == [0.0] * 3
+    printed = gusty.updated(**{"gains.set": "printed"})
+    assert G.resolve(printed) is printed
+    assert printed.gains.attitude.kd == [16.0] * 3 and printed.gains.attitude.rho == [62.5] * 3  # the Table
+    assert printed.gains.uav.kp == [40.0, 40.0, 60.0] and printed.gains.load.kp == [9.0] * 3
+    # the hardware set on a scenario without actuators: ideal actuators, bandwidth from the period
+    assert G.chosen(smooth.updated(**{"gains.set": "hardware"})) == "hardware"
+
+
+def test_gains_derive_from_the_bandwidths(gusty):
+    d = G.design(gusty)
+    hw = G.resolve(gusty).gains
+    wi = d.w_uav / G.INTEGRAL_RATIO
+    assert hw.uav.kp[0] == pytest.approx(0.5 * (d.w_uav**2 + 2 * G.ZETA * d.w_uav * wi))
+    assert hw.uav.ki[0] == pytest.approx(0.5 * d.w_uav**2 * wi)
+    Kd, rho = hw.attitude.kd[0], hw.attitude.rho[0]
+    assert Kd * rho / 2 == pytest.approx(0.0232 * d.w_att[0] ** 2)  # K_p of the quaternion law
+    assert hw.attitude.k_R[0] == pytest.approx(Kd * rho / 2) and hw.attitude.k_W[0] == pytest.approx(Kd)
+    assert hw.geometric.k_q == pytest.approx(d.w_uav**2)
+    assert hw.geometric.k_x[0] == pytest.approx(d.w_load**2 * (1 + 2 * G.ZETA / G.INTEGRAL_RATIO))
+
+
+def test_every_integrator_has_an_anti_windup_bound(gusty):
+    lim_L, lim_u = G.integral_limits(gusty)
+    hw = G.resolve(gusty).gains
+    room = 4 * 2.5 * 0.5 * 9.81 / 4 - (0.5 + 0.075) * 9.81
+    np.testing.assert_allclose(np.asarray(hw.uav.ki) * lim_u, G.INTEGRAL_SHARE * room)
+    np.testing.assert_allclose(np.asarray(hw.load.ki) * lim_L, G.INTEGRAL_SHARE * 0.225 * 9.81)
+    np.testing.assert_allclose(np.asarray(hw.geometric.k_i) * G.geometric_integral_limit(gusty),
+                               G.INTEGRAL_SHARE * 9.81)
+    assert G.integral_limits(slung.scenarios.get("paper-smooth")) is None
+
+
+def test_printed_gains_still_fail_and_the_hardware_gains_fly(gusty):
+    """By name, the printed gains in the former paper-gusty world (the fixed moderate preset at 10 m)
+    stop with event_limit at 1.663 s, as before; the hardware set, chosen by default, flies 3 s of
+    the same world."""
+    old = gusty.updated(**{"gains.set": "printed", "sim.duration": 2.0, "wind.turbulence": "moderate",
+                           "wind.altitude": 10.0})
+    bad = slung.simulate(old)
+    assert bad.status == "event_limit" and abs(bad.t_fail - 1.663) < 2e-3
+    good = slung.simulate(old.updated(**{"gains.set": "auto", "sim.duration": 3.0}))
+    assert good.status == "ok"
