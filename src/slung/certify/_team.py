@@ -261,12 +261,14 @@ def team_from_scenario(scenario) -> Team:
 
     Reads ``scenario.load.mass``, ``scenario.team.mass``, ``scenario.team.cable_length``,
     ``scenario.gains.load.kp/kd/ki`` and ``scenario.gains.uav.kp/kd/ki`` (one 3-vector
-    shared by all agents, or one per agent).
+    shared by all agents, or one per agent), of the named gain set the scenario flies with
+    (``gains.set``; see :mod:`slung.control._gains`).
     """
     from .._config import per_agent
+    from ..control._gains import resolve
 
     n = scenario.team.n
-    g = scenario.gains
+    g = resolve(scenario).gains
     kU = tuple(per_agent(getattr(g.uav, k), n) for k in ("kp", "kd", "ki"))
     kL = tuple(np.asarray(getattr(g.load, k), float) for k in ("kp", "kd", "ki"))
     m, L = (_shared(getattr(scenario.team, k)) for k in ("mass", "cable_length"))

@@ -1,0 +1,45 @@
+"""Print the robustness table (Markdown) of a finished ``slung sweep examples/robustness.toml`` run.
+
+    python examples/robustness_table.py runs/robustness
+
+One row per controller, gain set and mean wind: trials, success rate with its 95 % Wilson interval
+(status ok and the steady load error under the spec's threshold), and the steady load error's p50,
+p95 and max over the trials (a trial that did not finish ok counts as an infinite error, so p95 and
+max read "inf" when more than 5 % or any trial failed).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from slung.sweep import wilson
+
+
+def table(run: Path) -> str:
+    df = pd.concat([pd.read_parquet(p) for p in sorted((run / "trials").glob("part-*.parquet"))], ignore_index=True)
+    summary = json.loads((run / "summary.json").read_text())
+    metric, thr = summary["success"]["metric"], summary["success"]["threshold"]
+    values = {p["point"]: p["values"] for p in summary["points"]}
+    lines = [f"| controller | gains | mean wind (m/s) | trials | success (95 % Wilson) | {metric} p50 | p95 | max |",
+             "|---|---|---|---|---|---|---|---|"]
+    fmt = lambda x: "inf" if not np.isfinite(x) else f"{x * 100:.1f} cm"
+    for point, sel in df.groupby("point"):
+        v = values[int(point)]
+        e = np.where(sel["status"].to_numpy() == "ok", sel[metric].to_numpy(float), np.inf)
+        e = np.where(np.isfinite(e), e, np.inf)
+        ok = int((e < thr).sum())
+        p, lo, hi = wilson(ok, len(e))
+        wind = float(np.linalg.norm(v.get("wind.mean", [0, 0, 0])))
+        lines.append(f"| {v.get('controller.law', 'paper')} | {v.get('gains.set', 'auto')} | {wind:g} | {len(e)} | "
+                     f"{p * 100:.0f} % ({lo * 100:.0f}-{hi * 100:.0f} %) | {fmt(np.quantile(e, 0.5, method='inverted_cdf'))} | "
+                     f"{fmt(np.quantile(e, 0.95, method='inverted_cdf'))} | {fmt(e.max())} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(table(Path(sys.argv[1])))
