@@ -327,7 +327,7 @@ def paper_gusty() -> Scenario:
     ``hummingbird_params.py`` (Folk et al., RotorPy, 2023), unless stated:
     * wind: 3 m/s mean along x, with MIL-F-8785C low-altitude turbulence that fits it (``mean-wind``:
       W20 from the mean wind through the standard's log profile) at the team's height, clamped to the
-      model's 10 ft floor: sigma = 0.69, 0.69, 0.35 m/s, L = 23.0, 23.0, 3.05 m;
+      model's 10 ft floor: sigma = 0.69, 0.69, 0.35 m/s, L = 23.1, 23.1, 3.05 m;
     * rotor drag d_x = d_y = 4 k_d omega_h = 0.223 N s/m (k_d = 1.19e-4 kg/rad, hover rotor speed
       omega_h = sqrt(m g / (4 k_eta)) = 469 rad/s with k_eta = 5.57e-6 N/(rad/s)^2; Faessler et al.,
       RA-L 2018, identified 0.43-0.46 1/s per unit mass, 0.22 N s/m at 0.5 kg) and
