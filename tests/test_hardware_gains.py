@@ -121,3 +121,15 @@ def test_printed_gains_still_fail_and_the_hardware_gains_fly(gusty):
     assert bad.status == "event_limit" and abs(bad.t_fail - 1.663) < 2e-3
     good = slung.simulate(old.updated(**{"gains.set": "auto", "sim.duration": 3.0}))
     assert good.status == "ok"
+
+
+def test_certificate_reads_the_gain_set_the_scenario_flies(gusty):
+    """The certificate of paper-gusty is that of the hardware gains it flies, not the printed Table."""
+    from slung.certify._team import team_from_scenario
+
+    t = team_from_scenario(gusty)
+    hw = G.resolve(gusty).gains
+    np.testing.assert_allclose(t.kpL, hw.load.kp)
+    np.testing.assert_allclose(np.asarray(t.kp).reshape(-1, 3)[0], hw.uav.kp)
+    printed = team_from_scenario(gusty.updated(**{"gains.set": "printed"}))
+    np.testing.assert_allclose(printed.kpL, [9.0] * 3)
