@@ -143,6 +143,9 @@ def control(ctrl: Hierarchical, t, s, ref, p, mem: Memory, *, finite: bool = Fal
     chi = jnp.concatenate([jnp.stack([mem.int_eL, e, de]),
                            jnp.stack([mem.int_e, e_i, de_i], 1).reshape((3 * n, 3) + B)]).reshape((-1,) + B)
     new_mem = Memory(mem.int_eL + p.dt * e, mem.int_e + p.dt * e_i)
+    if p.int_limits is not None:  # anti-windup (the hardware gain set), as in Hierarchical.__call__
+        lim_L, lim_u = p.int_limits
+        new_mem = Memory(jnp.clip(new_mem.int_eL, -lim_L, lim_L), jnp.clip(new_mem.int_e, -lim_u, lim_u))
     u = Inputs(f_d, tau, jnp.zeros((n, 3) + B), jnp.zeros((3,) + B))
     extra = PaperSignals(dalpha_d, ddalpha_d, v_id, u_i, q_d, w_d, chi, jnp.zeros(B))
     res = u, new_mem, ControlOut(x_Ld, x_id, t_d, extra)
