@@ -133,3 +133,30 @@ def test_certificate_reads_the_gain_set_the_scenario_flies(gusty):
     np.testing.assert_allclose(np.asarray(t.kp).reshape(-1, 3)[0], hw.uav.kp)
     printed = team_from_scenario(gusty.updated(**{"gains.set": "printed"}))
     np.testing.assert_allclose(printed.kpL, [9.0] * 3)
+
+
+def test_anti_windup_clamps_every_integral_in_both_forms_of_the_controller(gusty):
+    """A wound-up memory (1e6 m s in every integral) comes out of one control period clamped to the
+    bounds, in the single-run controller and in the lane-last one the batched sweeps use."""
+    import jax
+    import jax.numpy as jnp
+
+    from slung.control import Memory
+    from slung.control import _lanes
+
+    b = slung.build(gusty)
+    lim_L, lim_u = G.integral_limits(gusty)
+    ref = np.zeros((5, 3))
+    for sign in (1.0, -1.0):
+        mem = Memory(np.full(3, sign * 1e6), np.full((3, 3), sign * 1e6))
+        _, new, _ = b.controller(0.0, b.state0, ref, b.control, mem)
+        np.testing.assert_array_equal(new.int_eL, sign * lim_L)
+        np.testing.assert_array_equal(new.int_e, sign * lim_u)
+        lane = lambda tree: jax.tree_util.tree_map(lambda x: jnp.asarray(x)[..., None], tree)
+        _, new_l, _ = _lanes.control(b.controller, 0.0, lane(b.state0), lane(ref), lane(b.control), lane(mem))
+        np.testing.assert_array_equal(np.asarray(new_l.int_eL)[:, 0], sign * lim_L)
+        np.testing.assert_array_equal(np.asarray(new_l.int_e)[..., 0], sign * lim_u)
+    printed = slung.build(gusty.updated(**{"gains.set": "printed"}))
+    assert printed.control.int_limits is None
+    _, new, _ = printed.controller(0.0, printed.state0, ref, printed.control, Memory(np.full(3, 1e6), np.full((3, 3), 1e6)))
+    assert np.all(np.asarray(new.int_eL) > 1e6 - 1)  # the printed set keeps its unbounded integrals
