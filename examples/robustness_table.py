@@ -1,4 +1,5 @@
-"""Print the robustness table (Markdown) of a finished ``slung sweep examples/robustness.toml`` run.
+"""Print the robustness table (Markdown) of a ``slung sweep examples/robustness.toml`` run (the parts
+written so far, so a sweep still running gives the rows it has).
 
     python examples/robustness_table.py runs/robustness
 
@@ -22,20 +23,19 @@ from slung.sweep import wilson
 
 def table(run: Path) -> str:
     df = pd.concat([pd.read_parquet(p) for p in sorted((run / "trials").glob("part-*.parquet"))], ignore_index=True)
-    summary = json.loads((run / "summary.json").read_text())
-    metric, thr = summary["success"]["metric"], summary["success"]["threshold"]
-    values = {p["point"]: p["values"] for p in summary["points"]}
+    success = json.loads((run / "sweep.json").read_text())["spec"]["success"]  # the parts written so far
+    metric, thr = success["metric"], success["threshold"]
     lines = [f"| controller | gains | mean wind (m/s) | trials | success (95 % Wilson) | {metric} p50 | p95 | max |",
              "|---|---|---|---|---|---|---|---|"]
-    fmt = lambda x: "inf" if not np.isfinite(x) else f"{x * 100:.1f} cm"
+    fmt = lambda x: "inf" if not np.isfinite(x) else f"{x * 100:.1f} cm" if x < 1 else f"{x:.3g} m"
     for point, sel in df.groupby("point"):
-        v = values[int(point)]
+        first = sel.iloc[0]
         e = np.where(sel["status"].to_numpy() == "ok", sel[metric].to_numpy(float), np.inf)
         e = np.where(np.isfinite(e), e, np.inf)
         ok = int((e < thr).sum())
         p, lo, hi = wilson(ok, len(e))
-        wind = float(np.linalg.norm(v.get("wind.mean", [0, 0, 0])))
-        lines.append(f"| {v.get('controller.law', 'paper')} | {v.get('gains.set', 'auto')} | {wind:g} | {len(e)} | "
+        wind = float(np.linalg.norm([first.get(f"wind.mean[{k}]", 0.0) for k in range(3)]))
+        lines.append(f"| {first.get('controller.law', 'paper')} | {first.get('gains.set', 'auto')} | {wind:g} | {len(e)} | "
                      f"{p * 100:.0f} % ({lo * 100:.0f}-{hi * 100:.0f} %) | {fmt(np.quantile(e, 0.5, method='inverted_cdf'))} | "
                      f"{fmt(np.quantile(e, 0.95, method='inverted_cdf'))} | {fmt(e.max())} |")
     return "\n".join(lines)
