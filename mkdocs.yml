@@ -53,6 +53,8 @@ nav:
       - Controllers: controllers.md
       - Real-world effects: realworld.md
       - Faults and the hand-over: faults.md
+      - Gains that fit the hardware: hardware-gains.md
+      - Robustness: robustness.md
       - Certification and tuning: certification.md
       - Sweeps: sweeps.md
       - Speed: speed.md
