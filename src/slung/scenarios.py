@@ -422,7 +422,8 @@ def crazyflie_trio() -> Scenario:
 BUILTINS = {"paper": paper, "paper-smooth": paper_smooth, "ring": ring, "paper-gusty": paper_gusty,
             "ring-failure": ring_failure, "crazyflie-trio": crazyflie_trio}
 DESCRIPTIONS = {
-    "paper": "the paper's 3-UAV spiral exactly as printed (20 s)",
+    "paper": "the paper's 3-UAV spiral exactly as printed (20 s); fails on a pull-only cable (event_limit "
+             "at about 4 s), kept to show the printed case as it is",
     "paper-smooth": "the same spiral, time-warped to start at rest (default)",
     "ring": "n UAVs on a cone (a disc of rings above 12) around a slow circle (--n N, default 12)",
     "paper-gusty": "paper-smooth with wind, turbulence, drag, rotor limits, motor lag, sensor noise and latency",
