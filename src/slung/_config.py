@@ -31,6 +31,12 @@ class ConfigError(ValueError):
 MAX_SUBSTEPS = 10_000
 MAX_CONTROL_STEPS = 100_000_000
 MAX_PLANT_STEPS = 1_000_000_000
+#: Sizes that shape a buffer of the compiled program (rows kept, agents, listed events) have
+#: fixed upper bounds too; the memory they need together is estimated before compiling
+#: (:mod:`slung._memory`). sim.log_every is at most MAX_CONTROL_STEPS (a larger value keeps the
+#: first row only, as MAX_CONTROL_STEPS does); sensors.latency is bounded in slung.world.
+MAX_AGENTS = 1_000_000
+MAX_EVENTS = 10_000  # [[faults]] and [[wind.gusts]] entries each
 #: A scenario name is a label: it names runs/<name>, so it is never a path.
 NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
 #: Relative slack on |x_L - x_i| <= L_i at the start (rounding in the printed positions).
@@ -110,8 +116,8 @@ class Team(_Strict):
     @field_validator("n")
     @classmethod
     def _n(cls, v):
-        if v < 1:
-            raise ValueError("must be at least 1")
+        if not 1 <= v <= MAX_AGENTS:
+            raise ValueError(f"must be an integer from 1 to {MAX_AGENTS:.0e} (got {v})")
         return v
 
     @model_validator(mode="after")
@@ -400,8 +406,8 @@ class Sim(_Strict):
     @field_validator("log_every")
     @classmethod
     def _log_every(cls, v):
-        if v < 1:
-            raise ValueError("must be at least 1")
+        if not 1 <= v <= MAX_CONTROL_STEPS:
+            raise ValueError(f"must be an integer from 1 to {MAX_CONTROL_STEPS:.0e} control steps (got {v})")
         return v
 
 
@@ -448,6 +454,9 @@ class Scenario(_Strict):
         if not math.isfinite(steps) or round(steps) > MAX_CONTROL_STEPS:
             raise ValueError(f"sim.control_dt: sim.duration / sim.control_dt = {steps:.3g} control steps, "
                              f"more than the {MAX_CONTROL_STEPS:.0e} a run may take")
+        for name, items in (("faults", self.faults), ("wind.gusts", self.wind.gusts)):
+            if len(items) > MAX_EVENTS:
+                raise ValueError(f"{name}: {len(items)} entries, more than the {MAX_EVENTS} a run may list")
         if round(steps) * s.substeps > MAX_PLANT_STEPS:
             raise ValueError(f"sim.substeps: {round(steps)} control steps x {s.substeps} substeps is more than the "
                              f"{MAX_PLANT_STEPS:.0e} plant steps a run may take")
@@ -513,9 +522,14 @@ class Scenario(_Strict):
             d = self.allocation.directions
             if len(d) != n:
                 raise ValueError(f"allocation.directions: has {len(d)} entries but team.n = {n}")
-            for i, a in enumerate(d):
-                if len(a) != 3 or not np.isfinite(a).all() or not 1e-9 <= np.linalg.norm(a) < np.inf:
-                    raise ValueError(f"allocation.directions[{i}]: must be a non-zero finite 3-vector")
+            # one array check for the whole team (a row at a time cost 40 us, 40 s at n = 10^6)
+            bad = [i for i, a in enumerate(d) if len(a) != 3]
+            if not bad:
+                arr = np.asarray(d, float)
+                norm = np.sqrt(np.sum(arr * arr, 1))
+                bad = np.flatnonzero(~(np.isfinite(arr).all(1) & (norm >= 1e-9) & (norm < np.inf))).tolist()
+            if bad:
+                raise ValueError(f"allocation.directions[{bad[0]}]: must be a non-zero finite 3-vector")
         if self.sim.control_dt > self.sim.duration:
             raise ValueError("sim.control_dt: longer than sim.duration")
         return self

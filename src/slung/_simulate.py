@@ -248,7 +248,9 @@ def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cab
         control = control._replace(attitude=att.params(sc))
 
     n_steps = int(round(sc.sim.duration / sc.sim.control_dt))
-    log_every = int(getattr(sc.sim, "log_every", 1))
+    # a row every log_every steps from step 0: beyond the run's length that is its first row alone,
+    # which log_every = n_steps also keeps (so a piece's length never exceeds the run's rounding)
+    log_every = min(int(getattr(sc.sim, "log_every", 1)), max(1, n_steps))
     sim = SimParams(np.asarray(n_steps), f(sc.sim.divergence_bound), f(sc.sim.settle_time),
                     np.asarray(sc.sim.on_failure == "record"))
     world = _world.World(sc) if _world.enabled(sc) else None

@@ -167,6 +167,10 @@ class Actuators(_Strict):
         return self
 
 
+#: Longest sensor delay, control periods (100 s at the default 1 kHz).
+MAX_LATENCY = 100_000
+
+
 class Sensors(_Strict):
     """What the controller reads: the true state plus Gaussian noise, ``latency`` periods old.
 
@@ -186,8 +190,10 @@ class Sensors(_Strict):
     @field_validator("latency")
     @classmethod
     def _lat(cls, v):
-        if v < 0:
-            raise ValueError("must be a non-negative number of control periods")
+        # the controller reads from a ring buffer of `latency` plant states (its memory is part
+        # of the run's estimate, slung._memory); a longer delay is a typo, not a sensor
+        if not 0 <= v <= MAX_LATENCY:
+            raise ValueError(f"must be a whole number of control periods from 0 to {MAX_LATENCY} (got {v})")
         return v
 
     @property
