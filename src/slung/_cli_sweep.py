@@ -21,8 +21,11 @@ from ._config import ConfigError
               help="Run on an existing Dask cluster, e.g. tcp://host:8786 (needs slung[sweep]).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--force", is_flag=True, help="Replace an existing sweep directory (never any other directory).")
+@click.option("--max-memory", default=None, metavar="SIZE",
+              help="Memory the sweep may take in this process, e.g. 16GB or inf (default: the available "
+                   "memory, or $SLUNG_MAX_MEMORY); refused before anything is written when estimated above it.")
 @click.option("--example", is_flag=True, help="Print a commented spec to start from, and exit.")
-def sweep_cmd(spec, out, resume, batch, workers, scheduler, quiet, force, example):
+def sweep_cmd(spec, out, resume, batch, workers, scheduler, quiet, force, max_memory, example):
     """Run every trial of SPEC.toml and write DIR/trials/part-*.parquet, summary.json and figures/."""
     from .sweep import EXAMPLE
 
@@ -45,9 +48,12 @@ def sweep_cmd(spec, out, resume, batch, workers, scheduler, quiet, force, exampl
         need_dask("--scheduler")
     s = load_spec(spec)
     out = Path("runs") / f"sweep-{spec.stem}" if out is None else out
+    from .sweep._spec import describe
+
     click.echo(f"slung sweep: {s.n_points} grid point(s) x {s.trials} trial(s) = {s.n_trials} trials "
-               f"in {s.n_parts} part(s), base {s.base_name}", err=True)
-    df = sweep(s, out, resume=resume, batch=batch, workers=workers, scheduler=scheduler, quiet=quiet, force=force)
+               f"in {s.n_parts} part(s), base {s.base_name}; {describe(s.estimate())}", err=True)
+    df = sweep(s, out, resume=resume, batch=batch, workers=workers, scheduler=scheduler, quiet=quiet, force=force,
+               max_memory=max_memory)
     summ = summarize(s, df)
     st = ", ".join(f"{k} {v}" for k, v in sorted(summ["status"].items()))
     su = summ["success"]

@@ -164,12 +164,15 @@ def check_budget(sc, max_output: str | None) -> int:
 @click.option("--force", is_flag=True, help="Replace an existing output directory (only one slung wrote).")
 @click.option("--max-output", default=None, metavar="SIZE",
               help=f"Largest trajectory to write, e.g. 20GB (default 4GB, or ${MAX_OUTPUT_ENV}).")
+@click.option("--max-memory", default=None, metavar="SIZE",
+              help="Memory the run may take, e.g. 16GB or inf (default: the available memory, or "
+                   "$SLUNG_MAX_MEMORY); a run estimated above it is refused before compiling.")
 @click.option("--set", "sets", multiple=True, metavar="KEY=VALUE",
               help="Override a configuration field, e.g. --set sim.cables=rigid (TOML value syntax).")
 @click.option("--no-cache", is_flag=True,
               help="Do not read or write the compilation cache (also SLUNG_NO_CACHE=1).")
 @click.option("--video", is_flag=True, help="Also render video.mp4 into the output (needs slung[video]).")
-def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_cache, video):
+def run(scenario, out, duration, n, dt, no_plots, force, max_output, max_memory, sets, no_cache, video):
     """Run SCENARIO (a built-in name or a .toml file; default paper-smooth) and write its outputs."""
     if no_cache:
         from ._jaxsetup import configure_cache
@@ -183,12 +186,21 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_ca
     for name, v in (("--duration", duration), ("--dt", dt)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise ConfigError(f"{name}: must be a positive finite number (got {v:g})")
+    from . import _memory
+
+    if n is not None:  # before building the team: 10^6 agents take a minute to build
+        from ._config import MAX_AGENTS
+
+        if not 1 <= n <= MAX_AGENTS:
+            raise ConfigError(f"--n: must be an integer from 1 to {MAX_AGENTS:.0e} (got {n})")
+        _memory.check_agents(n, max_memory)
     sc = resolve(scenario, n=n, duration=duration)
     if dt is not None:
         sc = sc.updated(**{"sim.control_dt": dt})
     if sets:
         sc = sc.updated(**dict(_parse_set(x) for x in sets))
     need = check_budget(sc, max_output)
+    _memory.check_run(sc, max_memory, keep_rows=not no_plots)
     staged = prepare(Path("runs") / sc.name if out is None else out, force=force, field="--out",
                      need_bytes=need)
     out = staged.target

@@ -50,6 +50,18 @@ from pydantic import BaseModel
 
 from .._config import ConfigError, Scenario
 
+#: Bounds of one sweep: trials in all (grid points x trials per point) and grid points. A sweep
+#: beyond them is a typo (10**15 trials would take about 10^10 core-hours at n = 3 and 2 s trials);
+#: the start line and every refusal give the estimated time and table size.
+MAX_TRIALS = 10_000_000
+MAX_POINTS = 1_000_000
+#: Rough speed of a sweep per core, agent-steps per second: the README's sweeps measured
+#: 1.0-2.3e6 system-steps/s at n = 3 on two cores, 64-lane tiles (about 1.5e6 agent-steps/s a core);
+#: the estimate takes the slower end.
+AGENT_STEPS_PER_CORE_S = 1.5e6
+#: Bytes of one trial's row in the trial table, per metric column (parquet, uncompressed).
+TABLE_BYTES_PER_VALUE = 8
+
 TOP_KEYS = {"base", "trials", "seed", "part_size", "tile", "certify", "set", "grid", "random", "keep", "success"}
 DISTS = {"uniform": ("low", "high"), "normal": ("mean", "std"), "lognormal": ("mean", "std")}
 KEEP = ("none", "failed", "all")
@@ -142,9 +154,73 @@ class Spec:
     def point_of(self, k: int) -> int:
         return k // self.trials
 
+    def estimate(self) -> dict:
+        """What running the whole spec costs, roughly: ``trials``, ``agent_steps``, ``core_hours``
+        (at :data:`AGENT_STEPS_PER_CORE_S`, compiles apart) and ``table_bytes`` (the trial table:
+        about 40 metric columns plus 4 per agent and one per random element, 8 B each; kept
+        trajectories apart)."""
+        return estimate(self.base, self.n_points, self.trials, len(self.random))
+
     def digest(self) -> str:
         """A hash of everything that decides the trial table (not of where it runs)."""
         return hashlib.sha256(json.dumps(self.raw, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def estimate(base: Scenario, n_points: int, trials: int, n_random: int = 0) -> dict:
+    """:meth:`Spec.estimate` from its parts (no list of points is made)."""
+    total = n_points * trials
+    steps = round(base.sim.duration / base.sim.control_dt)
+    n = base.team.n
+    agent_steps = total * steps * n
+    cols = 40 + 4 * n + n_random * max(1, n) + 1
+    return {"trials": total, "agent_steps": agent_steps, "core_hours": agent_steps / AGENT_STEPS_PER_CORE_S / 3600,
+            "table_bytes": total * cols * TABLE_BYTES_PER_VALUE}
+
+
+def describe(est: dict) -> str:
+    """An estimate as text: 'about 2.1 core-hours, a 3.2 MB trial table'."""
+    h = est["core_hours"]
+    when = f"{h * 3600:.3g} core-seconds" if h < 1 else f"{h:.3g} core-hours" if h < 24 * 365 else \
+        f"{h / 24 / 365:.3g} core-years"
+    return f"about {when} and a {_size(est['table_bytes'])} trial table"
+
+
+def _size(b: float) -> str:
+    for unit, scale in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if b >= scale:
+            return f"{b / scale:.3g} {unit}"
+    return f"{b:.0f} B"
+
+
+def metric_names(sc: Scenario, certify: bool) -> set[str]:
+    """The flat metric columns a trial of ``sc`` has in the trial table (:func:`slung.sweep._execute.flatten`
+    of :attr:`slung.Result.metrics`), made from zero accumulators, so nothing is compiled."""
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from .._result import Result
+    from ._execute import flatten
+
+    n = sc.team.n
+    z2, zn = np.ones(2), np.zeros(n)
+    acc = SimpleNamespace(steps=1, load_max=z2, load_ss=z2, cnt=z2, uav_max=z2, uav_ss=z2, uav_ss_agent=zn,
+                          T_min=0.0, T_max=0.0, Td_min=0.0, Td_max=0.0, slack_onsets=0, slack_first=0.0,
+                          slack_any=0, slack_steps=zn, push_steps=0, events=0, impulse=0.0, f_max=0.0, f_min=0.0,
+                          bz_min=1.0, drift_max=0.0, corr_max=0.0, lcp_fail=0, world=None)
+    m = Result(sc, None, "ok", None, 1.0, 0.0, acc=acc).metrics
+    from ..world import _stage
+
+    if _stage.enabled(sc):
+        try:
+            w = _stage.World(sc)
+            m["world"] = w.metrics(w.acc0(), sc, 0.0)
+        except Exception:  # a world the run itself refuses; its trials are then "invalid"
+            pass
+    names = set(flatten(m)) | {"alloc_infeasible", "t_fail"}
+    if certify:
+        names |= {"cert.load_bound", "cert.size"}
+    return names
 
 
 # ---------------------------------------------------------------------- schema walking
@@ -257,8 +333,12 @@ def _parse_random(key: str, entry, base: Scenario, grid: dict) -> Random:
     for nm in names:
         if nm not in entry:
             raise ConfigError(f"{where}.{nm}: missing (dist = \"{dist}\" needs {' and '.join(names)})")
-        if not _is_number(entry[nm]) or not math.isfinite(entry[nm]):
-            raise ConfigError(f"{where}.{nm}: must be a finite number (got {entry[nm]!r})")
+        try:
+            ok = _is_number(entry[nm]) and math.isfinite(entry[nm])
+        except OverflowError:  # an integer too large for a float
+            ok = False
+        if not ok:
+            raise ConfigError(f"{where}.{nm}: must be a finite number (got {str(entry[nm])[:40]})")
     a, b = float(entry[names[0]]), float(entry[names[1]])
     relative = entry.get("relative", False)
     if not isinstance(relative, bool):
@@ -269,6 +349,12 @@ def _parse_random(key: str, entry, base: Scenario, grid: dict) -> Random:
         raise ConfigError(f"{where}.std: must be >= 0 (got {b:g})")
     if dist == "lognormal" and not a > 0:
         raise ConfigError(f"{where}.mean: must be > 0 for a lognormal (got {a:g})")
+    # the sampler's own arithmetic must stay finite: high - low for a uniform, (std/mean)^2 for a
+    # lognormal (numpy raises OverflowError beyond them)
+    if dist == "uniform" and not math.isfinite(b - a):
+        raise ConfigError(f"{where}.high: high - low = {b:g} - {a:g} overflows a float; give a narrower range")
+    if dist == "lognormal" and not math.isfinite((b / a) ** 2 if b / a < 1e154 else math.inf):
+        raise ConfigError(f"{where}.std: std / mean = {b / a:.3g} is too large to sample (at most 1e154)")
     value = get_value(base.model_dump(exclude_none=True), key)
     if key in grid:
         value = grid[key][0]
@@ -297,9 +383,20 @@ def load_spec(spec, *, root: Path | None = None) -> Spec:
         if not p.is_file():
             raise ConfigError(f"spec: {p} does not exist")
         try:
-            data = tomllib.loads(p.read_text())
+            raw_bytes = p.read_bytes()
+        except OSError as err:
+            raise ConfigError(f"spec: cannot read {p} ({err.strerror or err})") from None
+        try:
+            text = raw_bytes.decode("utf-8").removeprefix("\ufeff")
+        except UnicodeDecodeError as err:
+            raise ConfigError(f"spec: {p} is not UTF-8 text (byte 0x{raw_bytes[err.start]:02x} at offset "
+                              f"{err.start}; save it as UTF-8)") from None
+        try:
+            data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as err:
-            raise ConfigError(f"spec: {p} is not valid TOML ({err})") from None
+            raise ConfigError(f"spec: {p} is not valid TOML ({' '.join(str(err).split())})") from None
+        except RecursionError:
+            raise ConfigError(f"spec: {p} nests arrays or tables too deeply") from None
         root = p.parent
     elif isinstance(spec, dict):
         data = copy.deepcopy(spec)
@@ -345,6 +442,15 @@ def load_spec(spec, *, root: Path | None = None) -> Spec:
             for i, v in enumerate(values):
                 apply(base, {key: v}, f"grid.{key}[{i}]")
             grid[key] = values
+        points = math.prod(len(v) for v in grid.values())
+        if points > MAX_POINTS:
+            raise ConfigError(f"grid: {points:.3g} grid points, more than the {MAX_POINTS:.0e} a sweep may have "
+                              f"({describe(estimate(base, points, trials))}); use fewer values")
+    n_points = math.prod(len(v) for v in grid.values()) if grid else 1
+    if n_points * trials > MAX_TRIALS:
+        raise ConfigError(f"trials: {n_points} grid point(s) x {trials} trial(s) = {n_points * trials:.3g} trials, more "
+                          f"than the {MAX_TRIALS:.0e} a sweep may run ({describe(estimate(base, n_points, trials))}); "
+                          "lower trials or the grid")
 
     random = []
     for key, entry in data.get("random", {}).items():
@@ -371,6 +477,12 @@ def load_spec(spec, *, root: Path | None = None) -> Spec:
     metric = succ.get("metric", "load_error.all.max")
     if not isinstance(metric, str) or not metric:
         raise ConfigError("success.metric: must be a metric column name such as \"load_error.all.max\"")
+    if metric not in metric_names(base, certify) and not any(
+            metric in metric_names(apply(base, {key: v}, f"grid.{key}"), certify)
+            for key, values in grid.items() for v in values[:1] + values[-1:]):
+        close = sorted(n for n in metric_names(base, certify) if n.split(".")[0] == metric.split(".")[0])[:4]
+        hint = f"; e.g. {', '.join(close)}" if close else "; e.g. load_error.all.max, tension.min, thrust.peak"
+        raise ConfigError(f"success.metric: {metric[:80]!r} is not a metric of this sweep's trials{hint}")
     threshold = succ.get("threshold", 0.05)
     if not _is_number(threshold) or not math.isfinite(threshold):
         raise ConfigError(f"success.threshold: must be a finite number (got {threshold!r})")

@@ -26,7 +26,7 @@ def _client(workers: int | None, scheduler: str | None):
     if scheduler is not None:
         try:
             client = Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as err:
+        except (OSError, TimeoutError, ValueError, TypeError) as err:
             raise ConfigError(f"--scheduler: cannot reach {scheduler} ({type(err).__name__}: {err})") from None
         try:
             yield client
@@ -62,7 +62,8 @@ def _run_dask(spec: Spec, pending: list[int], batch, client, done):
 
 
 def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: int | None = None,
-          workers: int | None = None, scheduler: str | None = None, quiet: bool = True, force: bool = False):
+          workers: int | None = None, scheduler: str | None = None, quiet: bool = True, force: bool = False,
+          max_memory: str | None = None):
     """Run a Monte Carlo / parameter sweep and return its trial table.
 
     Parameters
@@ -85,6 +86,10 @@ def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: i
         No progress bar (the bar is also silent off a terminal).
     force : bool
         Replace an existing sweep directory (a directory that is not a sweep is never replaced).
+    max_memory : str, optional
+        The memory the sweep may take in this process, e.g. ``"16GB"`` or ``"inf"`` (default the
+        machine's available memory, or ``$SLUNG_MAX_MEMORY``); a sweep estimated above it is refused
+        before anything is written (:mod:`slung._memory`).
 
     Returns
     -------
@@ -92,8 +97,6 @@ def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: i
         One row per trial: ``trial``, ``point``, the sampled parameters, ``status``, ``t_fail`` (s),
         ``error`` and the run metrics flattened to columns (SI units).
     """
-    from .._progress import progress
-
     spec = load_spec(spec)
     if workers is not None and scheduler is not None:
         raise ConfigError("--workers: give either --workers or --scheduler, not both")
@@ -108,9 +111,24 @@ def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: i
     if resume and out is None:
         raise ConfigError("--resume: needs an output directory")
     out = None if out is None else Path(out)
-    already = _storage.prepare(out, spec, resume=resume, force=force) if out is not None else set()
-    pending = [p for p in range(spec.n_parts) if p not in already]
     batch = default_batch(spec) if batch is None else batch
+    from .._memory import check_sweep
+
+    check_sweep(spec, batch if workers is None and scheduler is None else 1, max_memory)
+    with contextlib.ExitStack() as stack:
+        # everything that can refuse the sweep does so before the directory is touched: an
+        # existing cluster is reached first (a bad --scheduler writes nothing)
+        client = stack.enter_context(_client(None, scheduler)) if scheduler is not None else None
+        already = _storage.prepare(out, spec, resume=resume, force=force) if out is not None else set()
+        if workers is not None:
+            client = stack.enter_context(_client(workers, None))
+        return _run(spec, out, already, batch, client, quiet)
+
+
+def _run(spec: Spec, out, already: set, batch: int, client, quiet: bool):
+    from .._progress import progress
+
+    pending = [p for p in range(spec.n_parts) if p not in already]
     frames = []
 
     with progress(spec.n_trials, "sweep", "trial", quiet) as bar:
@@ -118,12 +136,12 @@ def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: i
 
         def done(p, df, trajectories):
             if out is not None:
-                _storage.write_part(out, p, df, trajectories)
+                _storage.write_part(out, p, df, trajectories, spec)
             else:
                 frames.append(df)
             bar.update(len(df))
 
-        if workers is None and scheduler is None:
+        if client is None:
             # consecutive parts together, up to ``batch`` trials per compiled call
             units, cur = [], []
             for p in pending:
@@ -137,8 +155,7 @@ def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: i
                 for p, df, traj in run_parts(spec, unit, threads):
                     done(p, df, traj)
         else:
-            with _client(workers, scheduler) as client:
-                _run_dask(spec, pending, batch, client, done)
+            _run_dask(spec, pending, batch, client, done)
 
     table = _storage.read_trials(out, spec) if out is not None else _storage.concat(frames)
     if out is not None:

@@ -1,0 +1,172 @@
+"""The memory a run or a sweep will take, estimated before anything is compiled, and the check
+that refuses one the machine cannot hold.
+
+The model (bytes of peak resident memory of the process)::
+
+    peak = BASE + PER_AGENT * n + PER_AGENT2 * n^2        the program, its compile and its state
+         + 3 * rows_on_device * row_bytes                 a piece's rows: on the device, on the host, written
+         + 2 * rows_total * row_bytes   (figures only)     every row kept in memory for the plots
+         + 3 * latency * state_bytes                      the sensor ring buffer (in, out, packed carry)
+
+with ``row_bytes = 8 * (60 n + 40)`` (a row with the controller's signals; half without),
+``state_bytes = 8 * (13 n + 6)`` and ``rows_on_device`` the rows of one piece (at most about
+64 MiB of them, or one row when a row is larger). A sweep holds ``lanes`` trials at once
+(``--batch``, rounded up to whole tiles) with the per-agent, row and buffer terms per lane.
+
+BASE, PER_AGENT and PER_AGENT2 were fitted to the peak RSS (``/usr/bin/time -f %M``) of
+``slung run ring --n N --duration 0.05 --no-plots`` (no compilation cache) on an AMD EPYC, 2 cores,
+jax CPU; see ``docs/memory.md`` for the measurements and the model's error there.
+
+The check compares the estimate with the memory available now (``MemAvailable`` of
+``/proc/meminfo``, and the cgroup's limit when one is set). ``--max-memory SIZE`` or
+``$SLUNG_MAX_MEMORY`` replaces that figure (``inf`` turns the check off).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+from ._config import ConfigError
+
+MAX_MEMORY_ENV = "SLUNG_MAX_MEMORY"
+
+#: Fitted constants of the model (module docstring), B and B per agent (per agent squared).
+BASE = 5.0e8
+PER_AGENT = 1.45e5
+PER_AGENT2 = 0.0
+#: Rows held on the device per piece, at most (slung._simulate._ROW_BYTES).
+ROW_BYTES_ON_DEVICE = 64 * 2**20
+#: A run's pieces are multiples of this many control steps (slung._simulate._MIN_CHUNK).
+MIN_CHUNK = 10_000
+
+
+def row_bytes(n: int, signals: bool = True) -> int:
+    """Bytes of one kept row on the device for n agents (with or without the controller's signals)."""
+    return 8 * ((60 if signals else 30) * n + 40)
+
+
+def state_bytes(n: int) -> int:
+    """Bytes of one plant state (13 per UAV, 6 for the load)."""
+    return 8 * (13 * n + 6)
+
+
+def terms(sc, lanes: int = 1, keep_rows: bool = False) -> dict[str, float]:
+    """The model's terms for a scenario, B: ``program`` (base and per agent), ``rows`` (one piece's rows,
+    and every row when ``keep_rows``), ``latency`` (the sensor buffer). ``lanes`` trials at once."""
+    n = sc.team.n
+    steps = max(1, round(sc.sim.duration / sc.sim.control_dt))
+    every = max(1, min(int(sc.sim.log_every), steps))
+    rb = row_bytes(n, bool(sc.sim.log_signals))
+    total_rows = -(-steps // every)
+    piece_rows = min(total_rows, -(-min(steps, MIN_CHUNK) // every) if steps > MIN_CHUNK else total_rows)
+    piece_rows = max(1, min(piece_rows, ROW_BYTES_ON_DEVICE // rb))
+    rows = 3 * piece_rows * rb + (2 * total_rows * rb if keep_rows else 0)
+    latency = 3 * int(sc.sensors.latency) * state_bytes(n)
+    return {"program": BASE + lanes * (PER_AGENT * n + PER_AGENT2 * n * n), "rows": lanes * rows,
+            "latency": lanes * latency}
+
+
+def estimate(sc, lanes: int = 1, keep_rows: bool = False) -> float:
+    """The estimated peak resident memory of running ``sc`` (module docstring), B."""
+    return sum(terms(sc, lanes, keep_rows).values())
+
+
+def estimate_agents(n: int) -> float:
+    """A lower bound of any run of n agents, B (the program's term alone): what ``--n`` needs
+    before the scenario is even built (building 10^6 agents takes a minute)."""
+    return BASE + PER_AGENT * n + PER_AGENT2 * n * n
+
+
+def available() -> tuple[float, str]:
+    """(bytes this process may still take, where that figure comes from)."""
+    avail, src = math.inf, "the machine's available memory"
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                avail = float(line.split()[1]) * 1024
+                break
+    except (OSError, ValueError, IndexError):
+        pass
+    try:  # a container's limit (cgroup v2)
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        used = Path("/sys/fs/cgroup/memory.current").read_text().strip()
+        if limit != "max" and float(limit) - float(used) < avail:
+            avail, src = float(limit) - float(used), "the memory left under this container's limit"
+    except (OSError, ValueError):
+        pass
+    if not math.isfinite(avail):
+        try:
+            avail = float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):
+            pass
+    return avail, src
+
+
+def limit(max_memory: str | None) -> tuple[float, str]:
+    """(the memory a run may take, B, and what set it): ``--max-memory``, ``$SLUNG_MAX_MEMORY``, or
+    the available memory."""
+    from .cli import parse_size
+
+    if max_memory is not None:
+        return parse_size(max_memory, "--max-memory"), "--max-memory"
+    if os.environ.get(MAX_MEMORY_ENV):
+        return parse_size(os.environ[MAX_MEMORY_ENV], MAX_MEMORY_ENV), MAX_MEMORY_ENV
+    return available()
+
+
+def _gb(b: float) -> str:
+    return f"{b / 1e9:.3g} GB"
+
+
+def _refuse(field: str, need: float, budget: float, src: str, what: str, advice: str):
+    raise ConfigError(f"{field}: {what} would need about {_gb(need)} of memory (estimated before compiling), "
+                      f"more than the {_gb(budget)} of {src}; {advice}, or raise --max-memory / "
+                      f"{MAX_MEMORY_ENV} (inf turns the check off)")
+
+
+def check_agents(n: int, max_memory: str | None) -> None:
+    """Refuse ``--n`` at once when even the program's own memory exceeds the limit."""
+    budget, src = limit(max_memory)
+    need = estimate_agents(n)
+    if need > budget:
+        _refuse("--n", need, budget, src, f"a run of {n} agents", "use fewer agents")
+
+
+def _field(t: dict, sc) -> tuple[str, str]:
+    """The field to name for the largest term, and what to do about it."""
+    big = max(t, key=t.get)
+    if big == "latency":
+        return "sensors.latency", "shorten sensors.latency"
+    if big == "rows":
+        return "sim.log_every", "raise sim.log_every or shorten sim.duration"
+    return "team.n", "use fewer agents"
+
+
+def check_run(sc, max_memory: str | None, keep_rows: bool = False) -> float:
+    """Refuse a run whose estimated memory exceeds the limit (one line naming the field); returns
+    the estimate, B."""
+    budget, src = limit(max_memory)
+    t = terms(sc, 1, keep_rows)
+    need = sum(t.values())
+    if need > budget:
+        field, advice = _field(t, sc)
+        _refuse(field, need, budget, src, f"this run (n = {sc.team.n})", advice)
+    return need
+
+
+def check_sweep(spec, lanes: int, max_memory: str | None) -> float:
+    """Refuse a sweep whose trials in flight at once (``lanes``, rounded up to whole tiles) would
+    exceed the limit; returns the estimate, B. Trials that keep their rows (certificates) count them."""
+    budget, src = limit(max_memory)
+    tile = max(1, int(spec.tile))
+    lanes = max(tile, -(-max(1, int(lanes)) // tile) * tile)
+    lanes = min(lanes, -(-spec.n_trials // tile) * tile)
+    t = terms(spec.base, lanes, keep_rows=bool(spec.certify))
+    need = sum(t.values())
+    if need > budget:
+        field, advice = _field(t, spec.base)
+        _refuse(field, need, budget, src,
+                f"this sweep ({lanes} trials at once, n = {spec.base.team.n})", advice + " (or a smaller --batch)")
+    return need
