@@ -32,10 +32,16 @@ from ._config import ConfigError
 
 MAX_MEMORY_ENV = "SLUNG_MAX_MEMORY"
 
-#: Fitted constants of the model (module docstring), B and B per agent (per agent squared).
-BASE = 5.0e8
-PER_AGENT = 1.45e5
+#: Peak RSS measured (B) of ``slung run ring --n N --duration D --no-plots``, no compilation cache,
+#: AMD EPYC (2 cores, shared), jax CPU: D = 0.05 s, and 0.01 s at n = 10^4 (20 control steps).
+CALIBRATION = {100: 520460 * 1024, 1000: 647876 * 1024, 3000: 1014768 * 1024, 10_000: 1925368 * 1024}
+#: Fitted constants of the model (module docstring; least squares on CALIBRATION), B and B per
+#: agent; no n^2 term is needed (a quadratic through the first three points was off by 70 % at 10^4).
+BASE = 5.42e8
+PER_AGENT = 1.446e5
 PER_AGENT2 = 0.0
+#: The model's largest relative error on CALIBRATION (measured: -6.1 % .. +4.4 %), rounded up.
+MODEL_ERROR = 0.10
 #: Rows held on the device per piece, at most (slung._simulate._ROW_BYTES).
 ROW_BYTES_ON_DEVICE = 64 * 2**20
 #: A run's pieces are multiples of this many control steps (slung._simulate._MIN_CHUNK).
