@@ -50,10 +50,10 @@ def sweep_cmd(spec, out, resume, batch, workers, scheduler, quiet, force, max_me
     out = Path("runs") / f"sweep-{spec.stem}" if out is None else out
     from .sweep._spec import describe
 
-    click.echo(f"slung sweep: {s.n_points} grid point(s) x {s.trials} trial(s) = {s.n_trials} trials "
-               f"in {s.n_parts} part(s), base {s.base_name}; {describe(s.estimate())}", err=True)
+    start = (f"slung sweep: {s.n_points} grid point(s) x {s.trials} trial(s) = {s.n_trials} trials "
+             f"in {s.n_parts} part(s), base {s.base_name}; {describe(s.estimate())}")
     df = sweep(s, out, resume=resume, batch=batch, workers=workers, scheduler=scheduler, quiet=quiet, force=force,
-               max_memory=max_memory)
+               max_memory=max_memory, on_start=lambda: click.echo(start, err=True))
     summ = summarize(s, df)
     st = ", ".join(f"{k} {v}" for k, v in sorted(summ["status"].items()))
     su = summ["success"]

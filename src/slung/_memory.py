@@ -40,7 +40,7 @@ CALIBRATION = {100: 520460 * 1024, 1000: 647876 * 1024, 3000: 1014768 * 1024, 10
 BASE = 5.42e8
 PER_AGENT = 1.446e5
 PER_AGENT2 = 0.0
-#: The model's largest relative error on CALIBRATION (measured: -6.1 % .. +4.4 %), rounded up.
+#: The model's largest relative error on CALIBRATION (measured: -5.7 % .. +5.8 %), rounded up.
 MODEL_ERROR = 0.10
 #: Rows held on the device per piece, at most (slung._simulate._ROW_BYTES).
 ROW_BYTES_ON_DEVICE = 64 * 2**20

@@ -55,6 +55,10 @@ from .._config import ConfigError, Scenario
 #: the start line and every refusal give the estimated time and table size.
 MAX_TRIALS = 10_000_000
 MAX_POINTS = 1_000_000
+#: Lanes of one compiled program (tile) and trials of one part file, at most: both shape buffers
+#: (a tile is one vmap-ed program's width; a part is held whole before it is written).
+MAX_TILE = 4096
+MAX_PART = 100_000
 #: Rough speed of a sweep per core, agent-steps per second: the README's sweeps measured
 #: 1.0-2.3e6 system-steps/s at n = 3 on two cores, 64-lane tiles (about 1.5e6 agent-steps/s a core);
 #: the estimate takes the slower end.
@@ -311,10 +315,11 @@ def _resolve_base(base, root: Path | None) -> tuple[Scenario, str]:
         raise ConfigError(f"base: {err}") from None
 
 
-def _int(data, name, default, lo):
+def _int(data, name, default, lo, hi=None):
     v = data.get(name, default)
-    if not isinstance(v, int) or isinstance(v, bool) or v < lo:
-        raise ConfigError(f"{name}: must be an integer >= {lo} (got {v!r})")
+    if not isinstance(v, int) or isinstance(v, bool) or v < lo or (hi is not None and v > hi):
+        bound = f">= {lo}" if hi is None else f"from {lo} to {hi}" if hi <= 10**6 else f"from {lo} to {hi:.3g}"
+        raise ConfigError(f"{name}: must be an integer {bound} (got {str(v)[:40]})")
     return v
 
 
@@ -411,9 +416,9 @@ def load_spec(spec, *, root: Path | None = None) -> Spec:
     base, base_name = _resolve_base(data["base"], root)
     # the defaults are Spec's own (one place to change them)
     trials = _int(data, "trials", Spec.trials, 1)
-    seed = _int(data, "seed", Spec.seed, 0)
-    part_size = _int(data, "part_size", Spec.part_size, 1)
-    tile = _int(data, "tile", Spec.tile, 1)
+    seed = _int(data, "seed", Spec.seed, 0, 2**64 - 1)
+    part_size = _int(data, "part_size", Spec.part_size, 1, MAX_PART)
+    tile = _int(data, "tile", Spec.tile, 1, MAX_TILE)
     certify = data.get("certify", False)
     if not isinstance(certify, bool):
         raise ConfigError("certify: must be true or false")
@@ -468,7 +473,7 @@ def load_spec(spec, *, root: Path | None = None) -> Spec:
     keep = keep_in.get("trajectories", "none")
     if keep not in KEEP:
         raise ConfigError(f"keep.trajectories: must be one of {', '.join(KEEP)} (got {keep!r})")
-    every = _int(keep_in, "every", 10, 1) if "every" in keep_in else 10
+    every = _int(keep_in, "every", 10, 1, 10**8) if "every" in keep_in else 10
 
     succ = data.get("success", {})
     extra = set(succ) - {"metric", "threshold"}

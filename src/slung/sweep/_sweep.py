@@ -63,7 +63,7 @@ def _run_dask(spec: Spec, pending: list[int], batch, client, done):
 
 def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: int | None = None,
           workers: int | None = None, scheduler: str | None = None, quiet: bool = True, force: bool = False,
-          max_memory: str | None = None):
+          max_memory: str | None = None, on_start=None):
     """Run a Monte Carlo / parameter sweep and return its trial table.
 
     Parameters
@@ -90,6 +90,10 @@ def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: i
         The memory the sweep may take in this process, e.g. ``"16GB"`` or ``"inf"`` (default the
         machine's available memory, or ``$SLUNG_MAX_MEMORY``); a sweep estimated above it is refused
         before anything is written (:mod:`slung._memory`).
+    on_start : callable, optional
+        Called with no argument once every check has passed and the directory is ready, before
+        the first trial runs (the command line prints its start line there, so a refused sweep
+        prints only its error).
 
     Returns
     -------
@@ -122,6 +126,8 @@ def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: i
         already = _storage.prepare(out, spec, resume=resume, force=force) if out is not None else set()
         if workers is not None:
             client = stack.enter_context(_client(workers, None))
+        if on_start is not None:
+            on_start()
         return _run(spec, out, already, batch, client, quiet)
 
 
