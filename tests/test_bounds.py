@@ -118,8 +118,9 @@ def test_bad_max_memory_on_the_command_line_is_one_line(tmp_path):
 
 def test_the_model_is_the_calibrated_one():
     """The fit of docs/memory.md: peak RSS of `slung run ring --n N --duration 0.05 --no-plots`,
-    measured at n = 100, 1000, 3000 and 10000; the model is within its stated error of each."""
-    measured = _memory.CALIBRATION
+    fitted at n = 100, 1000, 3000 and 10000 and checked at 30000; the model is within its stated
+    error of each."""
+    measured = {**_memory.CALIBRATION, **_memory.VALIDATION}
     for n, rss in measured.items():
-        sc = slung.scenarios.get("ring", n=n).updated(**{"sim.duration": 0.05 if n < 10_000 else 0.01})
+        sc = slung.scenarios.get("ring", n=n).updated(**{"sim.duration": {10_000: 0.01, 30_000: 0.002}.get(n, 0.05)})
         assert abs(_memory.estimate(sc) - rss) <= _memory.MODEL_ERROR * rss, (n, _memory.estimate(sc), rss)

@@ -35,6 +35,8 @@ MAX_MEMORY_ENV = "SLUNG_MAX_MEMORY"
 #: Peak RSS measured (B) of ``slung run ring --n N --duration D --no-plots``, no compilation cache,
 #: AMD EPYC (2 cores, shared), jax CPU: D = 0.05 s, and 0.01 s at n = 10^4 (20 control steps).
 CALIBRATION = {100: 520460 * 1024, 1000: 647876 * 1024, 3000: 1014768 * 1024, 10_000: 1925368 * 1024}
+#: Measured after the fit, to check its extrapolation (D = 0.002 s, 4 control steps): +4.5 %.
+VALIDATION = {30_000: 4602344 * 1024}
 #: Fitted constants of the model (module docstring; least squares on CALIBRATION), B and B per
 #: agent; no n^2 term is needed (a quadratic through the first three points was off by 70 % at 10^4).
 BASE = 5.42e8
