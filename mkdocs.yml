@@ -47,6 +47,7 @@ nav:
       - Departures from the paper: departures.md
       - Plug-ins, rows and batches: plugins.md
       - Layout of the code: layout.md
+      - Limits and memory: limits.md
   - Results:
       - Reproducing the paper's case: paper.md
       - Allocation: allocation.md
