@@ -428,8 +428,8 @@ DESCRIPTIONS = {
     "ring": "n UAVs on a cone (a disc of rings above 12) around a slow circle (--n N, default 12)",
     "paper-gusty": "paper-smooth with wind, turbulence, drag, rotor limits, motor lag, sensor noise and latency",
     "ring-failure": "ring of 6 (--n N) with agent 1's cable released at 8 s, detected 0.1 s later",
-    "crazyflie-trio": "three Crazyflie 2.1s (preset, rotor limits on), 10 g payload; fails today (event_limit "
-                      "at 3.3 s: hover takes 85 % of rotor thrust, which saturates), kept to show the failure",
+    "crazyflie-trio": "three Crazyflie 2.1s (preset, rotor limits on, hardware gains) carrying a 10 g "
+                      "payload around a slow circle (12 s)",
 }
 
 
