@@ -23,8 +23,7 @@ Vec3 = list[float]
 from .world._config import Actuators, Aero, Fault, Sensors, Wind, check_world, tables_apart  # noqa: E402
 
 
-class ConfigError(ValueError):
-    """A configuration that cannot be run. The message is one line and names the field."""
+from .errors import ConfigError  # noqa: E402,F401  (its old home; raised throughout this module)
 
 
 #: Limits on the work one run may ask for (a larger value is a typo, not a simulation).

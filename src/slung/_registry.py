@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from .errors import ConfigError
+
 
 class Registry:
     """A name -> plug-in table for one configuration field.
@@ -28,8 +30,6 @@ class Registry:
 
     def register(self, name: str, obj: Any, *, replace: bool = False) -> Any:
         """Add ``obj`` under ``name``; returns ``obj``. A taken name needs ``replace=True``."""
-        from ._config import ConfigError
-
         if not isinstance(name, str) or not name:
             raise ConfigError(f"{self.field}: a plug-in name must be a non-empty string")
         if name in self._items and not replace and self._items[name] is not obj:
@@ -42,8 +42,6 @@ class Registry:
         try:
             return self._items[name]
         except (KeyError, TypeError):
-            from ._config import ConfigError
-
             raise ConfigError(f"{self.field}: unknown '{name}' (choose from {', '.join(self.names())})") from None
 
     def check(self, name: str) -> str:
