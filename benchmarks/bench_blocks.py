@@ -59,7 +59,7 @@ def main(argv=None):
     import slung
     from _machine import machine  # benchmarks/ is this script's own directory
     from slung._jaxsetup import compile_lowered, compiler_options
-    from slung._simulate import build
+    from slung.sim import build
 
     rows = []
     for n, blocks in ((a.n, 1), (a.block, a.n // a.block), (a.block, 1)):

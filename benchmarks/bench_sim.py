@@ -47,7 +47,7 @@ def _child(case: str):
     os.environ["SLUNG_NO_CACHE"] = "1"
     import slung
     from slung import _jaxsetup
-    from slung._simulate import Runner
+    from slung.sim import Runner
 
     if os.environ.get("BENCH_NO_COMPILE_OPTIONS") == "1":
         _jaxsetup.COMPILER_OPTIONS.clear()
@@ -91,7 +91,7 @@ def _child(case: str):
         "xla_flops": _cost(runner.compiled, "flops"), "xla_bytes_accessed": _cost(runner.compiled, "bytes accessed"),
     }
     if os.environ.get("BENCH_COST") == "1":  # --cost: the same chunk without rows, compiled apart
-        from slung._simulate import _compiled
+        from slung.sim._program import _compiled
 
         (prog, _, _), _ = _compiled(runner.built, runner.chunk, False, None)
         out["xla_no_rows"] = {"flops": _cost(prog, "flops"), "bytes_accessed": _cost(prog, "bytes accessed")}
@@ -108,7 +108,8 @@ def rows_cost(repeats: int) -> dict:
     import numpy as np
 
     import slung
-    from slung._simulate import Runner, _carry0, _compiled
+    from slung.sim import Runner, carry0 as _carry0
+    from slung.sim._program import _compiled
 
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 20.0})
     progs = {}

@@ -45,7 +45,7 @@ def compile_option_rates(teams, lanes: int, duration: float, repeats: int) -> li
     called in turn: microseconds per lane and control step, median of ``repeats`` calls each."""
     import slung
     from slung import _jaxsetup
-    from slung._simulate import Runner
+    from slung.sim import Runner
 
     saved = dict(_jaxsetup.COMPILER_OPTIONS)
     out = []
@@ -167,7 +167,8 @@ def program_rates(widths, duration: float, repeats: int, shared: bool = False) -
     import numpy as np
 
     from bench_sim import _cost  # benchmarks/ is this script's own directory
-    from slung._simulate import _carry0, _compiled
+    from slung.sim import carry0 as _carry0
+    from slung.sim._program import _compiled
     from slung.sweep._execute import _runner, program_key
 
     sc = _trials(1, duration)[0]

@@ -20,7 +20,7 @@ from pathlib import Path
 import jax
 
 import slung
-from slung._simulate import Runner
+from slung.sim import Runner
 
 
 def main():

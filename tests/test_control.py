@@ -8,7 +8,7 @@ import pytest
 import slung
 from slung import allocation
 from slung._quaternion import qconj, qmul, rotmat
-from slung._simulate import build
+from slung.sim import build
 from slung.control import desired_attitude, desired_rate
 
 

@@ -219,7 +219,7 @@ def test_so3_attitude_law_swaps_into_the_paper_controller():
     r = slung.simulate(sc.updated(**{"gains.attitude.law": "so3"}))
     assert r.status == "ok"
     assert r.metrics["load_error"]["all"]["max"] < 2e-3
-    from slung._simulate import build
+    from slung.sim import build
 
     b_q, b_s = build(sc), build(sc.updated(**{"gains.attitude.law": "so3"}))
     assert isinstance(b_s.control.attitude, SO3Gains)

@@ -62,7 +62,7 @@ def _traced_lane_steps(monkeypatch, run):
     calls = []
     real = _lanes.step
     monkeypatch.setattr(_lanes, "step", lambda *a: (calls.append(1), real(*a))[1])
-    import slung._simulate as S
+    import slung.sim._program as S
 
     monkeypatch.setattr(S, "_PROGRAMS", type(S._PROGRAMS)())  # compile here, whatever ran before
     monkeypatch.setattr(S._program_cache, "path_for", lambda *a: None)

@@ -19,7 +19,7 @@ import pytest
 
 import slung
 from slung import ConfigError, _jaxsetup
-from slung._simulate import Runner
+from slung.sim import Runner
 
 OPT = "xla_cpu_small_while_loop_byte_threshold"
 
@@ -283,10 +283,11 @@ def test_a_large_team_with_the_compile_options_matches_one_without(monkeypatch):
 def test_runner_traces_the_step_once_and_a_second_runner_not_at_all(monkeypatch):
     """The row layout is read off the trace that compiles the program: a Runner traces the
     step once, and another Runner of the same program (new data) does not trace it."""
-    import slung._simulate as S
+    import slung.sim._program as P
+    import slung.sim._step as S
 
     calls = []
-    real = S._row_and_step
+    real = S.control_period
 
     def counting(b, on_row=None, lanes=False):
         one = real(b, on_row, lanes)
@@ -297,14 +298,14 @@ def test_runner_traces_the_step_once_and_a_second_runner_not_at_all(monkeypatch)
 
         return wrapped
 
-    monkeypatch.setattr(S, "_row_and_step", counting)
-    monkeypatch.setattr(S._program_cache, "path_for", lambda *a: None)  # trace, whatever is on disk
+    monkeypatch.setattr(S, "control_period", counting)
+    monkeypatch.setattr(P._program_cache, "path_for", lambda *a: None)  # trace, whatever is on disk
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.013, "load.mass": 0.3123})
-    r = S.Runner(sc)
+    r = slung.Runner(sc)
     assert len(calls) == 1
     res = r.run()
     assert res.log.t.shape == (13,) and res.status == "ok"
-    S.Runner(sc.updated(**{"load.mass": 0.35}))
+    slung.Runner(sc.updated(**{"load.mass": 0.35}))
     assert len(calls) == 1
 
 
@@ -333,7 +334,7 @@ def test_a_piece_longer_than_the_run_ends_with_the_run():
     program stops at the run's last step, so its rows (a view of the program's output) and
     metrics are those of a piece of exactly the run's length, bit for bit."""
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 10.5})
-    from slung._simulate import Runner
+    from slung.sim import Runner
 
     assert Runner(sc).chunk == 20_000 and Runner(sc, chunks=1).chunk == 10_500
     a, b = slung.simulate(sc), slung.simulate(sc, chunks=1)
@@ -358,18 +359,19 @@ def test_the_program_holds_one_plant_step_and_two_cable_solves(monkeypatch, chan
     rows run in loops, not as peeled copies), and the step solves its cable problems with two
     copies of the active-set solve: the vector field's tension LCP, and one LCP shared by the
     projection passes and the impulse (each copy cost about 0.5 s of XLA compile)."""
-    import slung._simulate as S
+    import slung.sim._plant as Pl
+    import slung.sim._program as S
     from slung.dynamics import _cables
 
     steps, solves = [], []
-    real_step, real_solve = S.step, _cables.solve_active
-    monkeypatch.setattr(S, "step", lambda *a: (steps.append(1), real_step(*a))[1])
+    real_step, real_solve = Pl.step, _cables.solve_active
+    monkeypatch.setattr(Pl, "step", lambda *a: (steps.append(1), real_step(*a))[1])
     monkeypatch.setattr(_cables, "solve_active", lambda *a: (solves.append(1), real_solve(*a))[1])
     monkeypatch.setattr(S, "_PROGRAMS", type(S._PROGRAMS)())  # compile here, whatever ran before
     monkeypatch.setattr(S, "_LAYOUTS", {})
     monkeypatch.setattr(S._program_cache, "path_for", lambda *a: None)
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.021, "load.mass": 0.2917, **changes})
-    r = S.Runner(sc)
+    r = slung.Runner(sc)
     assert (len(steps), len(solves)) == (1, 2)
     res = r.run()
     assert res.status == "ok" and res.log.t.shape == (21 // changes.get("sim.log_every", 1),)
@@ -381,10 +383,10 @@ def test_the_program_holds_one_plant_step_and_two_cable_solves(monkeypatch, chan
 _TRACED = """
 import json, sys
 import numpy as np
-import slung, slung._simulate as S
+import slung, slung.sim._step as S
 calls = []
-real = S._row_and_step
-S._row_and_step = lambda b, on_row=None, lanes=False: (calls.append(1), real(b, on_row, lanes))[1]
+real = S.control_period
+S.control_period = lambda b, on_row=None, lanes=False: (calls.append(1), real(b, on_row, lanes))[1]
 r = slung.simulate(slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.031}))
 np.savez(sys.argv[1], **{k: np.asarray(v) for k, v in r.columns().items()})
 print(json.dumps({"traces": len(calls), "compile": r.metrics["compile_time"], "status": r.status}))
@@ -431,7 +433,7 @@ def test_program_files_name_slungs_own_parts_only():
     """A program is kept under a name that changes with every static part, and only when every
     static part is slung's own: a user's allocation (its code is not slung's) is never kept."""
     from slung import _program_cache as pcache
-    from slung._simulate import build
+    from slung.sim import build
 
     sc = slung.scenarios.get("paper-smooth")
     assert pcache.directory() is not None  # this session's own cache directory

@@ -467,7 +467,7 @@ def test_seeded_runs_repeat_and_a_batch_over_seeds_matches_single_runs():
     again = slung.simulate(validate_scenario(tomllib.loads(sc.to_toml()))).columns()
     for k in a:
         np.testing.assert_array_equal(a[k], again[k], err_msg=k)
-    from slung._simulate import Runner
+    from slung.sim import Runner
 
     runner = Runner(sc)
     other = sc.updated(**{"sim.seed": 4})

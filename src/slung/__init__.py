@@ -28,7 +28,7 @@ from ._registry import (  # noqa: E402
     register_controller,
 )
 from ._result import Result, TrajectoryWriter  # noqa: E402
-from ._simulate import STATUS, Acc, Log, Runner, build, simulate  # noqa: E402
+from .sim import STATUS, Acc, Log, Runner, build, simulate  # noqa: E402
 from . import scenarios  # noqa: E402
 from .sweep import sweep  # noqa: E402  (the function; the package is slung.sweep)
 from . import allocation_qp as _allocation_qp  # noqa: E402,F401  (registers the qp and min-thrust allocations)

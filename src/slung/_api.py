@@ -35,6 +35,6 @@ def resolve(spec: "str | Path | Scenario | None" = None, *, n: int | None = None
 
 def run(spec=None, *, n: int | None = None, duration: float | None = None, progress=None):
     """Resolve and simulate a scenario; returns a :class:`slung.Result`."""
-    from ._simulate import simulate
+    from .sim import simulate
 
     return simulate(resolve(spec, n=n, duration=duration), progress=progress)

@@ -83,7 +83,7 @@ def arrow_table(cols: dict):
 
 
 def _empty_log(n: int):
-    from ._simulate import Log
+    from .sim._types import Log
     from .dynamics import State
 
     z = lambda *shape: np.zeros((0,) + shape)

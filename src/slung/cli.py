@@ -196,7 +196,7 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_ca
         click.echo(f"note: {note}", err=True)
     worker = None
     try:
-        from ._simulate import simulate
+        from .sim import simulate
 
         if not no_plots:
             from .plotting import FigureWorker

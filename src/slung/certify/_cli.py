@@ -92,7 +92,7 @@ def certify_cmd(scenario, n, bounds, bounds_from_sim, settle, method, json_path,
 def _certify(sc, c, settle, bounds_from_sim, method, certify_scenario, staged):
     result = None
     if bounds_from_sim:
-        from .._simulate import simulate
+        from ..sim import simulate
 
         click.echo(f"simulating {sc.name} ({sc.sim.duration:g} s) for the disturbance bounds ...", err=True)
         result = simulate(sc)

@@ -110,7 +110,7 @@ def _apply(sc, theta):
 
 
 def _sim_row(runner, sc, certify_fn, bounds):
-    from .._simulate import build
+    from ..sim import build
 
     r = runner.run(gains=build(sc).control.gains, scenario=sc)
     m = r.metrics
@@ -151,7 +151,7 @@ def tune(sc, *, bounds=None, limits: TuneLimits | None = None, max_evals: int = 
     """
     from scipy.optimize import minimize
 
-    from .._simulate import Runner, build
+    from ..sim import Runner, build
     from ._certify import certify_scenario
 
     limits = limits or TuneLimits()

@@ -4,7 +4,7 @@ The layers of :mod:`._hierarchical` (load law, allocation with its two forward-m
 derivatives, UAV law, desired attitude and rate, the quaternion attitude law), line for line,
 on arrays whose last axis is the lane: ``state.x`` (n, 3, B), ``ref`` (5, 3, B), gains (3, B)
 and (n, 3, B), masses (n, B) and (B,). Batched programs run it through the batching rule of
-:func:`lane_last` (see ``slung._simulate``), because ``vmap`` puts the lanes first, where
+:func:`lane_last` (see ``slung.sim._batching``), because ``vmap`` puts the lanes first, where
 XLA's CPU code does not vectorise across them. Each lane equals the ``vmap``-ed controller to
 rounding (``tests/test_lanes.py``).
 

@@ -59,7 +59,7 @@ def _key_static(sc: Scenario):
     (its name, what to plot) change no program and split no group. The text is made once per
     distinct key in a process (it cost about 0.2 ms a trial with the scenario's skeleton in it).
     """
-    from .._simulate import build
+    from ..sim import build
 
     b = build(sc)
     leaves, treedef = jax.tree_util.tree_flatten((b.plant, b.control, b.state0, b.memory0))
@@ -99,7 +99,7 @@ def _static(sc: Scenario):
 
 def _runner(key: str, sc: Scenario, static=None):
     """A compiled Runner for this program, one per process and (key, static parts)."""
-    from .._simulate import Runner
+    from ..sim import Runner
 
     static = _static(sc) if static is None else static
     for k, st, r in _PROGRAMS.get(key, []):
