@@ -6,12 +6,12 @@ dozen lines. Run it with ``python examples/user_controller.py``; it prints the l
 both controllers over 6 s of the smooth-start spiral and saves the first figure.
 """
 
-import jax.numpy as jnp
+import numpy as np
 
 import slung
 from slung.control import Hierarchical, LoadOut
 
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])  # numpy: a jax array made here, before slung's first run, would be float32
 
 
 def pd_load_law(ref, s, p, mem, accel=None, sign=1.0):

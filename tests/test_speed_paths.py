@@ -52,10 +52,27 @@ def test_xla_option_added_only_where_the_user_has_not_set_it():
     assert _jaxsetup.xla_flags_with_defaults(mine, 7) == mine
 
 
-def test_import_sets_the_option_in_a_fresh_process_and_keeps_a_users_value(tmp_path):
-    code = ("import os, slung, slung._jaxsetup as j, jax; jax.devices(); "
-            "print(os.environ.get('XLA_FLAGS', '')); print(j.applied['xla_option'])")
+def test_import_leaves_the_process_alone(tmp_path):
+    """``import slung`` sets no jax option, edits no XLA_FLAGS and starts no jax backend."""
+    code = ("import os, slung, slung._jaxsetup as j, jax; "
+            "print(repr(os.environ.get('XLA_FLAGS')), jax.config.jax_enable_x64, j._backend_started(), "
+            "jax.config.jax_compilation_cache_dir)")
+    assert _py(code, _env(tmp_path)).stdout.split() == ["None", "False", "False", "None"]
+
+
+def test_a_users_float32_jax_gets_one_clear_error_and_keeps_its_setting(tmp_path):
+    code = ("import jax, jax.numpy as jnp, slung; x = jnp.ones(2)\n"
+            "try:\n    slung.build(slung.scenarios.get('paper-smooth'))\n"
+            "except slung.PrecisionError as e:\n    print(str(e).split(':')[0], jax.config.jax_enable_x64)")
+    assert _py(code, _env(tmp_path)).stdout.split() == ["jax_enable_x64", "False"]
+
+
+def test_an_entry_point_sets_the_option_in_a_fresh_process_and_keeps_a_users_value(tmp_path):
+    code = ("import os, slung, slung._jaxsetup as j, jax; slung.build(slung.scenarios.get('paper-smooth')); "
+            "jax.devices(); print(os.environ.get('XLA_FLAGS', '')); print(j.applied['xla_option']); "
+            "print(jax.config.jax_enable_x64)")
     out = _py(code, _env(tmp_path)).stdout.split("\n")
+    assert out[2] == "True"
     assert out[0] == f"--xla_backend_extra_options={OPT}={_jaxsetup.SMALL_WHILE_LOOP_BYTES}"
     assert out[1] == str(_jaxsetup.SMALL_WHILE_LOOP_BYTES)
     mine = f"--xla_backend_extra_options={OPT}=5"
@@ -84,7 +101,8 @@ def test_this_test_session_does_not_use_the_users_cache():
 
 
 def test_slung_no_cache_turns_the_cache_off(tmp_path):
-    code = "import slung, jax; print(jax.config.jax_enable_compilation_cache, jax.config.jax_compilation_cache_dir)"
+    code = ("import slung, jax; slung._jaxsetup.establish(); "
+            "print(jax.config.jax_enable_compilation_cache, jax.config.jax_compilation_cache_dir)")
     assert _py(code, _env(tmp_path, SLUNG_NO_CACHE="1")).stdout.split() == ["False", "None"]
     on = _py(code, _env(tmp_path)).stdout.split()
     assert on == ["True", str(tmp_path / "xdg" / "slung" / "jax")]

@@ -9,31 +9,29 @@ Public API::
 Plug-ins: ``slung.simulate(sc, controller=..., allocation=..., reference=..., cables=...,
 attitude=...)``, or register a name for scenario files with :func:`register_allocation`,
 :func:`register_controller`, :func:`register_attitude` and :func:`register_cables`.
+
+``import slung`` changes nothing in the process (no jax option, no ``XLA_FLAGS``, no jax
+computation); slung's entry points establish float64 and slung's XLA options when first
+called (see :mod:`slung._jaxsetup`).
 """
 
-from . import _jaxsetup
-
-_jaxsetup.configure()  # XLA flags must be in place before jax starts its backend
-
-import jax as _jax  # noqa: E402
-
-_jax.config.update("jax_enable_x64", True)
-
-from ._api import run  # noqa: E402
-from ._config import ConfigError, Scenario, load_scenario, validate_scenario  # noqa: E402
-from ._registry import (  # noqa: E402
+from ._api import run
+from ._config import Scenario, load_scenario, validate_scenario
+from ._registry import (
     register_allocation,
     register_attitude,
     register_cables,
     register_controller,
 )
-from ._result import Result, TrajectoryWriter  # noqa: E402
-from .sim import STATUS, Acc, Log, Runner, build, simulate  # noqa: E402
-from . import scenarios  # noqa: E402
-from .sweep import sweep  # noqa: E402  (the function; the package is slung.sweep)
-from . import allocation_qp as _allocation_qp  # noqa: E402,F401  (registers the qp and min-thrust allocations)
+from ._result import Result, TrajectoryWriter
+from .errors import ConfigError, PrecisionError
+from .sim import STATUS, Acc, Log, Runner, build, simulate
+from . import scenarios
+from . import sweep  # the package; calling it runs a sweep (slung.sweep(spec, out))
+from . import allocation_qp as _allocation_qp  # noqa: F401  (registers the qp and min-thrust allocations)
 
-__version__ = "0.1.0"
-__all__ = ["Acc", "ConfigError", "Log", "Result", "Runner", "STATUS", "Scenario", "TrajectoryWriter", "build",
-           "load_scenario", "register_allocation", "register_attitude", "register_cables", "register_controller",
-           "run", "scenarios", "simulate", "sweep", "validate_scenario"]
+from ._version import __version__
+
+__all__ = ["Acc", "ConfigError", "Log", "PrecisionError", "Result", "Runner", "STATUS", "Scenario",
+           "TrajectoryWriter", "build", "load_scenario", "register_allocation", "register_attitude",
+           "register_cables", "register_controller", "run", "scenarios", "simulate", "sweep", "validate_scenario"]

@@ -41,9 +41,35 @@ Three things, all only defaults that the user can override:
    an unknown ``XLA_FLAGS`` entry aborts the process. It is left out when the user's ``XLA_FLAGS``
    names the option, and with ``SLUNG_XLA_DEFAULTS=0``.
 
-Items 1 and 2 are applied by :func:`configure`, which ``import slung`` calls (calling it again is
-harmless), item 3 by :func:`compile_lowered` at each compile. When jax's backend had already started before slung was imported, the XLA option
-cannot take effect any more; slung then runs without it (results differ only by rounding).
+Items 1 and 2 are applied by :func:`configure`, item 3 by :func:`compile_lowered` at each compile.
+
+When these settings are made
+----------------------------
+``import slung`` leaves the process alone: it sets no jax option, edits no ``XLA_FLAGS`` and
+starts no jax backend (no module of slung makes a jax array at import). slung's entry points
+(:func:`slung.build`, and so :func:`slung.simulate`, :class:`slung.Runner`, :func:`slung.run`,
+:func:`slung.sweep` and its workers, and the ``slung`` command) call :func:`establish` first,
+which applies items 1 and 2 once per process and makes sure jax computes in float64:
+
+- when ``jax_enable_x64`` is already on, it is left as it is;
+- when it is off and no jax computation has run in this process yet (jax's backend has not
+  started), slung turns it on, as its float64 results need: from then on the process computes
+  in float64;
+- when it is off and jax's backend has already started, the user's own jax code is running in
+  float32 and slung does not change that under it: :class:`slung.errors.PrecisionError` says so
+  in one line, with the fix (turn ``jax_enable_x64`` on before the first jax computation, or set
+  ``JAX_ENABLE_X64=1``).
+
+Why this choice rather than scoping float64 to slung's own calls (``with jax.enable_x64()``):
+that override is per thread, so every thread a sweep or a user starts would need it too, and
+arrays slung hands back would meet float32 code at the boundary; a process that runs slung's
+programs in float64 and the user's in float32 side by side would give results that depend on
+which code made an array. One precision per process, established before the first jax
+computation or refused in one line, cannot silently mix the two.
+
+When the backend had already started before :func:`establish` (the user ran jax code with
+float64 on first), the XLA option cannot take effect any more; slung then runs without it
+(results differ only by rounding).
 """
 
 from __future__ import annotations
@@ -124,6 +150,31 @@ def configure() -> None:
             os.environ["XLA_FLAGS"] = new
             applied["xla_option"] = SMALL_WHILE_LOOP_BYTES
     configure_cache()
+
+
+_established = False
+
+
+def establish() -> None:
+    """Make this process ready for slung's programs (see "When these settings are made" above):
+    the XLA option and compilation cache once, and float64 or a one-line PrecisionError."""
+    global _established
+    import jax
+
+    if not jax.config.jax_enable_x64:
+        if _backend_started():
+            from .errors import PrecisionError
+
+            raise PrecisionError(
+                "jax_enable_x64: slung computes in float64, but this process's jax already runs with it off; "
+                "turn it on before the first jax computation (jax.config.update('jax_enable_x64', True) "
+                "or JAX_ENABLE_X64=1)")
+        if not _established:
+            configure()
+        jax.config.update("jax_enable_x64", True)
+    elif not _established:
+        configure()
+    _established = True
 
 
 def configure_cache() -> None:
@@ -230,7 +281,7 @@ def environment() -> dict:
     import jax
     import jaxlib
 
-    from . import __version__
+    from ._version import __version__
 
     dev = jax.devices()[0]
     return {"slung": __version__, "jax": jax.__version__, "jaxlib": jaxlib.__version__,

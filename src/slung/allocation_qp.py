@@ -54,7 +54,7 @@ from .allocation import min_norm
 
 #: Sides of the inscribed polygons of the cone and thrust constraints.
 SIDES = 8
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])
 
 
 class QPTeam(NamedTuple):

@@ -102,6 +102,9 @@ def _certify_errors() -> tuple:
 @click.version_option(package_name="slung")
 def main():
     """Simulate, control and certify quadrotor teams carrying a cable-suspended load."""
+    from ._jaxsetup import establish
+
+    establish()  # float64 and slung's XLA options, before any jax computation of this process
 
 
 def parse_size(text: str, field: str) -> float:

@@ -12,4 +12,9 @@ class ConfigError(ValueError):
     """A configuration that cannot be run. The message is one line and names the field."""
 
 
-__all__ = ["ConfigError"]
+class PrecisionError(RuntimeError):
+    """slung's float64 programs cannot run in this process: its jax already computes with
+    ``jax_enable_x64`` off (see :func:`slung._jaxsetup.establish`). The message is one line."""
+
+
+__all__ = ["ConfigError", "PrecisionError"]

@@ -83,8 +83,8 @@ from ..dynamics import Inputs, State
 from ._hierarchical import ControlOut
 from ._so3 import SO3Gains, quat_from_rotmat, so3_torque, vee
 
-E1 = jnp.array([1.0, 0.0, 0.0])
-E3 = jnp.array([0.0, 0.0, 1.0])
+E1 = np.array([1.0, 0.0, 0.0])
+E3 = np.array([0.0, 0.0, 1.0])
 FEEDFORWARD = ("rate", "full", "none")
 
 

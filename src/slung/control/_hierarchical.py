@@ -56,7 +56,7 @@ from .._quaternion import qconj, qmul, rotmat
 from ..allocation import Team
 from ..dynamics import Inputs, State
 
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])
 
 
 class Gains(NamedTuple):

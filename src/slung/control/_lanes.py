@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import allocation as _alloc
 from ..dynamics import Inputs
@@ -25,7 +26,7 @@ from ..dynamics._lanes import all_finite, solve3
 from ._hierarchical import (ControlOut, Hierarchical, Memory, PaperSignals, QuaternionAttitude, load_law,
                             uav_law)
 
-E3 = jnp.array([0.0, 0.0, 1.0])[:, None]  # (3, 1): broadcasts over lanes
+E3 = np.array([0.0, 0.0, 1.0])[:, None]  # (3, 1): broadcasts over lanes
 
 
 def supports(controller) -> bool:

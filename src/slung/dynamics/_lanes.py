@@ -21,12 +21,13 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._cables import _BLOCK_ITERS, PullOnly, Rigid, adjugate
 from ._plant import (_BISECT, _MAX_EVENTS, Inputs, Params, State, StepInfo, _hermite, _segment_done,
                      _segments_left)
 
-E3 = jnp.array([0.0, 0.0, 1.0])[:, None]  # (3, 1): broadcasts over lanes
+E3 = np.array([0.0, 0.0, 1.0])[:, None]  # (3, 1): broadcasts over lanes
 
 
 def supports(cable) -> bool:

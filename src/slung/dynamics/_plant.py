@@ -24,12 +24,13 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .._quaternion import body_z, qdot
 from ._cables import PULL_ONLY, CableModel, colsum
 
 Array = jax.Array
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])
 
 _MAX_EVENTS = 4
 _BISECT = 40

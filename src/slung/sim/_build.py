@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import world as _world
+from .._jaxsetup import establish
 from .._config import Scenario
 from .._registry import ALLOCATIONS, ATTITUDE_LAWS, CABLE_MODELS, CONTROLLERS
 from ..control import paper_params, zero_memory
@@ -35,6 +36,7 @@ def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cab
     reference : callable or (callable, params), optional
         ``fn(t, params) -> x_Ld`` (3,) m; a bare callable receives the scenario's spiral parameters.
     """
+    establish()  # float64 and slung's XLA options (see slung._jaxsetup); no-op once done
     n = sc.team.n
     # Host (numpy) arrays: a batch builds one trial per scenario, and every jax constructor is a
     # device dispatch; the compiled program takes numpy leaves as they are.

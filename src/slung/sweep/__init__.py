@@ -10,6 +10,9 @@ See :func:`sweep` for the arguments, :mod:`slung.sweep._spec` for the spec, and 
 Sweeps section for the command line and the output directory.
 """
 
+import sys as _sys
+import types as _types
+
 from ._execute import program_groups, program_key, run_group, run_part
 from ._sampling import Trial, trial
 from ._spec import Random, Spec, load_spec
@@ -51,3 +54,14 @@ threshold = 0.05                # m
 __all__ = ["EXAMPLE", "Random", "Spec", "Trial", "load_spec", "program_groups", "program_key",
            "run_group", "run_part",
            "summarize", "sweep", "trial", "wilson"]
+
+
+class _Package(_types.ModuleType):
+    """``slung.sweep`` is this package (``slung.sweep.program_groups``, ``slung.sweep.Spec``), and
+    calling it runs a sweep: ``slung.sweep(spec, out)`` is :func:`sweep`."""
+
+    def __call__(self, *args, **kwargs):
+        return sweep(*args, **kwargs)
+
+
+_sys.modules[__name__].__class__ = _Package
