@@ -3,7 +3,7 @@
     python benchmarks/bench_allocation.py [--duration 20] [--cost-duration 0.5] [--out FILE]
 
 For paper-smooth and ring --n 12, for each of paper, min-norm, qp and min-thrust: load error
-RMS, peak thrust, energy (momentum theory, slung.allocation_qp.induced_power integrated over
+RMS, peak thrust, energy (momentum theory, slung.allocation.induced_power integrated over
 the run and summed over the UAVs), minimum tension, time with a cable slack, minimum distance
 between two UAVs, steps whose allocation was infeasible, and the real-time factor. Then the
 per-step cost of a run of ring --n N (N = 3, 12, 100) with each allocation, compile time apart
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 import slung
-from slung.allocation_qp import induced_power
+from slung.allocation import induced_power
 
 METHODS = ("paper", "min-norm", "qp", "min-thrust")
 

@@ -8,9 +8,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from slung import _qp
+from slung.allocation import _solver as _qp
 from slung import allocation as alloc
-from slung import allocation_qp as aq
+from slung.allocation import _constrained as aq
 
 G0 = 9.81
 K = aq.SIDES

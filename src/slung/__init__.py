@@ -28,7 +28,7 @@ from .errors import ConfigError, PrecisionError
 from .sim import STATUS, Acc, Log, Runner, build, simulate
 from . import scenarios
 from . import sweep  # the package; calling it runs a sweep (slung.sweep(spec, out))
-from . import allocation_qp as _allocation_qp  # noqa: F401  (registers the qp and min-thrust allocations)
+from . import allocation  # noqa: F401  (registers the built-in allocations)
 
 from ._version import __version__
 

@@ -35,7 +35,7 @@ Objectives:
   the paper's "minimise the total energy" (hover induced power grows as f^{3/2}).
 
 Infeasible constraints (say the team cannot lift the load within f_max) give the least-violation
-split, flagged by ``Allocated.infeasible``; see :mod:`slung._qp`. Derivatives in F (the
+split, flagged by ``Allocated.infeasible``; see :mod:`slung.allocation._solver`. Derivatives in F (the
 controller's two ``jvp``) are the implicit derivatives at the active set.
 """
 
@@ -48,9 +48,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _qp
-from .allocation import Team as _MinNormTeam
-from .allocation import min_norm
+from . import _solver as _qp
+from ._nominal import Team as _MinNormTeam
+from ._nominal import min_norm
 
 #: Sides of the inscribed polygons of the cone and thrust constraints.
 SIDES = 8
@@ -84,7 +84,7 @@ class Context(NamedTuple):
 
 class Allocated(NamedTuple):
     """t : (n, 3) cable forces T_id alpha_id, N; infeasible : () bool; status : () int
-    (:data:`slung._qp.STATUS`); violation : () largest constraint violation (units of the row)."""
+    (:data:`slung.allocation._solver.STATUS`); violation : () largest constraint violation (units of the row)."""
 
     t: jax.Array
     infeasible: jax.Array
@@ -93,7 +93,7 @@ class Allocated(NamedTuple):
 
 
 class Problem(NamedTuple):
-    """The QP data (:func:`slung._qp.solve`) for x = vec(t) (3n,), and the reference split."""
+    """The QP data (:func:`slung.allocation._solver.solve`) for x = vec(t) (3n,), and the reference split."""
 
     H: jax.Array
     c: jax.Array
@@ -324,7 +324,7 @@ MIN_THRUST = ConstrainedAllocation("min-thrust")
 
 
 def _register():
-    from ._registry import ALLOCATIONS
+    from .._registry import ALLOCATIONS
 
     ALLOCATIONS.register("qp", QP)
     ALLOCATIONS.register("min-thrust", MIN_THRUST)

@@ -20,8 +20,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._registry import ALLOCATIONS
-from .dynamics._cables import _solve3
+from .._registry import ALLOCATIONS
+from ..dynamics._cables import _solve3
 
 
 class Team(NamedTuple):

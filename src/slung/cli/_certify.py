@@ -10,7 +10,7 @@ from pathlib import Path
 import click
 import numpy as np
 
-from ._errors import CertifyError
+from ..certify._errors import CertifyError
 
 
 def _parse_bounds(text: str):
@@ -61,7 +61,7 @@ def certify_cmd(scenario, n, bounds, bounds_from_sim, settle, method, json_path,
     """Certify SCENARIO with the paper's attractive ellipsoid (Theorem, OP-Load)."""
     from .._api import resolve
     from .._output import prepare
-    from ._certify import certify_scenario
+    from ..certify._certify import certify_scenario
 
     sc = resolve(scenario, n=n)
     if bounds is not None and bounds_from_sim:
@@ -175,7 +175,7 @@ def tune_cmd(scenario, bounds, max_thrust, max_tilt, gain_range, max_evals, out,
     from .._api import resolve
     from .._config import NAME_RE
     from .._output import prepare
-    from ._tune import TuneLimits, tune
+    from ..certify._tune import TuneLimits, tune
 
     sc = resolve(scenario or "paper-smooth")
     if not NAME_RE.fullmatch(f"{sc.name}-tuned"):

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import click
 
-from ._config import ConfigError
+from .._config import ConfigError
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
@@ -102,7 +102,7 @@ def _certify_errors() -> tuple:
 @click.version_option(package_name="slung")
 def main():
     """Simulate, control and certify quadrotor teams carrying a cable-suspended load."""
-    from ._jaxsetup import establish
+    from .._jaxsetup import establish
 
     establish()  # float64 and slung's XLA options, before any jax computation of this process
 
@@ -175,13 +175,13 @@ def check_budget(sc, max_output: str | None) -> int:
 def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_cache, video):
     """Run SCENARIO (a built-in name or a .toml file; default paper-smooth) and write its outputs."""
     if no_cache:
-        from ._jaxsetup import configure_cache
+        from .._jaxsetup import configure_cache
 
         os.environ["SLUNG_NO_CACHE"] = "1"
         configure_cache()
-    from ._api import resolve
-    from ._output import prepare
-    from ._progress import progress
+    from .._api import resolve
+    from .._output import prepare
+    from .._progress import progress
 
     for name, v in (("--duration", duration), ("--dt", dt)):
         if v is not None and not (math.isfinite(v) and v > 0):
@@ -199,10 +199,10 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_ca
         click.echo(f"note: {note}", err=True)
     worker = None
     try:
-        from .sim import simulate
+        from ..sim import simulate
 
         if not no_plots:
-            from .plotting import FigureWorker
+            from ..plotting import FigureWorker
 
             # started now, so that its imports overlap the compile and the run; without it (a
             # process that cannot start) this process draws every figure
@@ -226,7 +226,7 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_ca
                 if not no_plots:
                     result.save(staged.path, plots=True, trajectory=False, figure_worker=worker)
                 if video:
-                    from .video import render
+                    from ..video import render
 
                     render(staged.path, staged.path / "video.mp4")
             except OSError as err:
@@ -282,7 +282,7 @@ def _summary(result, out):
 @main.command()
 def scenarios():
     """List the built-in scenarios."""
-    from .scenarios import DESCRIPTIONS
+    from ..scenarios import DESCRIPTIONS
 
     for name, text in DESCRIPTIONS.items():
         click.echo(f"{name:14s} {text}")
@@ -293,7 +293,7 @@ def scenarios():
 @click.option("--n", "n", type=int, default=None, help="Number of UAVs (ring).")
 def export_config(scenario, n):
     """Print SCENARIO as editable TOML (run it back with `slung run FILE.toml`)."""
-    from ._api import resolve
+    from .._api import resolve
 
     click.echo(resolve(scenario, n=n).to_toml(), nl=False)
 
@@ -301,12 +301,12 @@ def export_config(scenario, n):
 # Commands that live in other modules, imported only when invoked (start-up stays fast).
 # name -> "module:attribute" of a click command.
 LAZY_COMMANDS = {
-    "certify": "slung.certify._cli:certify_cmd",
-    "tune": "slung.certify._cli:tune_cmd",
-    "video": "slung._cli_view:video_cmd",
-    "replay": "slung._cli_view:replay_cmd",
-    "export": "slung._cli_view:export_cmd",
-    "sweep": "slung._cli_sweep:sweep_cmd",
+    "certify": "slung.cli._certify:certify_cmd",
+    "tune": "slung.cli._certify:tune_cmd",
+    "video": "slung.cli._view:video_cmd",
+    "replay": "slung.cli._view:replay_cmd",
+    "export": "slung.cli._view:export_cmd",
+    "sweep": "slung.cli._sweep:sweep_cmd",
 }
 
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ._config import ConfigError
+from .._config import ConfigError
 
 
 @click.command("sweep")
@@ -24,7 +24,7 @@ from ._config import ConfigError
 @click.option("--example", is_flag=True, help="Print a commented spec to start from, and exit.")
 def sweep_cmd(spec, out, resume, batch, workers, scheduler, quiet, force, example):
     """Run every trial of SPEC.toml and write DIR/trials/part-*.parquet, summary.json and figures/."""
-    from .sweep import EXAMPLE
+    from ..sweep import EXAMPLE
 
     if example:
         click.echo(EXAMPLE, nl=False)
@@ -35,9 +35,9 @@ def sweep_cmd(spec, out, resume, batch, workers, scheduler, quiet, force, exampl
         raise ConfigError(f"--batch: must be an integer >= 1 (got {batch})")
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers: must be an integer >= 1 (got {workers})")
-    from .sweep import load_spec, sweep
-    from .sweep._summary import summarize
-    from .sweep._sweep import need_dask
+    from ..sweep import load_spec, sweep
+    from ..sweep._summary import summarize
+    from ..sweep._sweep import need_dask
 
     if workers is not None:
         need_dask("--workers")

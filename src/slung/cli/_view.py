@@ -29,7 +29,7 @@ _FORCE = click.option("--force", is_flag=True, help="Replace an existing output 
 @_FORCE
 def video_cmd(run_dir, out, fps, speed, t_from, t_to, workers, quiet, force):
     """Render RUN_DIR as an H.264 MP4 video, 1280 x 720 (needs the 'video' extra)."""
-    from .video import render
+    from ..video import render
 
     info = render(run_dir, out, fps=fps, speed=speed, t_from=t_from, t_to=t_to, quiet=quiet, force=force,
                   workers=workers)
@@ -45,7 +45,7 @@ def video_cmd(run_dir, out, fps, speed, t_from, t_to, workers, quiet, force):
 @_FORCE
 def replay_cmd(run_dir, out, force):
     """Write RUN_DIR as one self-contained HTML file: a 3-D replay that works offline."""
-    from .replay import write_html
+    from ..replay import write_html
 
     path = write_html(run_dir, out, force=force)
     click.echo(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB)")
@@ -59,7 +59,7 @@ def replay_cmd(run_dir, out, force):
 @_FORCE
 def export_cmd(run_dir, fmt, out, force):
     """Export RUN_DIR's trajectory as a MATLAB .mat file or as CSV."""
-    from .export import export
+    from ..export import export
 
     path = export(run_dir, fmt, out, force=force)
     click.echo(f"wrote {path}")

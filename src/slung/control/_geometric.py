@@ -198,7 +198,7 @@ class Geometric:
 
     def init(self, sc, plant):
         """:class:`GeometricParams` and zero :class:`GeometricMemory` for a scenario. An allocation
-        with a ``team(scenario, plant, base)`` hook (:mod:`slung.allocation_qp`) builds its own data."""
+        with a ``team(scenario, plant, base)`` hook (:mod:`slung.allocation`) builds its own data."""
         p = geometric_params(sc, plant)
         if hasattr(self.allocate, "team"):
             p = p._replace(team=self.allocate.team(sc, plant, p.team))

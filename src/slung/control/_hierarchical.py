@@ -245,7 +245,7 @@ def allocation_layer(allocate: Callable, load: LoadOut, team: Team, ref=None) ->
     derivatives through the allocation (`virtual:load`, `eq:t1`..`eq:t3`).
 
     An allocation with a ``with_context(F, team, ref) -> (t, infeasible)`` method (the constrained
-    ones of :mod:`slung.allocation_qp`) also receives the reference ``ref`` (5, 3), for its
+    ones of :mod:`slung.allocation`) also receives the reference ``ref`` (5, 3), for its
     feed-forward, and reports whether its constraints were infeasible."""
     with_context = getattr(allocate, "with_context", None)
 
