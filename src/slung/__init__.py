@@ -17,7 +17,7 @@ called (see :mod:`slung._jaxsetup`).
 
 from ._api import run
 from ._config import Scenario, load_scenario, validate_scenario
-from ._registry import (
+from .plugins import (
     register_allocation,
     register_attitude,
     register_cables,
@@ -28,7 +28,7 @@ from .errors import ConfigError, PrecisionError
 from .sim import STATUS, Acc, Log, Runner, build, simulate
 from . import scenarios
 from . import sweep  # the package; calling it runs a sweep (slung.sweep(spec, out))
-from . import allocation  # noqa: F401  (registers the built-in allocations)
+from . import _builtins  # noqa: F401  (registers the built-in plug-ins, in one place)
 
 from ._version import __version__
 

@@ -1,11 +1,13 @@
 """Named plug-ins: one table per role feeds both the TOML names and the code.
 
-``register_allocation("mine", fn)`` makes ``allocation.method = "mine"`` valid in a scenario
-file, and :func:`slung.simulate` then uses ``fn``. The same holds for controllers
-(``controller.law``), attitude laws (``gains.attitude.law``) and cable models
-(``sim.cables``). The built-in entries register themselves when their modules are imported,
-which ``import slung`` does. An unknown name is a :class:`slung.ConfigError` that names the
-field and lists the choices.
+``slung.register_allocation("mine", fn)`` (:mod:`slung.plugins`) makes
+``allocation.method = "mine"`` valid in a scenario file, and :func:`slung.simulate` then uses
+``fn``. The same holds for controllers (``controller.law``), attitude laws
+(``gains.attitude.law``) and cable models (``sim.cables``). The tables hold plug-ins already
+adapted to their role's base (:mod:`slung.plugins` checks and adapts them on the way in); the
+built-in entries are registered in one place, :mod:`slung._builtins`. An unknown name is a
+:class:`slung.ConfigError` that names the field and lists the choices. This module imports
+nothing of slung but its errors, so that the configuration can consult it.
 """
 
 from __future__ import annotations
@@ -22,17 +24,21 @@ class Registry:
     ----------
     field : str
         The dotted scenario field whose values name the entries, e.g. ``"allocation.method"``.
+    role : str
+        The name of the role's base in :mod:`slung.plugins`, e.g. ``"Allocation"``.
     """
 
-    def __init__(self, field: str):
+    def __init__(self, field: str, role: str):
         self.field = field
+        self.role = role
         self._items: dict[str, Any] = {}
 
     def register(self, name: str, obj: Any, *, replace: bool = False) -> Any:
-        """Add ``obj`` under ``name``; returns ``obj``. A taken name needs ``replace=True``."""
+        """Add ``obj`` (already in its role, see :func:`slung.plugins.adapt`) under ``name``;
+        returns ``obj``. A taken name needs ``replace=True``."""
         if not isinstance(name, str) or not name:
             raise ConfigError(f"{self.field}: a plug-in name must be a non-empty string")
-        if name in self._items and not replace and self._items[name] is not obj:
+        if name in self._items and not replace and self._items[name] != obj:
             raise ConfigError(f"{self.field}: '{name}' is already registered (pass replace=True)")
         self._items[name] = obj
         return obj
@@ -57,35 +63,7 @@ class Registry:
         return name in self._items
 
 
-ALLOCATIONS = Registry("allocation.method")
-CONTROLLERS = Registry("controller.law")
-ATTITUDE_LAWS = Registry("gains.attitude.law")
-CABLE_MODELS = Registry("sim.cables")
-
-
-def register_allocation(name: str, fn, *, replace: bool = False):
-    """Register an allocation ``fn(F (3,), team) -> t (n, 3)`` as ``allocation.method = name``.
-
-    See :mod:`slung.allocation` for the contract (sum of rows equals F, smooth in F)."""
-    return ALLOCATIONS.register(name, fn, replace=replace)
-
-
-def register_controller(name: str, controller, *, replace: bool = False):
-    """Register a controller as ``controller.law = name``.
-
-    ``controller(t, state, ref, params, memory) -> (Inputs, memory, ControlOut)``; see
-    :mod:`slung.control` for the protocol and its optional ``init`` and ``specialise`` hooks."""
-    return CONTROLLERS.register(name, controller, replace=replace)
-
-
-def register_attitude(name: str, law, *, replace: bool = False):
-    """Register an attitude law as ``gains.attitude.law = name``.
-
-    ``law(q (n,4), w (n,3), q_d (n,4), w_d (n,3), dw_d (n,3), J (n,3), gains) -> tau (n,3)`` N m;
-    see :func:`slung.control.quaternion_attitude`."""
-    return ATTITUDE_LAWS.register(name, law, replace=replace)
-
-
-def register_cables(name: str, model, *, replace: bool = False):
-    """Register a cable model (see :class:`slung.dynamics.CableModel`) as ``sim.cables = name``."""
-    return CABLE_MODELS.register(name, model, replace=replace)
+ALLOCATIONS = Registry("allocation.method", "Allocation")
+CONTROLLERS = Registry("controller.law", "Controller")
+ATTITUDE_LAWS = Registry("gains.attitude.law", "AttitudeLaw")
+CABLE_MODELS = Registry("sim.cables", "CableModel")

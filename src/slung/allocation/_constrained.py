@@ -51,6 +51,7 @@ import numpy as np
 from . import _solver as _qp
 from ._nominal import Team as _MinNormTeam
 from ._nominal import min_norm
+from ..plugins import Allocation
 
 #: Sides of the inscribed polygons of the cone and thrust constraints.
 SIDES = 8
@@ -275,7 +276,7 @@ def induced_power(f, rho: float = AIR_DENSITY, area: float = DISK_AREA):
     return f**1.5 / math.sqrt(2 * rho * area)
 
 
-class ConstrainedAllocation:
+class ConstrainedAllocation(Allocation):
     """The ``qp`` or ``min-thrust`` allocation as a plug-in of the hierarchical controller.
 
     Besides ``allocate(F, team) -> t`` (the registry's plain contract, with a_Ld = 0) it has the
@@ -322,12 +323,3 @@ class ConstrainedAllocation:
 QP = ConstrainedAllocation("qp")
 MIN_THRUST = ConstrainedAllocation("min-thrust")
 
-
-def _register():
-    from .._registry import ALLOCATIONS
-
-    ALLOCATIONS.register("qp", QP)
-    ALLOCATIONS.register("min-thrust", MIN_THRUST)
-
-
-_register()

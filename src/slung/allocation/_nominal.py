@@ -20,7 +20,6 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .._registry import ALLOCATIONS
 from ..dynamics._cables import _solve3
 
 
@@ -96,6 +95,3 @@ def min_norm(F, team: Team):
 
 
 METHODS = {"paper": paper, "min-norm": min_norm}  # the built-in entries of the registry
-
-for _name, _fn in METHODS.items():
-    ALLOCATIONS.register(_name, _fn)

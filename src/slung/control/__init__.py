@@ -30,12 +30,6 @@ from ._hierarchical import (
 )
 from ._geometric import GEOMETRIC, Geometric, GeometricGains, GeometricMemory, GeometricParams, GeometricSignals
 from ._so3 import SO3, SO3Attitude, SO3Gains, attitude_errors, error_function, so3_torque
-from .._registry import ATTITUDE_LAWS as _ATTITUDE_LAWS, CONTROLLERS as _CONTROLLERS
-
-_CONTROLLERS.register("paper", PAPER)
-_CONTROLLERS.register("geometric", GEOMETRIC)
-_ATTITUDE_LAWS.register("quaternion", QUATERNION)
-_ATTITUDE_LAWS.register("so3", SO3)
 
 __all__ = [
     "Allocated", "ControlOut", "ControlParams", "Gains", "Hierarchical", "LoadOut", "Memory", "PAPER",

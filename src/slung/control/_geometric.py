@@ -80,6 +80,7 @@ import numpy as np
 from .._quaternion import body_z, rotmat
 from ..allocation import Team
 from ..dynamics import Inputs, State
+from ..plugins import Allocation, Controller, adapt
 from ._hierarchical import ControlOut
 from ._so3 import SO3Gains, quat_from_rotmat, so3_torque, vee
 
@@ -173,7 +174,7 @@ def _taylor(ref, tau, d: int):
 
 
 @dataclasses.dataclass(frozen=True)
-class Geometric:
+class Geometric(Controller):
     """The geometric controller (module docstring) in the controller protocol::
 
         controller(t, state, ref (5, 3), params, memory) -> (Inputs, memory, ControlOut)
@@ -194,14 +195,16 @@ class Geometric:
         """Fill the allocation and the feed-forward from the scenario. The attitude law is this
         controller's own SO(3) law, so ``attitude`` is ignored."""
         ff = self.feedforward or sc.gains.geometric.feedforward
-        return dataclasses.replace(self, allocate=self.allocate or allocate, feedforward=ff)
+        return dataclasses.replace(self, allocate=adapt(self.allocate or allocate, Allocation, "allocation"),
+                                   feedforward=ff)
 
     def init(self, sc, plant):
         """:class:`GeometricParams` and zero :class:`GeometricMemory` for a scenario. An allocation
-        with a ``team(scenario, plant, base)`` hook (:mod:`slung.allocation`) builds its own data."""
+        builds its own data with :meth:`slung.plugins.Allocation.team` (the constrained ones of
+        :mod:`slung.allocation`)."""
         p = geometric_params(sc, plant)
-        if hasattr(self.allocate, "team"):
-            p = p._replace(team=self.allocate.team(sc, plant, p.team))
+        if self.allocate is not None:
+            p = p._replace(team=adapt(self.allocate, Allocation, "allocation").team(sc, plant, p.team))
         return p, GeometricMemory(jnp.zeros(3))
 
     # -- the law --------------------------------------------------------------------------
@@ -211,12 +214,10 @@ class Geometric:
         x_Ld, v_Ld, a_Ld, j_Ld, s_Ld = (_taylor(ref, tau, d) for d in range(5))
         q, w = z.q, z.w
         dq = jnp.cross(w, q)
-        with_context = getattr(self.allocate, "with_context", None)
-        if with_context is None:
-            split = lambda F: self.allocate(F, p.team)
-        else:  # a constrained allocation also takes the reference (its feed-forward)
-            ref_tau = jnp.stack([x_Ld, v_Ld, a_Ld, j_Ld, s_Ld])
-            split = lambda F: with_context(F, p.team, ref_tau)[0]
+        # a constrained allocation also takes the reference (its feed-forward); the others ignore it
+        ref_tau = jnp.stack([x_Ld, v_Ld, a_Ld, j_Ld, s_Ld])
+        allocate = adapt(self.allocate, Allocation, "allocation")
+        split = lambda F: allocate.with_context(F, p.team, ref_tau)[0]
 
         # 1. Load position: F_d = sum mu_id, and its derivatives along the closed loop, where the
         # load's acceleration is a - g e3 with a = sum_i q_i q_i' mu_id / m_L.

@@ -55,6 +55,7 @@ import numpy as np
 from .._quaternion import qconj, qmul, rotmat
 from ..allocation import Team
 from ..dynamics import Inputs, State
+from ..plugins import Allocation, AttitudeLaw, Controller, adapt
 
 E3 = np.array([0.0, 0.0, 1.0])
 
@@ -202,7 +203,7 @@ def attitude_torque(q, w, q_d, w_d, g: Gains, rate_error: str = "paper"):
 
 
 @dataclasses.dataclass(frozen=True)
-class QuaternionAttitude:
+class QuaternionAttitude(AttitudeLaw):
     """The paper's attitude law (`control:attitude`) in the attitude-law protocol::
 
         law(q (n,4), w (n,3), q_d (n,4), w_d (n,3), dw_d (n,3), J (n,3), gains) -> tau (n,3) N m
@@ -240,19 +241,18 @@ def load_law(ref, s: State, p: ControlParams, mem: Memory, accel: dict | None = 
     return LoadOut(u_L, du_L, ddu_L, e, de)
 
 
-def allocation_layer(allocate: Callable, load: LoadOut, team: Team, ref=None) -> Allocated:
+def allocation_layer(allocate: Allocation, load: LoadOut, team: Team, ref=None) -> Allocated:
     """Layer 2: t_i = T_id alpha_id = allocate(-u_L, team) and alpha_id, each with two forward-mode
     derivatives through the allocation (`virtual:load`, `eq:t1`..`eq:t3`).
 
-    An allocation with a ``with_context(F, team, ref) -> (t, infeasible)`` method (the constrained
-    ones of :mod:`slung.allocation`) also receives the reference ``ref`` (5, 3), for its
-    feed-forward, and reports whether its constraints were infeasible."""
-    with_context = getattr(allocate, "with_context", None)
+    The split is :meth:`slung.plugins.Allocation.with_context` ``(F, team, ref) -> (t, infeasible)``:
+    the constrained allocations of :mod:`slung.allocation` use the reference ``ref`` (5, 3), for
+    their feed-forward, and report whether their constraints were infeasible; the others return
+    ``(allocate(F, team), 0)``."""
+    allocate = adapt(allocate, Allocation, "allocation")
 
     def split(F):
-        if with_context is None:
-            return allocate(F, team), jnp.zeros((), F.dtype)
-        return with_context(F, team, ref)
+        return allocate.with_context(F, team, ref)
 
     def split_d(F, dF):
         return jax.jvp(split, (F,), (dF,))
@@ -293,7 +293,7 @@ def uav_law(ref, s: State, p: ControlParams, mem: Memory, al: Allocated, accel: 
 
 
 @dataclasses.dataclass(frozen=True)
-class Hierarchical:
+class Hierarchical(Controller):
     """The paper's controller composed of its four layers (see the module docstring).
 
     Parameters
@@ -316,15 +316,16 @@ class Hierarchical:
     def specialise(self, sc, allocate=None, attitude=None) -> "Hierarchical":
         """Fill the layers left unset with the ones the scenario (or the simulate keywords) names,
         and take ``controller.load_sign`` and ``gains.uav.alpha_rate_term`` (both static)."""
-        return dataclasses.replace(self, allocate=self.allocate or allocate, attitude=self.attitude or attitude,
+        return dataclasses.replace(self, allocate=adapt(self.allocate or allocate, Allocation, "allocation"),
+                                   attitude=adapt(self.attitude or attitude, AttitudeLaw, "attitude"),
                                    load_sign=sc.controller.load_sign,
                                    alpha_rate_term=bool(sc.gains.uav.alpha_rate_term))
 
     def init(self, sc, plant):
         """Parameters (:class:`ControlParams`) and memory (:class:`Memory`) for a scenario."""
         p = paper_params(sc, plant)
-        if hasattr(self.allocate, "team"):  # an allocation that needs more than the nominal directions
-            p = p._replace(team=self.allocate.team(sc, plant, p.team))
+        if self.allocate is not None:  # it may need more than the nominal directions (Allocation.team)
+            p = p._replace(team=adapt(self.allocate, Allocation, "allocation").team(sc, plant, p.team))
         return p, zero_memory(sc.team.n)
 
     def __call__(self, t, s: State, ref, p: ControlParams, mem: Memory, accel: dict | None = None):

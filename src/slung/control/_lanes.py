@@ -23,6 +23,7 @@ import numpy as np
 from .. import allocation as _alloc
 from ..dynamics import Inputs
 from ..dynamics._lanes import all_finite, solve3
+from ..plugins import FunctionAllocation
 from ._hierarchical import (ControlOut, Hierarchical, Memory, PaperSignals, QuaternionAttitude, load_law,
                             uav_law)
 
@@ -32,7 +33,7 @@ E3 = np.array([0.0, 0.0, 1.0])[:, None]  # (3, 1): broadcasts over lanes
 def supports(controller) -> bool:
     """Whether ``controller`` (static, as a run builds it) has the lane-last form here."""
     return (type(controller) is Hierarchical and controller.load is load_law and controller.uav is uav_law
-            and controller.allocate in (_alloc.paper, _alloc.min_norm)
+            and controller.allocate in _ALLOCATIONS
             and type(controller.attitude) is QuaternionAttitude)
 
 
@@ -54,7 +55,7 @@ def min_norm(F, team):
     return jnp.sum(Winv * lam[None, None], axis=2)
 
 
-_ALLOCATIONS = {_alloc.paper: paper, _alloc.min_norm: min_norm}
+_ALLOCATIONS = {FunctionAllocation(_alloc.paper): paper, FunctionAllocation(_alloc.min_norm): min_norm}
 
 
 def _qmul(p, q):

@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 
 from .._quaternion import rotmat
+from ..plugins import AttitudeLaw
 
 
 class SO3Gains(NamedTuple):
@@ -144,7 +145,7 @@ def quat_from_rotmat(R):
 
 
 @dataclasses.dataclass(frozen=True)
-class SO3Attitude:
+class SO3Attitude(AttitudeLaw):
     """The SO(3) law in the attitude-law protocol::
 
         law(q (n,4), w (n,3), q_d (n,4), w_d (n,3), dw_d (n,3), J (n,3), gains) -> tau (n,3) N m

@@ -25,8 +25,3 @@ __all__ = [
     "impulse", "inputs", "momentum", "project", "rk4", "settle", "solve_active", "solve_lcp", "step",
     "tensions", "vector_field",
 ]
-
-from .._registry import CABLE_MODELS as _CABLES  # noqa: E402
-
-_CABLES.register("pull-only", PULL_ONLY)
-_CABLES.register("rigid", RIGID)

@@ -8,19 +8,22 @@ from .. import world as _world
 from .._jaxsetup import establish
 from .._config import Scenario
 from .._registry import ALLOCATIONS, ATTITUDE_LAWS, CABLE_MODELS, CONTROLLERS
-from ..control import paper_params, zero_memory
 from ..dynamics import Params, State
+from ..errors import ConfigError
+from ..plugins import Allocation, AttitudeLaw, CableModel, Controller, Reference, adapt
 from ..reference import from_scenario as _reference_from_scenario
 from ._metrics import zero_acc
 from ._types import OK, Built, Carry, Flags, SimParams
 
 
-def _lookup(registry, value, default_name):
+def _lookup(registry, value, default_name, base, argument):
+    """The plug-in ``value`` (an object or a registered name; None: the scenario's ``default_name``)
+    in the role of ``base``; a bad value is a ConfigError naming ``argument``."""
     if value is None:
         return registry.get(default_name)
     if isinstance(value, str):
         return registry.get(value)
-    return value
+    return adapt(value, base, argument)
 
 
 def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cables=None,
@@ -52,28 +55,30 @@ def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cab
         f(sc.load.position),
         f(sc.load.velocity),
     )
-    cable = _lookup(CABLE_MODELS, cables, sc.sim.cables)
+    cable = _lookup(CABLE_MODELS, cables, sc.sim.cables, CableModel, "cables")
     plant = Params(f(sc.team.mass), f(sc.team.inertia), f(sc.team.cable_length), f(sc.load.mass), f(sc.sim.gravity),
                    cable)
 
     ref_fn, ref_params = _reference_from_scenario(sc)
     if reference is not None:
-        ref_fn, ref_params = reference if isinstance(reference, tuple) else (reference, ref_params)
+        if isinstance(reference, tuple):
+            if len(reference) != 2:
+                raise ConfigError("reference: expected a function or a (function, params) pair")
+            ref_fn, ref_params = reference
+        else:
+            ref_fn = reference
+    ref_fn = adapt(ref_fn, Reference, "reference")
 
-    allocate = _lookup(ALLOCATIONS, allocation, sc.allocation.method)
-    att = _lookup(ATTITUDE_LAWS, attitude, sc.gains.attitude.law)
-    if hasattr(att, "specialise"):
-        att = att.specialise(sc)
-    ctrl = _lookup(CONTROLLERS, controller, sc.controller.law)
-    if hasattr(ctrl, "specialise"):
-        ctrl = ctrl.specialise(sc, allocate=allocate, attitude=att)
+    # Every plug-in in its role's base (slung.plugins): the hooks have defaults, so none is probed.
+    allocate = _lookup(ALLOCATIONS, allocation, sc.allocation.method, Allocation, "allocation")
+    att = _lookup(ATTITUDE_LAWS, attitude, sc.gains.attitude.law, AttitudeLaw, "attitude").specialise(sc)
+    ctrl = _lookup(CONTROLLERS, controller, sc.controller.law, Controller, "controller")
+    ctrl = adapt(ctrl.specialise(sc, allocate=allocate, attitude=att), Controller, "controller")
     model = _world.controller_plant(sc, plant)  # the controller's masses (controller.load_mass, uav_mass)
-    if hasattr(ctrl, "init"):
-        control, memory0 = ctrl.init(sc, model)
-    else:
-        control, memory0 = paper_params(sc, model), zero_memory(n)
-    if hasattr(att, "params") and getattr(control, "attitude", "absent") is None:
-        control = control._replace(attitude=att.params(sc))
+    control, memory0 = ctrl.init(sc, model)
+    att_params = att.params(sc)
+    if att_params is not None and getattr(control, "attitude", "absent") is None:
+        control = control._replace(attitude=att_params)
 
     n_steps = int(round(sc.sim.duration / sc.sim.control_dt))
     log_every = int(getattr(sc.sim, "log_every", 1))

@@ -12,6 +12,7 @@ import numpy as np
 
 from .. import _program_cache
 from .._jaxsetup import compile_lowered, compiler_options, jax_cache_off
+from ..errors import ConfigError
 from ._build import carry0 as _carry0
 from ._packing import Packer, SharedRef, _layout_of
 from ._step import make_chunk
@@ -79,7 +80,10 @@ def _compiled(b: Built, chunk: int, rows: bool, batch: int | None, fits=None, sh
     else:
         fn = run_chunk if batch is None else jax.vmap(run_chunk, in_axes=(0, 0, None))
         t_in = np.broadcast_to(pt.pack(tr), lead + (int(pt.offsets[-1]),))
-    lowered = jax.jit(fn).lower(c_in, t_in, jnp.asarray(0))
+    try:
+        lowered = jax.jit(fn).lower(c_in, t_in, jnp.asarray(0))
+    except ConfigError as e:  # a plug-in's contract broken as it is traced: its one line, without jax's note
+        raise ConfigError(str(e).split("\n", 1)[0]) from None
     _LAYOUTS.setdefault(lkey, _layout_of(seen[0]))
     if fits is not None and not fits(_LAYOUTS[lkey]):
         return None, 0.0

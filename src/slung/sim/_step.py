@@ -22,7 +22,6 @@ import jax
 import jax.numpy as jnp
 
 from ..dynamics import _lanes as plant_lanes
-from ..reference import reference_derivatives
 from ._batching import _controller_with_check, _finite, _lane_last_plant
 from ._metrics import accumulate
 from ._plant import Period, plant_period
@@ -81,7 +80,7 @@ def control_period(b: Built, on_row=None, lanes: bool = False):
         pp, cp, sp = tr.plant, tr.control, tr.sim
         t = k * dt
         # 1. the reference: x_Ld .. its 4th derivative, (5, 3)
-        ref = reference_derivatives(reference, t, tr.ref)
+        ref = reference.derivatives(t, tr.ref)
         # 2. the world senses: what the controller measures, whom it may allocate to
         s_ctrl = s
         if world is not None:
