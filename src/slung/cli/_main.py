@@ -199,7 +199,7 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_ca
         click.echo(f"note: {note}", err=True)
     worker = None
     try:
-        from ..sim import simulate
+        from ..sim import Runner, write_run
 
         if not no_plots:
             from ..plotting import FigureWorker
@@ -222,7 +222,7 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, sets, no_ca
                         bar.update(int(frac * steps) - bar.n)
 
                     # rows stream into the staging directory chunk by chunk; the figures need them in memory
-                    result = simulate(sc, progress=on_progress, out=staged.path, keep_rows=not no_plots)
+                    result = write_run(Runner(sc), staged.path, progress=on_progress, keep_rows=not no_plots)
                 if not no_plots:
                     result.save(staged.path, plots=True, trajectory=False, figure_worker=worker)
                 if video:

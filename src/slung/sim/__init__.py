@@ -44,11 +44,11 @@ finite). Rows and metrics only ever see finite values.
 
 from ._build import build, carry0
 from ._packing import Packer, SharedRef, unpack_rows
-from ._runner import Runner, simulate
+from ._runner import SHARED_CHUNKS, Runner, shared_chunk, simulate, write_run
 from ._step import control_period, fold_status, make_chunk, status_code
 from ._types import (DIVERGED, EVENT_LIMIT, LCP_FAILED, OK, STATUS, STATUS_MESSAGES, Acc, Built, Carry, Flags, Log,
                      SimParams, Trial)
 
 __all__ = ["Acc", "Built", "Carry", "DIVERGED", "EVENT_LIMIT", "Flags", "LCP_FAILED", "Log", "OK", "Packer",
-           "Runner", "STATUS", "STATUS_MESSAGES", "SharedRef", "SimParams", "Trial", "build", "carry0",
-           "control_period", "fold_status", "make_chunk", "simulate", "status_code", "unpack_rows"]
+           "Runner", "SHARED_CHUNKS", "STATUS", "STATUS_MESSAGES", "SharedRef", "SimParams", "Trial", "build", "carry0",
+           "control_period", "fold_status", "make_chunk", "shared_chunk", "simulate", "status_code", "unpack_rows", "write_run"]

@@ -4,6 +4,8 @@ the run's pieces (one host loop, :func:`_drive`, for a single run and for a batc
 
 from __future__ import annotations
 
+import contextlib
+import os
 import time
 from pathlib import Path
 from typing import Callable
@@ -16,11 +18,33 @@ from .._result import Result, TrajectoryWriter
 from ..errors import ConfigError
 from ._build import build, carry0 as _carry0
 from ._packing import _valid_rows, unpack_rows
-from ._program import _LAYOUTS, _compiled, _layout_key
+from . import _program
+from ._program import _compiled, _layout_key
 from ._types import OK, STATUS, Built
 
 _ROW_BYTES = 64 * 2**20  # rows held on the device per chunk, at most
 _MIN_CHUNK = 10_000  # a longer run's piece is a multiple of it; a batched piece has at least as many (or the whole run)
+#: The piece lengths that short unbatched runs share: a run of up to 1000 steps compiles the
+#: 1000-step program, one of up to 10 000 the 10 000-step one (see :func:`shared_chunk`).
+SHARED_CHUNKS = (1_000, _MIN_CHUNK)
+
+
+def shared_chunk(n_steps: int) -> int:
+    """The default piece length of an unbatched run of ``n_steps`` control steps.
+
+    The piece length is part of the compiled program, so each distinct length would compile
+    again. A short run is rounded up to the next of :data:`SHARED_CHUNKS`, a longer one to a
+    multiple of the largest, so that runs of different durations share one program. The
+    unbatched program stops at the run's own ``n_steps`` (``make_chunk(stop_early=True)``):
+    the steps after it are never computed, so the rows and metrics are those of a piece of
+    exactly ``n_steps`` bit for bit; only the piece's row buffer (zeroed on the device) is
+    larger.
+    """
+    for c in SHARED_CHUNKS:
+        if n_steps <= c:
+            return c
+    return -(-n_steps // _MIN_CHUNK) * _MIN_CHUNK
+
 
 
 def _drive(prog, carry, tr, *, n_steps: int, chunk: int, lane_steps, halted: int, on_rows=None, progress=None):
@@ -53,6 +77,10 @@ class Runner:
 
     def __init__(self, sc: Scenario, *, controller=None, allocation=None, reference=None, cables=None,
                  attitude=None, chunks: int | None = None):
+        _check_scenario(sc, "sc")
+        if chunks is not None and (isinstance(chunks, bool) or not isinstance(chunks, (int, np.integer))
+                                   or chunks < 1):
+            raise ConfigError(f"chunks: must be a positive integer or None (got {chunks!r})")
         self.scenario = sc
         self.plugins = dict(controller=controller, allocation=allocation, reference=reference, cables=cables,
                             attitude=attitude)
@@ -61,13 +89,13 @@ class Runner:
         # By default as few pieces as the rows allow: the unbatched program stops at the run's end
         # or its halt (``make_chunk(stop_early=True)``), so a long piece costs nothing after them,
         # and one piece hands its rows back without the copy that joins pieces (measured: 20 s of
-        # paper-smooth in one piece, 4.1-4.6 against 4.6-4.9 us per step in two). A run longer than
-        # _MIN_CHUNK steps is rounded up to a multiple of it, so that runs of similar lengths share
+        # paper-smooth in one piece, 4.1-4.6 against 4.6-4.9 us per step in two). The piece length
+        # is rounded up to a shared one (shared_chunk), so that runs of different durations share
         # one compiled program (a piece's rows are zeroed on the device, so not further). Never
         # more rows on the device than _ROW_BYTES; ``chunks`` asks for that many pieces instead
         # (progress and ``sink`` come once a piece).
         if chunks is None:
-            want = b.n_steps if b.n_steps <= _MIN_CHUNK else -(-b.n_steps // _MIN_CHUNK) * _MIN_CHUNK
+            want = shared_chunk(b.n_steps)
         else:
             want = max(1, -(-b.n_steps // max(1, int(chunks))))
 
@@ -82,11 +110,11 @@ class Runner:
         # rare case that the rows of the wanted piece exceed _ROW_BYTES, the piece shrinks and the
         # program is traced again.
         lkey = _layout_key(b)
-        self.chunk = chunk_for(_LAYOUTS.get(lkey))
+        self.chunk = chunk_for(_program._LAYOUTS.get(lkey))
         prog, self.compile_time = _compiled(b, self.chunk, True, None,
                                             fits=lambda layout: chunk_for(layout) == self.chunk)
         if prog is None:
-            self.chunk = chunk_for(_LAYOUTS[lkey])
+            self.chunk = chunk_for(_program._LAYOUTS[lkey])
             prog, self.compile_time = _compiled(b, self.chunk, True, None)
         # A batched program scans every step of its piece (see make_chunk), so its pieces stay at
         # most a tenth of the run (of at least _MIN_CHUNK steps): early stops waste less, and a
@@ -94,7 +122,7 @@ class Runner:
         short = -(-min(b.n_steps, max(_MIN_CHUNK, -(-b.n_steps // 10))) // every) * every
         self.batch_chunk = min(self.chunk, short)
         self.compiled, self._pc, self._pt = prog
-        self.layout = _LAYOUTS[lkey]
+        self.layout = _program._LAYOUTS[lkey]
         # where the packed carry holds Flags.halted (checked after every chunk)
         c0 = _carry0(b)
         self._halted = self._pc.index(len(jax.tree_util.tree_leaves((c0.state, c0.memory))) + 2)
@@ -249,7 +277,7 @@ def _result(sc, carry, log, wall, compile_time, b, Result):
 
 def simulate(sc: Scenario, *, controller=None, allocation=None, reference=None, cables=None, attitude=None,
              progress: Callable[[float], None] | None = None, sink=None, out: str | Path | None = None,
-             keep_rows: bool | None = None, chunks: int | None = None):
+             keep_rows: bool | None = None, chunks: int | None = None, overwrite: bool = False):
     """Run a scenario. Returns a :class:`slung.Result`.
 
     Parameters
@@ -274,7 +302,13 @@ def simulate(sc: Scenario, *, controller=None, allocation=None, reference=None, 
     out : path, optional
         Stream the rows to ``out/trajectory.parquet`` (one row group per chunk) and write
         ``metrics.json`` and ``config.toml`` there at the end; rows are then not kept in memory
-        unless ``keep_rows=True``. Figures need the rows: ``Result.save`` writes them.
+        unless ``keep_rows=True``. Figures need the rows: ``Result.save`` writes them. The output
+        follows the command line's rules (:mod:`slung._output`): it is written into a hidden
+        staging directory beside ``out`` and renamed into place only when the run is complete,
+        so a failure leaves nothing at ``out``; an existing ``out`` is an error unless
+        ``overwrite=True`` (and only a directory slung wrote, or an empty one, is ever replaced).
+    overwrite : bool
+        Replace an existing output at ``out`` (default: refuse, naming ``out``).
     keep_rows : bool, optional
         Keep the rows in the result (default: yes, unless ``out`` is given).
     chunks : int, optional
@@ -282,12 +316,58 @@ def simulate(sc: Scenario, *, controller=None, allocation=None, reference=None, 
         Default: as few as 64 MiB of rows per call allow (one call for up to about 45 000 rows
         of a 3-UAV team); a call ends early when the run ends or halts.
     """
-    runner = Runner(sc, controller=controller, allocation=allocation, reference=reference, cables=cables,
-                    attitude=attitude, chunks=chunks)
-    if out is None:
-        return runner.run(progress=progress, sink=sink, keep_rows=True if keep_rows is None else keep_rows)
-    outdir = Path(out)
-    outdir.mkdir(parents=True, exist_ok=True)
+    _check_scenario(sc, "sc")
+    for name, fn in (("progress", progress), ("sink", sink)):
+        if fn is not None and not callable(fn):
+            raise ConfigError(f"{name}: expected a function or None, got {type(fn).__name__}")
+    staged = None
+    if out is not None:
+        from .._output import prepare
+
+        if not isinstance(out, (str, os.PathLike)):
+            raise ConfigError(f"out: expected a path, got {type(out).__name__}")
+        with _api_wording():
+            staged = prepare(out, force=bool(overwrite), field="out")  # checked before anything compiles
+    try:
+        runner = Runner(sc, controller=controller, allocation=allocation, reference=reference, cables=cables,
+                        attitude=attitude, chunks=chunks)
+        if staged is None:
+            return runner.run(progress=progress, sink=sink, keep_rows=True if keep_rows is None else keep_rows)
+        try:
+            result = write_run(runner, staged.path, progress=progress, sink=sink, keep_rows=bool(keep_rows))
+        except OSError as err:
+            raise ConfigError(f"out: writing the output failed ({err.strerror or err}); "
+                              f"nothing was written to {staged.target}") from None
+        with _api_wording():
+            staged.commit("simulate")
+        return result
+    except BaseException:
+        if staged is not None:
+            staged.abort()
+        raise
+
+
+@contextlib.contextmanager
+def _api_wording():
+    """The output rules' errors in the API's terms (``overwrite=True``, not the option ``--force``)."""
+    try:
+        yield
+    except ConfigError as e:
+        raise ConfigError(str(e).replace("use --force", "pass overwrite=True")) from None
+
+
+def _check_scenario(sc, argument: str) -> None:
+    if not isinstance(sc, Scenario):
+        hint = f" (slung.run({sc!r}) takes a name or a file)" if isinstance(sc, (str, os.PathLike)) else ""
+        raise ConfigError(f"{argument}: expected a slung.Scenario, got {type(sc).__name__}{hint}")
+
+
+def write_run(runner: Runner, outdir, *, progress=None, sink=None, keep_rows: bool = False):
+    """Run ``runner`` and write ``trajectory.parquet`` (streamed, a row group per chunk),
+    ``metrics.json`` and ``config.toml`` into the existing directory ``outdir`` (the command line's
+    and :func:`simulate`'s staging directory); returns the :class:`slung.Result`."""
+    sc = runner.scenario
+    outdir = Path(outdir)
     with TrajectoryWriter(outdir / "trajectory.parquet", sc) as writer:
         def both(log):
             writer(log)
