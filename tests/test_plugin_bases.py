@@ -118,3 +118,64 @@ def test_a_controller_that_returns_none_is_a_one_line_error():
 
     with pytest.raises(slung.ConfigError, match=r"^controller: .*broken must return \(Inputs, memory, ControlOut\), got NoneType$"):
         slung.simulate(_sc(), controller=broken)
+
+
+# ------------------------------------------------------------------------------ entry points
+
+_PLUGIN = '''
+import jax.numpy as jnp
+
+
+def even(F, team):
+    """Every cable carries F / n."""
+    n = team.a.shape[0]
+    return jnp.broadcast_to(F / n, (n, 3))
+'''
+
+_CHECK = r'''
+import sys
+import slung
+sc = slung.load_scenario(sys.argv[1])
+b = slung.build(sc)
+print(sc.allocation.method, type(b.controller.allocate).__name__, b.controller.allocate.fn.__module__)
+'''
+
+
+def _installed_package(root: Path) -> Path:
+    """A tiny installed package on a path of its own: its module and its .dist-info with the
+    entry point, as pip would leave them (read by the real importlib.metadata)."""
+    site = root / "site"
+    (site / "slung_even").mkdir(parents=True)
+    (site / "slung_even" / "__init__.py").write_text(_PLUGIN)
+    info = site / "slung_even-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: slung-even\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text('[slung.plugins]\nallocation.even = slung_even:even\n')
+    return site
+
+
+def _run(code, *args, path=None):
+    import os
+    import sys
+
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(SRC.parent)] + ([str(path)] if path else []))
+    return subprocess.run([sys.executable, "-c", code, *map(str, args)], capture_output=True, text=True, env=env,
+                          timeout=300)
+
+
+def test_an_installed_package_adds_a_plugin_through_an_entry_point(tmp_path):
+    site = _installed_package(tmp_path)
+    toml = tmp_path / "even.toml"
+    text = _sc().to_toml()
+    assert 'method = "paper"' in text
+    toml.write_text(text.replace('method = "paper"', 'method = "slung-even:even"', 1))
+    p = _run(_CHECK, toml, path=site)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.split() == ["slung-even:even", "FunctionAllocation", "slung_even"]
+    # the same file without the package: one line that names the missing package
+    p = _run(_CHECK, toml)
+    assert p.returncode != 0
+    last = p.stderr.strip().splitlines()[-1]
+    assert last.endswith("allocation.method: 'slung-even:even' comes from the package slung-even, which is not "
+                         "installed (pip install slung-even)"), p.stderr[-2000:]

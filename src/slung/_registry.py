@@ -44,11 +44,22 @@ class Registry:
         return obj
 
     def get(self, name: str) -> Any:
-        """The plug-in registered as ``name``; a one-line :class:`ConfigError` otherwise."""
+        """The plug-in registered as ``name``; a one-line :class:`ConfigError` otherwise.
+
+        A name not registered yet makes the installed packages' plug-ins load (entry points of
+        the group ``slung.plugins``, see :mod:`slung.plugins`) once, then is looked up again. A
+        name ``"<package>:<plug-in>"`` whose package is not installed is an error naming it."""
+        if isinstance(name, str) and name not in self._items and DISCOVER is not None:
+            DISCOVER()
         try:
             return self._items[name]
         except (KeyError, TypeError):
-            raise ConfigError(f"{self.field}: unknown '{name}' (choose from {', '.join(self.names())})") from None
+            pass
+        if isinstance(name, str) and ":" in name and MISSING is not None:
+            problem = MISSING(name.split(":", 1)[0])
+            if problem:
+                raise ConfigError(f"{self.field}: '{name}' {problem}") from None
+        raise ConfigError(f"{self.field}: unknown '{name}' (choose from {', '.join(self.names())})") from None
 
     def check(self, name: str) -> str:
         """``name`` if registered, else the one-line error (used by the scenario validation)."""
@@ -62,6 +73,11 @@ class Registry:
     def __contains__(self, name) -> bool:
         return name in self._items
 
+
+#: Set by :mod:`slung._builtins`: loads the installed packages' plug-ins (once), and says why a
+#: package's plug-in is missing (None when the package is installed).
+DISCOVER = None
+MISSING = None
 
 ALLOCATIONS = Registry("allocation.method", "Allocation")
 CONTROLLERS = Registry("controller.law", "Controller")

@@ -52,7 +52,8 @@ from .dynamics import CableModel
 from .errors import ConfigError
 
 __all__ = ["Allocation", "AttitudeLaw", "CableModel", "Controller", "FunctionAllocation", "FunctionAttitude",
-           "FunctionController", "FunctionReference", "Reference", "adapt", "check_hooks", "register_allocation",
+           "FunctionController", "FunctionReference", "Reference", "adapt", "check_hooks", "discover_entry_points",
+           "register_allocation",
            "register_attitude", "register_cables", "register_controller"]
 
 
@@ -270,3 +271,65 @@ def register_cables(name: str, model, *, replace: bool = False):
     """Register a cable model (a :class:`CableModel` instance) as ``sim.cables = name``."""
     CABLE_MODELS.register(name, adapt(model, CableModel, "sim.cables"), replace=replace)
     return model
+
+
+#: The entry point group through which installed packages add plug-ins.
+ENTRY_POINT_GROUP = "slung.plugins"
+#: Entry point name prefix -> (table, base, field).
+_ROLES = {"allocation": (ALLOCATIONS, Allocation, "allocation.method"),
+          "controller": (CONTROLLERS, Controller, "controller.law"),
+          "attitude": (ATTITUDE_LAWS, AttitudeLaw, "gains.attitude.law"),
+          "cables": (CABLE_MODELS, CableModel, "sim.cables")}
+_discovered = False
+
+
+def discover_entry_points() -> list[str]:
+    """Register the plug-ins of every installed package (once per process); returns their names.
+
+    A package declares each plug-in as an entry point of the group ``slung.plugins`` named
+    ``<role>.<name>``, where role is ``allocation``, ``controller``, ``attitude`` or ``cables``,
+    e.g. in its ``pyproject.toml``::
+
+        [project.entry-points."slung.plugins"]
+        "allocation.even" = "slung_even:even"
+
+    It is registered as ``"<distribution>:<name>"`` (here ``"slung-even:even"``), the value a
+    scenario file names (``allocation.method = "slung-even:even"``): a configuration names a
+    package and a plug-in, never a module or a path to import, and it reruns wherever that
+    package is installed. Where it is not, the name is a one-line error naming the package.
+    An entry point that fails to load, or whose object does not fit its role, is an error too.
+    """
+    global _discovered
+    if _discovered:
+        return []
+    _discovered = True
+    from importlib.metadata import entry_points
+
+    names = []
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        role, _, name = ep.name.partition(".")
+        dist = ep.dist.name if ep.dist is not None else "unknown"
+        if role not in _ROLES or not name:
+            raise ConfigError(f"{ENTRY_POINT_GROUP}: the entry point '{ep.name}' of {dist} must be named "
+                              f"<role>.<name> with role one of {', '.join(_ROLES)}")
+        table, base, field = _ROLES[role]
+        try:
+            obj = ep.load()
+        except Exception as e:  # noqa: BLE001 - whatever the package raised, in one line
+            raise ConfigError(f"{field}: the plug-in '{ep.name}' of {dist} does not load "
+                              f"({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''})") from None
+        qualified = f"{dist}:{name}"
+        table.register(qualified, adapt(obj, base, field), replace=True)
+        names.append(qualified)
+    return names
+
+
+def missing_package(dist: str) -> str | None:
+    """Why plug-ins of the distribution ``dist`` are unavailable, or None when it is installed."""
+    from importlib.metadata import PackageNotFoundError, distribution
+
+    try:
+        distribution(dist)
+    except PackageNotFoundError:
+        return f"comes from the package {dist}, which is not installed (pip install {dist})"
+    return None
