@@ -20,7 +20,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..dynamics._cables import _solve3
+from ..dynamics import solve3x3 as _solve3
 
 
 class Team(NamedTuple):

@@ -1,6 +1,7 @@
 """Plant: rigid-body quadrotors, a point-mass load and pull-only cables."""
 
 from ._cables import PULL_ONLY, RIGID, CableModel, PullOnly, Rigid, apply_M, solve_active, solve_lcp
+from ._cables import _solve3 as solve3x3  # C z = y for one 3 x 3 C, by the adjugate (the allocations use it)
 from ._plant import (
     Inputs,
     Params,
@@ -22,6 +23,6 @@ from ._plant import (
 
 __all__ = [
     "CableModel", "PULL_ONLY", "PullOnly", "RIGID", "Rigid", "Inputs", "Params", "State", "StepInfo", "apply_M", "at_length", "energy", "geometry",
-    "impulse", "inputs", "momentum", "project", "rk4", "settle", "solve_active", "solve_lcp", "step",
+    "impulse", "inputs", "momentum", "project", "rk4", "settle", "solve3x3", "solve_active", "solve_lcp", "step",
     "tensions", "vector_field",
 ]
