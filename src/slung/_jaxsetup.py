@@ -11,8 +11,8 @@ Three things, all only defaults that the user can override:
    Large teams used to compile far more slowly with it (n = 300: 12x the compile time for
    0.55x the step's CPU time); since the step holds one copy of each cable solve, n = 300
    measured 1.35x the compile time for 0.51x the step, so the option is on for every team
-   (``SLUNG_XLA_DEFAULTS=0`` turns it off). The option is process-wide and slung's import
-   already starts jax's backend, so it cannot be chosen per team size. The option is
+   (``SLUNG_XLA_DEFAULTS=0`` turns it off). The option is process-wide and is set before
+   the first run's scenario is known, so it cannot be chosen per team size. The option is
    read when the backend starts, so it must be in ``XLA_FLAGS`` before the first jax
    computation; :func:`configure` appends it to the environment variable only when the user's
    own ``XLA_FLAGS`` does not already set it, and never changes another option.
