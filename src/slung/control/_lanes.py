@@ -23,7 +23,7 @@ import numpy as np
 from .. import allocation as _alloc
 from ..dynamics import Inputs
 from ..dynamics._lanes import all_finite, solve3
-from ..plugins import FunctionAllocation
+from ..plugins import Allocation, FunctionAllocation
 from ._hierarchical import (ControlOut, Hierarchical, Memory, PaperSignals, QuaternionAttitude, load_law,
                             uav_law)
 
@@ -33,7 +33,7 @@ E3 = np.array([0.0, 0.0, 1.0])[:, None]  # (3, 1): broadcasts over lanes
 def supports(controller) -> bool:
     """Whether ``controller`` (static, as a run builds it) has the lane-last form here."""
     return (type(controller) is Hierarchical and controller.load is load_law and controller.uav is uav_law
-            and controller.allocate in _ALLOCATIONS
+            and _lane_allocation(controller.allocate) is not None
             and type(controller.attitude) is QuaternionAttitude)
 
 
@@ -56,6 +56,17 @@ def min_norm(F, team):
 
 
 _ALLOCATIONS = {FunctionAllocation(_alloc.paper): paper, FunctionAllocation(_alloc.min_norm): min_norm}
+
+
+def _lane_allocation(allocate):
+    """The lane-last form of a built-in allocation (given as its function or wrapped by
+    :class:`slung.plugins.FunctionAllocation`), else None."""
+    if callable(allocate) and not isinstance(allocate, Allocation):
+        allocate = FunctionAllocation(allocate)
+    try:
+        return _ALLOCATIONS.get(allocate)
+    except TypeError:  # an unhashable allocation is not a built-in one
+        return None
 
 
 def _qmul(p, q):
@@ -105,7 +116,7 @@ def control(ctrl: Hierarchical, t, s, ref, p, mem: Memory, *, finite: bool = Fal
     ddu_L = sign * (p.m_L * s_Ld + ddnu_L)
 
     # Layer 2: the allocation and the desired directions, each with two derivatives (allocation_layer)
-    allocate = _ALLOCATIONS[ctrl.allocate]
+    allocate = _lane_allocation(ctrl.allocate)
     split = lambda F: allocate(F, p.team)  # noqa: E731
     split_d = lambda F, dF: jax.jvp(split, (F,), (dF,))  # noqa: E731
     (t_d, dt_d), (_, ddt_d) = jax.jvp(split_d, (-u_L, -du_L), (-du_L, -ddu_L))
