@@ -49,6 +49,6 @@ def run(spec=None, *, n: int | None = None, duration: float | None = None, progr
     progress : callable(float), optional
         Called with the fraction done after each chunk, as in :func:`slung.simulate`.
     """
-    from ._simulate import simulate
+    from .sim import simulate
 
     return simulate(resolve(spec, n=n, duration=duration), progress=progress)

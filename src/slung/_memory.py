@@ -44,9 +44,9 @@ PER_AGENT = 1.446e5
 PER_AGENT2 = 0.0
 #: The model's largest relative error on CALIBRATION (measured: -5.7 % .. +5.8 %), rounded up.
 MODEL_ERROR = 0.10
-#: Rows held on the device per piece, at most (slung._simulate._ROW_BYTES).
+#: Rows held on the device per piece, at most (slung.sim._runner._ROW_BYTES).
 ROW_BYTES_ON_DEVICE = 64 * 2**20
-#: A run's pieces are multiples of this many control steps (slung._simulate._MIN_CHUNK).
+#: A run's pieces are multiples of this many control steps (slung.sim._runner._MIN_CHUNK).
 MIN_CHUNK = 10_000
 
 

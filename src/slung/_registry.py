@@ -1,16 +1,20 @@
 """Named plug-ins: one table per role feeds both the TOML names and the code.
 
-``register_allocation("mine", fn)`` makes ``allocation.method = "mine"`` valid in a scenario
-file, and :func:`slung.simulate` then uses ``fn``. The same holds for controllers
-(``controller.law``), attitude laws (``gains.attitude.law``) and cable models
-(``sim.cables``). The built-in entries register themselves when their modules are imported,
-which ``import slung`` does. An unknown name is a :class:`slung.ConfigError` that names the
-field and lists the choices.
+``slung.register_allocation("mine", fn)`` (:mod:`slung.plugins`) makes
+``allocation.method = "mine"`` valid in a scenario file, and :func:`slung.simulate` then uses
+``fn``. The same holds for controllers (``controller.law``), attitude laws
+(``gains.attitude.law``) and cable models (``sim.cables``). The tables hold plug-ins already
+adapted to their role's base (:mod:`slung.plugins` checks and adapts them on the way in); the
+built-in entries are registered in one place, :mod:`slung._builtins`. An unknown name is a
+:class:`slung.ConfigError` that names the field and lists the choices. This module imports
+nothing of slung but its errors, so that the configuration can consult it.
 """
 
 from __future__ import annotations
 
 from typing import Any
+
+from .errors import ConfigError
 
 
 class Registry:
@@ -20,31 +24,42 @@ class Registry:
     ----------
     field : str
         The dotted scenario field whose values name the entries, e.g. ``"allocation.method"``.
+    role : str
+        The name of the role's base in :mod:`slung.plugins`, e.g. ``"Allocation"``.
     """
 
-    def __init__(self, field: str):
+    def __init__(self, field: str, role: str):
         self.field = field
+        self.role = role
         self._items: dict[str, Any] = {}
 
     def register(self, name: str, obj: Any, *, replace: bool = False) -> Any:
-        """Add ``obj`` under ``name``; returns ``obj``. A taken name needs ``replace=True``."""
-        from ._config import ConfigError
-
+        """Add ``obj`` (already in its role, see :func:`slung.plugins.adapt`) under ``name``;
+        returns ``obj``. A taken name needs ``replace=True``."""
         if not isinstance(name, str) or not name:
             raise ConfigError(f"{self.field}: a plug-in name must be a non-empty string")
-        if name in self._items and not replace and self._items[name] is not obj:
+        if name in self._items and not replace and self._items[name] != obj:
             raise ConfigError(f"{self.field}: '{name}' is already registered (pass replace=True)")
         self._items[name] = obj
         return obj
 
     def get(self, name: str) -> Any:
-        """The plug-in registered as ``name``; a one-line :class:`ConfigError` otherwise."""
+        """The plug-in registered as ``name``; a one-line :class:`ConfigError` otherwise.
+
+        A name not registered yet makes the installed packages' plug-ins load (entry points of
+        the group ``slung.plugins``, see :mod:`slung.plugins`) once, then is looked up again. A
+        name ``"<package>:<plug-in>"`` whose package is not installed is an error naming it."""
+        if isinstance(name, str) and name not in self._items and DISCOVER is not None:
+            DISCOVER()
         try:
             return self._items[name]
         except (KeyError, TypeError):
-            from ._config import ConfigError
-
-            raise ConfigError(f"{self.field}: unknown '{name}' (choose from {', '.join(self.names())})") from None
+            pass
+        if isinstance(name, str) and ":" in name and MISSING is not None:
+            problem = MISSING(name.split(":", 1)[0])
+            if problem:
+                raise ConfigError(f"{self.field}: '{name}' {problem}") from None
+        raise ConfigError(f"{self.field}: unknown '{name}' (choose from {', '.join(self.names())})") from None
 
     def check(self, name: str) -> str:
         """``name`` if registered, else the one-line error (used by the scenario validation)."""
@@ -59,80 +74,12 @@ class Registry:
         return name in self._items
 
 
-ALLOCATIONS = Registry("allocation.method")
-CONTROLLERS = Registry("controller.law")
-ATTITUDE_LAWS = Registry("gains.attitude.law")
-CABLE_MODELS = Registry("sim.cables")
+#: Set by :mod:`slung._builtins`: loads the installed packages' plug-ins (once), and says why a
+#: package's plug-in is missing (None when the package is installed).
+DISCOVER = None
+MISSING = None
 
-
-def register_allocation(name: str, fn, *, replace: bool = False):
-    """Register an allocation ``fn(F (3,), team) -> t (n, 3)`` as ``allocation.method = name``.
-
-    See :mod:`slung.allocation` for the contract (sum of rows equals F, smooth in F).
-
-    Parameters
-    ----------
-    name : str
-        The name a scenario file gives ``allocation.method``.
-    fn : callable
-        The allocation, pure JAX: ``fn(F, team)`` with F (3,) N and ``team`` a
-        :class:`slung.allocation.Team`, returning t (n, 3) N.
-    replace : bool
-        Replace an existing registration of ``name``; without it, a name taken by another object
-        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
-    """
-    return ALLOCATIONS.register(name, fn, replace=replace)
-
-
-def register_controller(name: str, controller, *, replace: bool = False):
-    """Register a controller as ``controller.law = name``.
-
-    ``controller(t, state, ref, params, memory) -> (Inputs, memory, ControlOut)``; see
-    :mod:`slung.control` for the protocol and its optional ``init`` and ``specialise`` hooks.
-
-    Parameters
-    ----------
-    name : str
-        The name a scenario file gives ``controller.law``.
-    controller : callable
-        The controller, with the signature above.
-    replace : bool
-        Replace an existing registration of ``name``; without it, a name taken by another object
-        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
-    """
-    return CONTROLLERS.register(name, controller, replace=replace)
-
-
-def register_attitude(name: str, law, *, replace: bool = False):
-    """Register an attitude law as ``gains.attitude.law = name``.
-
-    ``law(q (n,4), w (n,3), q_d (n,4), w_d (n,3), dw_d (n,3), J (n,3), gains) -> tau (n,3)`` N m;
-    see :func:`slung.control.quaternion_attitude`.
-
-    Parameters
-    ----------
-    name : str
-        The name a scenario file gives ``gains.attitude.law``.
-    law : callable
-        The attitude law, with the signature above.
-    replace : bool
-        Replace an existing registration of ``name``; without it, a name taken by another object
-        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
-    """
-    return ATTITUDE_LAWS.register(name, law, replace=replace)
-
-
-def register_cables(name: str, model, *, replace: bool = False):
-    """Register a cable model (see :class:`slung.dynamics.CableModel`) as ``sim.cables = name``.
-
-    Parameters
-    ----------
-    name : str
-        The name a scenario file gives ``sim.cables``.
-    model : slung.dynamics.CableModel
-        The cable model (an instance).
-    replace : bool
-        Replace an existing registration of ``name``; without it, a name taken by another object
-        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
-    """
-    return CABLE_MODELS.register(name, model, replace=replace)
+ALLOCATIONS = Registry("allocation.method", "Allocation")
+CONTROLLERS = Registry("controller.law", "Controller")
+ATTITUDE_LAWS = Registry("gains.attitude.law", "AttitudeLaw")
+CABLE_MODELS = Registry("sim.cables", "CableModel")

@@ -60,7 +60,7 @@ def _key_static(sc: Scenario):
     distinct key in a process (made per trial with the scenario's skeleton in it, it was a large
     part of a short trial's host time).
     """
-    from .._simulate import build
+    from ..sim import build
 
     b = build(sc)
     leaves, treedef = jax.tree_util.tree_flatten((b.plant, b.control, b.state0, b.memory0))
@@ -105,7 +105,7 @@ def _static(sc: Scenario):
 
 def _runner(key: str, sc: Scenario, static=None):
     """A compiled Runner for this program, one per process and (key, static parts)."""
-    from .._simulate import Runner
+    from ..sim import Runner
 
     static = _static(sc) if static is None else static
     for k, st, r in _PROGRAMS.get(key, []):

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from ._config import ConfigError
+from .._config import ConfigError
 
 
 @click.command("sweep")
@@ -27,7 +27,7 @@ from ._config import ConfigError
 @click.option("--example", is_flag=True, help="Print a commented spec to start from, and exit.")
 def sweep_cmd(spec, out, resume, batch, workers, scheduler, quiet, force, max_memory, example):
     """Run every trial of SPEC.toml and write DIR/trials/part-*.parquet, summary.json and figures/."""
-    from .sweep import EXAMPLE
+    from ..sweep import EXAMPLE
 
     if example:
         click.echo(EXAMPLE, nl=False)
@@ -38,9 +38,9 @@ def sweep_cmd(spec, out, resume, batch, workers, scheduler, quiet, force, max_me
         raise ConfigError(f"--batch: must be an integer >= 1 (got {batch})")
     if workers is not None and workers < 1:
         raise ConfigError(f"--workers: must be an integer >= 1 (got {workers})")
-    from .sweep import load_spec, sweep
-    from .sweep._summary import summarize
-    from .sweep._sweep import need_dask
+    from ..sweep import load_spec, sweep
+    from ..sweep._summary import summarize
+    from ..sweep._sweep import need_dask
 
     if workers is not None:
         need_dask("--workers")
@@ -48,7 +48,7 @@ def sweep_cmd(spec, out, resume, batch, workers, scheduler, quiet, force, max_me
         need_dask("--scheduler")
     s = load_spec(spec)
     out = Path("runs") / f"sweep-{spec.stem}" if out is None else out
-    from .sweep._spec import describe
+    from ..sweep._spec import describe
 
     start = (f"slung sweep: {s.n_points} grid point(s) x {s.trials} trial(s) = {s.n_trials} trials "
              f"in {s.n_parts} part(s), base {s.base_name}; {describe(s.estimate())}")

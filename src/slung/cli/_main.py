@@ -17,7 +17,7 @@ from pathlib import Path
 
 import click
 
-from ._config import ConfigError
+from .._config import ConfigError
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
@@ -102,6 +102,9 @@ def _certify_errors() -> tuple:
 @click.version_option(package_name="slung")
 def main():
     """Simulate, control and certify quadrotor teams carrying a cable-suspended load."""
+    from .._jaxsetup import establish
+
+    establish()  # float64 and slung's XLA options, before any jax computation of this process
 
 
 def parse_size(text: str, field: str) -> float:
@@ -178,21 +181,21 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, max_memory,
         figure_format):
     """Run SCENARIO (a built-in name or a .toml file; default paper-smooth) and write its outputs."""
     if no_cache:
-        from ._jaxsetup import configure_cache
+        from .._jaxsetup import configure_cache
 
         os.environ["SLUNG_NO_CACHE"] = "1"
         configure_cache()
-    from ._api import resolve
-    from ._output import prepare
-    from ._progress import progress
+    from .._api import resolve
+    from .._output import prepare
+    from .._progress import progress
 
     for name, v in (("--duration", duration), ("--dt", dt)):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise ConfigError(f"{name}: must be a positive finite number (got {v:g})")
-    from . import _memory
+    from .. import _memory
 
     if n is not None:  # before building the team: 10^6 agents take a minute to build
-        from ._config import MAX_AGENTS
+        from .._config import MAX_AGENTS
 
         if not 1 <= n <= MAX_AGENTS:
             raise ConfigError(f"--n: must be an integer from 1 to {MAX_AGENTS:.0e} (got {n})")
@@ -211,10 +214,10 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, max_memory,
         click.echo(f"note: {note}", err=True)
     worker = None
     try:
-        from ._simulate import simulate
+        from ..sim import Runner, write_run
 
         if not no_plots:
-            from .plotting import FigureWorker
+            from ..plotting import FigureWorker
 
             # started now, so that its imports overlap the compile and the run; without it (a
             # process that cannot start) this process draws every figure
@@ -234,12 +237,12 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, max_memory,
                         bar.update(int(frac * steps) - bar.n)
 
                     # rows stream into the staging directory chunk by chunk; the figures need them in memory
-                    result = simulate(sc, progress=on_progress, out=staged.path, keep_rows=not no_plots)
+                    result = write_run(Runner(sc), staged.path, progress=on_progress, keep_rows=not no_plots)
                 if not no_plots:
                     result.save(staged.path, plots=True, trajectory=False, figure_worker=worker,
                                 figure_format=figure_format)
                 if video:
-                    from .video import render
+                    from ..video import render
 
                     render(staged.path, staged.path / "video.mp4")
             except OSError as err:
@@ -295,7 +298,7 @@ def _summary(result, out):
 @main.command()
 def scenarios():
     """List the built-in scenarios."""
-    from .scenarios import DESCRIPTIONS
+    from ..scenarios import DESCRIPTIONS
 
     for name, text in DESCRIPTIONS.items():
         click.echo(f"{name:14s} {text}")
@@ -306,7 +309,7 @@ def scenarios():
 @click.option("--n", "n", type=int, default=None, help="Number of UAVs (ring).")
 def export_config(scenario, n):
     """Print SCENARIO as editable TOML (run it back with `slung run FILE.toml`)."""
-    from ._api import resolve
+    from .._api import resolve
 
     click.echo(resolve(scenario, n=n).to_toml(), nl=False)
 
@@ -314,12 +317,12 @@ def export_config(scenario, n):
 # Commands that live in other modules, imported only when invoked (start-up stays fast).
 # name -> "module:attribute" of a click command.
 LAZY_COMMANDS = {
-    "certify": "slung.certify._cli:certify_cmd",
-    "tune": "slung.certify._cli:tune_cmd",
-    "video": "slung._cli_view:video_cmd",
-    "replay": "slung._cli_view:replay_cmd",
-    "export": "slung._cli_view:export_cmd",
-    "sweep": "slung._cli_sweep:sweep_cmd",
+    "certify": "slung.cli._certify:certify_cmd",
+    "tune": "slung.cli._certify:tune_cmd",
+    "video": "slung.cli._view:video_cmd",
+    "replay": "slung.cli._view:replay_cmd",
+    "export": "slung.cli._view:export_cmd",
+    "sweep": "slung.cli._sweep:sweep_cmd",
 }
 
 

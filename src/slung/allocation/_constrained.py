@@ -35,7 +35,7 @@ Objectives:
   the paper's "minimise the total energy" (hover induced power grows as f^{3/2}).
 
 Infeasible constraints (say the team cannot lift the load within f_max) give the least-violation
-split, flagged by ``Allocated.infeasible``; see :mod:`slung._qp`. Derivatives in F (the
+split, flagged by ``Allocated.infeasible``; see :mod:`slung.allocation._solver`. Derivatives in F (the
 controller's two ``jvp``) are the implicit derivatives at the active set.
 """
 
@@ -48,14 +48,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _qp
-from .allocation import LEFT_OUT_FORCE
-from .allocation import Team as _MinNormTeam
-from .allocation import min_norm
+from . import _solver as _qp
+from ._nominal import LEFT_OUT_FORCE
+from ._nominal import Team as _MinNormTeam
+from ._nominal import min_norm
+from ..plugins import Allocation
 
 #: Sides of the inscribed polygons of the cone and thrust constraints.
 SIDES = 8
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])
 
 
 class QPTeam(NamedTuple):
@@ -132,7 +133,7 @@ class Allocated(NamedTuple):
     infeasible : jax.Array
         () bool, the constraints could not all hold (t is then the least-violation split)
     status : jax.Array
-        () int, :data:`slung._qp.STATUS`
+        () int, :data:`slung.allocation._solver.STATUS`
     violation : jax.Array
         () largest constraint violation (units of the row)
     """
@@ -144,7 +145,7 @@ class Allocated(NamedTuple):
 
 
 class Problem(NamedTuple):
-    """The QP data (:func:`slung._qp.solve`) for x = vec(t) (3n,), and the reference split.
+    """The QP data (:func:`slung.allocation._solver.solve`) for x = vec(t) (3n,), and the reference split.
 
     Attributes
     ----------
@@ -468,7 +469,7 @@ def induced_power(f, rho: float = AIR_DENSITY, area: float = DISK_AREA):
     return f**1.5 / math.sqrt(2 * rho * area)
 
 
-class ConstrainedAllocation:
+class ConstrainedAllocation(Allocation):
     """The ``qp`` or ``min-thrust`` allocation as a plug-in of the hierarchical controller.
 
     Besides ``allocate(F, team) -> t`` (the registry's plain contract, with a_Ld = 0) it has the
@@ -559,7 +560,7 @@ def _host_qp(prob: Problem, x0: np.ndarray) -> np.ndarray:
     if viol(x) <= 1e-10:
         return x
     if viol(res.x) > 1e-8:
-        from ._config import ConfigError
+        from ..errors import ConfigError
 
         raise ConfigError(f"allocation.method: the hover split of min-thrust has no solution ({res.message})")
     return res.x
@@ -589,7 +590,7 @@ def hover_formation(sc) -> tuple[np.ndarray, np.ndarray]:
 
 def _directions_along(X: np.ndarray, weight: float, F: np.ndarray) -> np.ndarray:
     """Nominal directions whose min-norm split of F lies along the cables X (n, 3) (UAV -> load is -X)."""
-    from . import scenarios
+    from .. import scenarios
 
     alpha = -X / np.linalg.norm(X, axis=1, keepdims=True)
     try:
@@ -644,7 +645,7 @@ def _hover_formation(key: str):
         if x_prev is not None and np.max(np.abs(X - x_prev)) <= HOVER_TOL:
             return x_L + X, a
         x_prev = X
-    from ._config import ConfigError
+    from ..errors import ConfigError
 
     raise ConfigError("team.position: the min-thrust hover formation did not settle (start from it by hand)")
 
@@ -652,12 +653,3 @@ def _hover_formation(key: str):
 QP = ConstrainedAllocation("qp")
 MIN_THRUST = ConstrainedAllocation("min-thrust")
 
-
-def _register():
-    from ._registry import ALLOCATIONS
-
-    ALLOCATIONS.register("qp", QP)
-    ALLOCATIONS.register("min-thrust", MIN_THRUST)
-
-
-_register()
