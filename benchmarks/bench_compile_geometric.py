@@ -19,7 +19,7 @@ import jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 
 from slung._api import resolve  # noqa: E402
-from slung._simulate import build  # noqa: E402
+from slung.sim import build  # noqa: E402
 
 
 def main(method: str, compile_too: bool) -> None:

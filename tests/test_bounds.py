@@ -58,7 +58,7 @@ def test_bounds_hold_for_the_python_api_too():
 def test_log_every_beyond_the_run_keeps_the_first_row_like_log_every_equal_to_it():
     """A row every k steps from step 0: with k past the run's length that is the first row alone,
     and the program's piece is the run's, not k steps (the build clamps k to the step count)."""
-    from slung._simulate import build
+    from slung.sim import build
 
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.05, "sim.log_every": 10**8})
     assert build(sc).log_every == 50

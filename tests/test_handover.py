@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 
 import slung
-from slung import _simulate
+from slung import sim as _simulate
+from slung.sim._build import carry0 as _carry0
 from slung import allocation as A
-from slung import allocation_qp as aq
+from slung.allocation import _constrained as aq
 from slung import world as W
 from slung.world import _faults
 
@@ -38,7 +39,7 @@ def test_every_allocation_takes_every_fault_kind(method, kind):
     b = _simulate.build(sc)
     assert "live" in b.control.team._fields
     run_chunk = _simulate.make_chunk(b, 2)
-    carry, flat, valid = jax.eval_shape(run_chunk, _simulate._carry0(b), b.trial(), 0)
+    carry, flat, valid = jax.eval_shape(run_chunk, _carry0(b), b.trial(), 0)
     assert flat.shape[0] == 2 and valid.shape == (2,)
 
 

@@ -6,7 +6,7 @@ import numpy as np
 
 import slung
 from slung import allocation as A
-from slung import allocation_qp as aq
+from slung.allocation import _constrained as aq
 
 
 def _ring12_min_thrust():
