@@ -213,7 +213,7 @@ class Geometric(_Strict):
 class Gains(_Strict):
     """The controllers' gains, and which named set a run flies with (``set``): ``printed`` (these
     values as they are; the paper's Table by default), ``hardware`` (derived from the actuators,
-    sensing and control period, :mod:`slung.control._gains`; these values are then not used) or
+    sensing and control period, ``slung.control._gains``, see the Gains that fit the hardware page; these values are then not used) or
     ``auto`` (``hardware`` when ``[actuators]`` is on, else ``printed``)."""
 
     set: Literal["auto", "printed", "hardware"] = Field(

@@ -35,7 +35,10 @@ class LoadedResult(Result):
     """A :class:`slung.Result` read from a run directory by :func:`slung.load`.
 
     Attributes beyond :class:`slung.Result`: ``path`` (the run directory) and ``environment``
-    (what the run's timings depend on, from ``metrics.json``; empty if it has none)."""
+    (what the run's timings depend on, from ``metrics.json``; empty if it has none). The fields
+    ``scenario`` (from ``config.toml``), ``status``, ``t_fail``, ``wall_time`` and ``compile_time``
+    (from ``metrics.json``) are those of :class:`slung.Result`; ``log`` is None (the rows are read
+    from the file when used), and ``built`` and ``acc`` are None (no program ran)."""
 
     path: Path | None = None
     environment: dict = field(default_factory=dict, repr=False)
@@ -112,6 +115,11 @@ class LoadedResult(Result):
 def load(run_dir: str | Path) -> LoadedResult:
     """Read a run directory (``slung run``'s output, ``Result.save``'s or a streamed
     ``simulate(sc, out=...)``'s) back as a :class:`slung.Result`.
+
+    Parameters
+    ----------
+    run_dir : str or Path
+        The run directory.
 
     Raises :class:`slung.ConfigError` naming the directory or the file when it is not a run
     directory (no such directory, no config.toml or metrics.json, or a damaged one). The rows are

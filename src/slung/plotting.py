@@ -161,7 +161,8 @@ class _Run:
 
 
 def marks(status: str | None = None, t_fail: float | None = None, faults=()) -> dict:
-    """What a figure marks of a run: its status, its failure time and its fault events.
+    """What a figure marks of a run: its ``status`` (``"ok"`` or its first failure), its failure
+    time ``t_fail`` (s) and its fault events.
 
     ``faults`` are the scenario's ``[[faults]]`` entries (objects or dicts with ``agent``,
     ``kind``, ``time`` and optional ``detect_delay``). Returns a plain dict (JSON-able) for

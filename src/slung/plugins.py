@@ -252,14 +252,36 @@ def _own_attributes(obj) -> set:
 def register_allocation(name: str, fn, *, replace: bool = False):
     """Register an allocation (an :class:`Allocation` or a function ``fn(F (3,), team) -> t (n, 3)``)
     as ``allocation.method = name``; returns ``fn``. See :mod:`slung.allocation` for the contract
-    (sum of rows equals F, smooth in F)."""
+    (sum of rows equals F, smooth in F).
+
+    Parameters
+    ----------
+    name : str
+        The name a scenario file gives ``allocation.method``.
+    fn : Allocation or callable
+        The allocation: an :class:`Allocation` or a plain function ``fn(F, team) -> t``.
+    replace : bool
+        Replace an existing registration of ``name``; without it, a name taken by another object
+        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
+    """
     ALLOCATIONS.register(name, adapt(fn, Allocation, "allocation.method"), replace=replace)
     return fn
 
 
 def register_controller(name: str, controller, *, replace: bool = False):
     """Register a controller (a :class:`Controller` or a function ``controller(t, state, ref,
-    params, memory) -> (Inputs, memory, ControlOut)``) as ``controller.law = name``."""
+    params, memory) -> (Inputs, memory, ControlOut)``) as ``controller.law = name``.
+
+    Parameters
+    ----------
+    name : str
+        The name a scenario file gives ``controller.law``.
+    controller : Controller or callable
+        The controller: a :class:`Controller` or a plain function with the signature above.
+    replace : bool
+        Replace an existing registration of ``name``; without it, a name taken by another object
+        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
+    """
     CONTROLLERS.register(name, adapt(controller, Controller, "controller.law"), replace=replace)
     return controller
 
@@ -267,13 +289,35 @@ def register_controller(name: str, controller, *, replace: bool = False):
 def register_attitude(name: str, law, *, replace: bool = False):
     """Register an attitude law (an :class:`AttitudeLaw` or a function ``law(q (n,4), w (n,3),
     q_d (n,4), w_d (n,3), dw_d (n,3), J (n,3), gains) -> tau (n,3)`` N m) as
-    ``gains.attitude.law = name``; see :func:`slung.control.attitude_torque`."""
+    ``gains.attitude.law = name``; see :func:`slung.control.attitude_torque`.
+
+    Parameters
+    ----------
+    name : str
+        The name a scenario file gives ``gains.attitude.law``.
+    law : AttitudeLaw or callable
+        The attitude law: an :class:`AttitudeLaw` or a plain function with the signature above.
+    replace : bool
+        Replace an existing registration of ``name``; without it, a name taken by another object
+        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
+    """
     ATTITUDE_LAWS.register(name, adapt(law, AttitudeLaw, "gains.attitude.law"), replace=replace)
     return law
 
 
 def register_cables(name: str, model, *, replace: bool = False):
-    """Register a cable model (a :class:`CableModel` instance) as ``sim.cables = name``."""
+    """Register a cable model (a :class:`CableModel` instance) as ``sim.cables = name``.
+
+    Parameters
+    ----------
+    name : str
+        The name a scenario file gives ``sim.cables``.
+    model : CableModel
+        The cable model (an instance).
+    replace : bool
+        Replace an existing registration of ``name``; without it, a name taken by another object
+        is a one-line :class:`ConfigError`, so that two plug-ins cannot silently shadow each other.
+    """
     CABLE_MODELS.register(name, adapt(model, CableModel, "sim.cables"), replace=replace)
     return model
 

@@ -92,6 +92,9 @@ class QPTeam(NamedTuple):
         () minimum distance between desired UAV positions, m
     pairs : jax.Array
         (P, 2) int, agent pairs with a separation constraint
+    live : jax.Array or None
+        (n,) bool or weights in [0, 1]: the agents the allocation may use, a failed agent's weight
+        falling along the fault hand-over (None: all)
     """
 
     a: jax.Array  # (n, 3) nominal cable directions, unit, UAV towards load
@@ -567,8 +570,8 @@ def _host_qp(prob: Problem, x0: np.ndarray) -> np.ndarray:
 
 
 def hover_formation(sc) -> tuple[np.ndarray, np.ndarray]:
-    """The min-thrust allocation's own hover formation: (UAV positions (n, 3), m; nominal
-    directions (n, 3), unit).
+    """The min-thrust allocation's own hover formation of scenario ``sc``: (UAV positions (n, 3),
+    m; nominal directions (n, 3), unit).
 
     At hover (load at rest, F = -m_L g e3, a_Ld = 0) the formation X (UAVs relative to the load)
     is a fixed point of X -> -L_i t_i/|t_i|, t = min-thrust split of F with the separation rows

@@ -138,6 +138,8 @@ class GeometricParams(NamedTuple):
         allocation data
     dt : jax.Array
         () control period, s (integrator)
+    int_limit : Any
+        (3,) anti-windup bound of the load integral, m s; None: no clamp (set by the hardware gain set)
     """
 
     gains: GeometricGains

@@ -122,6 +122,9 @@ class ControlParams(NamedTuple):
         () control period, s (integrators)
     attitude : Any
         parameters of a custom attitude law (None: the law receives ``gains``)
+    int_limits : Any
+        anti-windup bounds of the integrals (load (3,), UAVs (n, 3)), m s; None: no clamp (the
+        printed gains), set by the hardware gain set
     """
 
     gains: Gains

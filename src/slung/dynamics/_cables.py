@@ -64,7 +64,8 @@ def adjugate(C):
 
 
 def _solve3(C, y):
-    """Solve a 3 x 3 system by the adjugate: fuses into surrounding code, unlike a LAPACK call."""
+    """Solve C z = y for a 3 x 3 ``C`` (..., 3, 3) and ``y`` (..., 3) by the adjugate: fuses into
+    surrounding code, unlike a LAPACK call."""
     adj, det = adjugate(C)
     return jnp.sum(jnp.array(adj) * y, axis=-1) / det
 
