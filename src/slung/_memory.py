@@ -115,7 +115,6 @@ def available() -> tuple[float, str]:
 def limit(max_memory: str | None) -> tuple[float, str]:
     """(the memory a run may take, B, and what set it): ``--max-memory``, ``$SLUNG_MAX_MEMORY``, or
     the available memory."""
-    from .cli import parse_size
 
     if max_memory is not None:
         return parse_size(max_memory, "--max-memory"), "--max-memory"
@@ -178,3 +177,19 @@ def check_sweep(spec, lanes: int, max_memory: str | None) -> float:
         _refuse(field, need, budget, src,
                 f"this sweep ({lanes} trials at once, n = {spec.base.team.n})", advice + " (or a smaller --batch)")
     return need
+
+def parse_size(text: str, field: str) -> float:
+    """A byte count such as ``4GB``, ``500MB``, ``1.5e9`` or ``inf`` (decimal units), B."""
+    t = str(text).strip().upper().removesuffix("B")
+    scale = 1.0
+    for suffix, mult in (("K", 1e3), ("M", 1e6), ("G", 1e9), ("T", 1e12)):
+        if t.endswith(suffix):
+            t, scale = t[:-1], mult
+            break
+    try:
+        v = float(t) * scale
+    except ValueError:
+        raise ConfigError(f"{field}: expected a size such as 4GB or 500MB, got {text!r}") from None
+    if not v > 0:
+        raise ConfigError(f"{field}: must be positive (got {text!r})")
+    return v

@@ -413,14 +413,44 @@ def ring_failure(n: int = 6) -> Scenario:
 
 
 def crazyflie_trio() -> Scenario:
-    """Three Crazyflie 2.1s carrying a 10 g payload (see :func:`slung.presets.crazyflie_trio`)."""
-    from .presets import crazyflie_trio as build
+    """Three Crazyflie 2.1s carrying a 10 g payload on 0.5 m cables (the col-trans set-up's scale).
 
-    return build()
+    The choices, stated: the rotor model is on with the preset's limits (0.088 N per rotor, so
+    hover takes about 85 % of the thrust of each vehicle with its third of the load); the cables
+    hang on a 30 deg cone; the reference is a gentle climbing circle (0.3 m radius, 8 s period,
+    4 s smooth start); the printed gain set is the paper's scaled by the mass ratios (UAV and load
+    position gains by m / 0.5 kg and m_L / 0.225 kg, attitude damping by J / 0.0232 kg m^2); with
+    the rotor model on, ``gains.set = "auto"`` flies the hardware set instead."""
+    import numpy as np
+
+    from .presets import PRESETS
+
+    cf = PRESETS["crazyflie-2.1"]
+    L, m_L = 0.5, 0.010
+    e3 = np.array([0.0, 0.0, L])
+    x = [_Rz(2 * np.pi * k / 3) @ _Ry(-np.pi / 6) @ e3 for k in range(3)]
+    ru, rl, rj = cf.mass / 0.5, m_L / 0.225, cf.inertia[0] / 0.0232
+    d = {
+        "name": "crazyflie-trio",
+        "description": "Three Crazyflie 2.1s (preset) carrying a 10 g payload on 0.5 m cables around a slow circle.",
+        "load": {"mass": m_L},
+        "team": {"n": 3, "preset": "crazyflie-2.1", "cable_length": [L] * 3,
+                 "position": [list(map(float, xi)) for xi in x]},
+        "gains": {"load": {"kp": [9.0 * rl] * 3, "kd": [3.5 * rl] * 3, "ki": [0.2 * rl] * 3},
+                  "uav": {"kp": [40.0 * ru, 40.0 * ru, 60.0 * ru], "kd": [10.0 * ru, 10.0 * ru, 12.0 * ru],
+                          "ki": [2.0 * ru, 2.0 * ru, 4.0 * ru]},
+                  "attitude": {"kd": [16.0 * rj] * 3}},
+        "reference": {"kind": "circle", "radius": 0.3, "period": 8.0, "warp": 4.0},
+        "actuators": {"enabled": True},
+        "sim": {"duration": 12.0, "settle_time": 6.0},
+    }
+    return validate_scenario(d)
 
 
 BUILTINS = {"paper": paper, "paper-smooth": paper_smooth, "ring": ring, "paper-gusty": paper_gusty,
             "ring-failure": ring_failure, "crazyflie-trio": crazyflie_trio}
+
+
 DESCRIPTIONS = {
     "paper": "the paper's 3-UAV spiral exactly as printed (20 s); fails on a pull-only cable (event_limit "
              "at about 4 s), kept to show the printed case as it is",

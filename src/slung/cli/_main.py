@@ -18,6 +18,7 @@ from pathlib import Path
 import click
 
 from .._config import ConfigError
+from .._memory import parse_size
 
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
@@ -107,21 +108,6 @@ def main():
     establish()  # float64 and slung's XLA options, before any jax computation of this process
 
 
-def parse_size(text: str, field: str) -> float:
-    """A byte count such as ``4GB``, ``500MB``, ``1.5e9`` or ``inf`` (decimal units), B."""
-    t = str(text).strip().upper().removesuffix("B")
-    scale = 1.0
-    for suffix, mult in (("K", 1e3), ("M", 1e6), ("G", 1e9), ("T", 1e12)):
-        if t.endswith(suffix):
-            t, scale = t[:-1], mult
-            break
-    try:
-        v = float(t) * scale
-    except ValueError:
-        raise ConfigError(f"{field}: expected a size such as 4GB or 500MB, got {text!r}") from None
-    if not v > 0:
-        raise ConfigError(f"{field}: must be positive (got {text!r})")
-    return v
 
 
 def output_columns(n: int, law: str = "paper") -> int:

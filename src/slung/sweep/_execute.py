@@ -19,8 +19,8 @@ import numpy as np
 from .._config import Scenario
 from ._sampling import Trial, trial
 from ._spec import Spec
+from ._columns import TIMING, flatten  # noqa: F401  (flatten: the trial table's columns)
 
-TIMING = {"wall_time", "compile_time", "real_time_factor", "steps_per_s"}
 STATUSES = ("ok", "diverged", "lcp_failed", "event_limit", "invalid")
 
 
@@ -199,24 +199,6 @@ def _run_many(runner, scs: list[Scenario], ks: list[int], tile: int, rows: bool,
 
 
 # ---------------------------------------------------------------------- metrics as columns
-def flatten(metrics: dict, prefix: str = "") -> dict:
-    """Nested metrics as flat columns ``a.b.c`` (lists as ``a[i]``); timings left out."""
-    out = {}
-    for k, v in metrics.items():
-        if not prefix and k in TIMING | {"status", "t_fail"}:
-            continue
-        name = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(flatten(v, name + "."))
-        elif isinstance(v, (list, tuple)):
-            for i, x in enumerate(v):
-                if isinstance(x, dict):
-                    out.update(flatten(x, f"{name}[{i}]."))
-                else:
-                    out[f"{name}[{i}]"] = x
-        else:
-            out[name] = v
-    return out
 
 
 def _certify_columns(res) -> dict:

@@ -218,7 +218,7 @@ def metric_names(sc: Scenario, certify: bool) -> set[str]:
     import numpy as np
 
     from .._result import Result
-    from ._execute import flatten
+    from ._columns import flatten
 
     n = sc.team.n
     z2, zn = np.ones(2), np.zeros(n)
