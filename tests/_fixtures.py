@@ -31,3 +31,50 @@ def static_hover(s, p, T):
     c = np.sqrt(2 * uh[:, 2] + 2)
     q = np.stack([0.5 * c, -uh[:, 1] / c, uh[:, 0] / c, np.zeros_like(c)], 1)
     return s._replace(q=jnp.array(q)), inputs(f, np.zeros_like(vec))
+
+
+# ------------------------------------------------------------------ recorded rows, across hosts
+
+import re  # noqa: E402
+
+ROUNDING_RTOL = 1e-12
+
+
+def rounding_atol(column):
+    """The absolute floor of a column's rounding tolerance: 1e-10 N s on a located taut impulse
+    (the impact's time is located by a root find, so its rounding is that of the impulse's size
+    over a step, 1e-7 of the largest), 1e-13 m on a cable's length error (the rounding of a 1 m
+    cable, about 450 units in the last place), 1e-15 elsewhere."""
+    if column.endswith("_impulse"):
+        return 1e-10
+    if column.endswith("_length_error"):
+        return 1e-13
+    return 1e-15
+
+
+def _group(column):
+    """Columns of one quantity share a scale: ``uav2_tau_z`` is compared to 1e-12 of the largest
+    torque component of any UAV, not of its own (nearly zero) yaw torque."""
+    g = re.sub(r"^(dist_)?(uav|cable)\d+_", r"\1", column)
+    return re.sub(r"_[xyz]$", "", g)
+
+
+def rows_to_rounding(cols, ref, prefix, n_rows=None):
+    """Every recorded column ``{prefix}{name}`` of ``ref`` (an npz) against ``cols[name]``: each
+    difference within ROUNDING_RTOL of its quantity's largest recorded value plus
+    :func:`rounding_atol`. Returns the largest fraction of its tolerance any column used."""
+    names = [k[len(prefix):] for k in ref.files if k.startswith(prefix)]
+    scale = {}
+    for k in names:
+        g = _group(k)
+        scale[g] = max(scale.get(g, 0.0), float(np.max(np.abs(ref[prefix + k].astype(float)))))
+    worst = 0.0
+    for k in names:
+        b = ref[prefix + k].astype(float)
+        a = np.asarray(cols[k])[: len(b) if n_rows is None else n_rows].astype(float)
+        assert a.shape == b.shape, (k, a.shape, b.shape)
+        tol = ROUNDING_RTOL * scale[_group(k)] + rounding_atol(k)
+        d = float(np.max(np.abs(a - b))) if b.size else 0.0
+        assert np.all(np.isfinite(a)) and d <= tol, (k, d, tol)
+        worst = max(worst, d / tol)
+    return worst

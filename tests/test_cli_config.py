@@ -110,10 +110,18 @@ def test_run_writes_outputs_and_reruns_from_config(tmp_path):
     assert (env["slung"], env["jax"], env["jaxlib"]) == (slung.__version__, jax.__version__, jaxlib.__version__)
     assert env["x64"] is True and env["device"].startswith("cpu") and env["xla_flags"] == os.environ.get("XLA_FLAGS", "")
     assert env["compiler_options"] == slung._jaxsetup.compiler_options() and env["compilation_cache"] is True
-    # the written configuration reproduces the run exactly
+    # the written configuration reproduces the run exactly: every column and every metric but the
+    # timings, bit for bit (same host; see docs/reproducibility.md)
     again = slung.run(out / "config.toml")
-    np.testing.assert_array_equal(again.to_pandas()["load_x"].to_numpy(), table.column("load_x").to_numpy())
+    df = again.to_pandas()
+    assert list(df.columns) == table.column_names
+    for c in table.column_names:
+        np.testing.assert_array_equal(df[c].to_numpy(), table.column(c).to_numpy(), err_msg=c)
     assert "environment" not in again.metrics
+    timing = ("wall_time", "compile_time", "real_time_factor", "steps_per_s")
+    written = {k: v for k, v in m.items() if k not in timing and k != "environment"}
+    rerun = json.loads(json.dumps({k: v for k, v in again.metrics.items() if k not in timing}))
+    assert rerun == written
 
 
 def test_export_config_round_trip():

@@ -12,6 +12,8 @@ from slung import allocation
 from slung.control import ControlOut, Hierarchical, PAPER
 from slung.dynamics import Inputs
 
+from _fixtures import rows_to_rounding
+
 DATA = Path(__file__).parent / "data" / "rows_reference.npz"  # tests/data/record_rows.py
 FIRST = Path(__file__).parent / "data" / "rows_before_plugins.npz"
 
@@ -20,19 +22,44 @@ def _short(name="paper-smooth", T=0.2, **changes):
     return slung.scenarios.get(name).updated(**{"sim.duration": T, **changes})
 
 
+def _rows(r):
+    return {**r.columns(), **{f"dist_{k}": v for k, v in r.disturbances().items()}}
+
+
 @pytest.mark.parametrize("name", ["paper-smooth", "paper"])
-def test_rows_bit_identical_to_the_recorded_reference(name):
-    """With every option at its default, the first 200 rows (and the certification signals)
-    equal the recorded reference rows bit for bit."""
+def test_rows_match_the_recorded_reference_to_rounding(name):
+    """With every option at its default, the first 200 rows (every column, and the certification
+    signals) equal the recorded reference rows to rounding. The rows were recorded on an Intel
+    host; XLA's CPU code, and so the rounding, differs by host and by XLA option (see
+    docs/reproducibility.md). Tolerance (``_fixtures.rows_to_rounding``): 1e-12 of the quantity's
+    largest value plus a floor of 1e-15 (1e-10 N s on located impulses, 1e-13 m on length
+    errors). Measured on an AMD EPYC (AVX2, and with XLA_FLAGS=--xla_cpu_max_isa=SSE4_2), with and
+    without slung's XLA options: at most 0.19 of it (0.22 for the rows of the first opened
+    simulator, below); a rerun on one host is bit for bit (below)."""
     ref = np.load(DATA)
     r = slung.simulate(_short(name))
-    cols = r.columns()
     recorded = [k.split("/", 1)[1] for k in ref.files if k.startswith(name + "/") and "/dist_" not in k]
-    assert len(recorded) == 101 and set(recorded) == set(cols)
-    for k in recorded:
-        assert np.array_equal(np.asarray(cols[k])[:200], ref[f"{name}/{k}"]), k
-    for k, v in r.disturbances().items():
-        assert np.array_equal(np.asarray(v)[:200], ref[f"{name}/dist_{k}"]), k
+    assert len(recorded) == 101 and set(recorded) == set(r.columns())
+    assert rows_to_rounding(_rows(r), ref, name + "/") < 1
+
+
+@pytest.mark.parametrize("name", ["paper-smooth", "paper"])
+def test_a_rerun_on_this_host_is_bit_for_bit(name):
+    """On one host the rows are bit for bit: a second run, compiled afresh (the in-memory programs
+    dropped), equals the first in every column and every metric but the timings."""
+    import slung._simulate as S
+
+    a = slung.simulate(_short(name))
+    programs, S._PROGRAMS = S._PROGRAMS, type(S._PROGRAMS)()
+    try:
+        b = slung.simulate(_short(name))
+    finally:
+        S._PROGRAMS = programs
+    ca, cb = _rows(a), _rows(b)
+    assert ca.keys() == cb.keys() and all(np.array_equal(ca[k], cb[k]) for k in ca)
+    timing = ("wall_time", "compile_time", "real_time_factor", "steps_per_s")
+    assert {k: v for k, v in a.metrics.items() if k not in timing} == \
+        {k: v for k, v in b.metrics.items() if k not in timing}
 
 
 @pytest.mark.parametrize("name", ["paper-smooth", "paper"])
@@ -40,20 +67,12 @@ def test_rows_match_the_first_opened_simulator_to_rounding(name):
     """The rows recorded before the simulator was opened up still hold to rounding. They were bit
     for bit until the projection and impulse passes of a plant step became one loop (one compiled
     LCP instead of three), which moved rounding: measured worst, 1e-13 relative in torques and
-    6.6e-12 N s in ``paper``'s located taut impulses (1e-7 of their largest). Tolerance: 1e-12 of
-    each column's largest value, plus 1e-10 N s on impulses and 1e-15 elsewhere."""
+    6.6e-12 N s in ``paper``'s located taut impulses (1e-7 of their largest). Tolerance as above."""
     ref = np.load(FIRST)
     r = slung.simulate(_short(name))
-    cols = r.columns()
     recorded = [k.split("/", 1)[1] for k in ref.files if k.startswith(name + "/") and "/dist_" not in k]
     assert len(recorded) == 100
-    for k in recorded:
-        a, b = np.asarray(cols[k])[:200].astype(float), ref[f"{name}/{k}"].astype(float)
-        atol = 1e-10 if k.endswith("_impulse") else 1e-15
-        assert np.all(np.abs(a - b) <= 1e-12 * np.max(np.abs(b)) + atol), (k, np.max(np.abs(a - b)))
-    for k, v in r.disturbances().items():
-        b = ref[f"{name}/dist_{k}"]
-        assert np.all(np.abs(np.asarray(v)[:200] - b) <= 1e-12 * np.max(np.abs(b)) + 1e-15), k
+    assert rows_to_rounding(_rows(r), ref, name + "/") < 1
 
 
 def test_log_layout_comes_from_the_traced_step():

@@ -360,22 +360,37 @@ def test_controller_model_error_changes_only_the_controller():
 # ---------------------------------------------------------------------------- through the simulator
 
 
-def test_effects_off_give_the_recorded_rows_bit_for_bit():
-    """Every world section present at its default: no stage is built and the rows equal the
-    recorded reference rows (taken with no world stage), bit for bit."""
+def test_effects_off_give_the_plain_rows_bit_for_bit():
+    """Every world section present at its default: no stage is built, the rows equal a run of
+    the scenario as shipped bit for bit (same host), and the recorded reference rows (taken with
+    no world stage, on another host) to rounding (tolerance in ``_fixtures.rows_to_rounding``)."""
     from pathlib import Path
+
+    from _fixtures import rows_to_rounding
 
     ref = np.load(Path(__file__).parent / "data" / "rows_reference.npz")
     for name in ("paper-smooth", "paper"):
         keys = [k.split("/", 1)[1] for k in ref.files if k.startswith(name + "/") and "/dist_" not in k]
         n_rows = ref[f"{name}/t"].size
+        plain = slung.scenarios.get(name).updated(**{"sim.duration": n_rows * 1e-3})
         sc = slung.scenarios.get(name)
         sc = validate_scenario(dict(sc.model_dump(), sim=dict(sc.model_dump()["sim"], duration=n_rows * 1e-3)))
         assert slung.build(sc).world is None
-        cols = slung.simulate(sc).columns()
+        cols, own = slung.simulate(sc).columns(), slung.simulate(plain).columns()
         assert len(keys) > 70 and not any(k.startswith(("wind_", "cable1_attached")) for k in cols)
-        for k in keys:
-            np.testing.assert_array_equal(cols[k], ref[f"{name}/{k}"], err_msg=f"{name} {k}")
+        assert cols.keys() == own.keys()
+        for k in cols:
+            np.testing.assert_array_equal(cols[k], own[k], err_msg=f"{name} {k}")
+        only_rows = {k: ref[k] for k in ref.files if k.startswith(name + "/") and "/dist_" not in k}
+        assert rows_to_rounding(cols, _Npz(only_rows), name + "/") < 1
+
+
+class _Npz(dict):
+    """A dict that reads like a loaded npz (``.files``)."""
+
+    @property
+    def files(self):
+        return list(self)
 
 
 def test_neutral_effects_match_the_plain_run():
