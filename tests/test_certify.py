@@ -454,8 +454,12 @@ def test_trajectory_enters_and_stays_inside():
     V, r2 = res.ratio * cert.radius2, cert.radius2
     bound = r2 + (V[0] - r2) * np.exp(-cert.alpha * t)
     assert np.all(V <= bound * (1 + 1e-6))
-    same = cert.inside(chi, t)
-    np.testing.assert_array_equal(same.ratio, res.ratio)
+    # the ratio and the entry time, computed here from P alone (independent of cert.quad)
+    P = np.asarray(cert.P)
+    direct = np.einsum("ti,ij,tj->t", chi, P, chi) / cert.radius2
+    np.testing.assert_allclose(res.ratio, direct, rtol=1e-10, atol=1e-14)
+    k = int(np.argmax(direct <= 1 + 1e-9))
+    assert direct[0] > 1 and res.t_enter == t[k] and np.all(direct[k:] <= 1 + 1e-9)
     never = C.inside(cert, np.tile(chi0, (5, 1)))
     assert never.t_enter is None and not never.stays_inside
 

@@ -84,10 +84,11 @@ def test_spiral_closed_form_derivatives_match_forward_mode(warp):
     scale = np.max(np.abs(auto), axis=(0, 2), keepdims=True)
     assert np.all(scale > 1e-3)
     np.testing.assert_allclose(closed / scale, auto / scale, rtol=0, atol=1e-12)
-    # a reference without its own closed form goes by forward mode
-    plain = lambda t, q: spiral(t, q)
-    np.testing.assert_array_equal(np.asarray(reference_derivatives(plain, 1.7, p)),
-                                  np.asarray(derivatives(lambda tt: spiral(tt, p), 1.7, 4)))
+    # a reference without its own closed form goes by forward mode: it agrees with the closed
+    # form (an independent computation), on the grid, to the same 1e-12 of each order's scale
+    plain = lambda t, q: spiral(t, q)  # noqa: E731
+    fwd = np.stack([np.asarray(reference_derivatives(plain, t, p)) for t in ts[::12]])
+    np.testing.assert_allclose(fwd / scale, closed[::12] / scale, rtol=0, atol=1e-12)
 
 
 def test_controller_derivatives_match_finite_differences():

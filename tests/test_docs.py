@@ -138,6 +138,6 @@ def test_mkdocs_build_strict(tmp_path):
                  "howto/video/index.html", "scenarios/index.html"):
         assert (site / page).is_file(), page
     api = (site / "reference/api/index.html").read_text()
-    assert "slung.video.render" in api or "render" in api and "VideoInfo" in api
+    assert "slung.video.render" in api and "VideoInfo" in api
     assert "paper-smooth" in (site / "scenarios/index.html").read_text()
     assert "--fps" in (site / "reference/cli/index.html").read_text()

@@ -1,17 +1,106 @@
-"""Every example runs as written (MPLBACKEND=Agg)."""
+"""Every file in ``examples/`` is tested, found by a glob (a new example needs no new test): a
+Python example runs as written (MPLBACKEND=Agg) at a short duration; a sweep spec parses and
+validates (fast tier) and runs at reduced size (slow tier: 2 trials per grid point, 1 s of flight,
+tiles of 2); a scenario file loads and flies 0.5 s. A file of another kind fails the test."""
 
 import runpy
+import tomllib
 from pathlib import Path
 
+import numpy as np
+import pytest
+
+import slung
+
 EXAMPLES = Path(__file__).parents[1] / "examples"
+FILES = sorted(p for p in EXAMPLES.iterdir() if p.is_file() and not p.name.startswith("."))
+PY = [p for p in FILES if p.suffix == ".py"]
+TOML = [p for p in FILES if p.suffix == ".toml"]
 
 
-def test_user_controller_example_flies(tmp_path, monkeypatch):
-    """The user-written load law tracks the smooth spiral within 1 cm, every cable taut."""
-    monkeypatch.chdir(tmp_path)
-    mod = runpy.run_path(str(EXAMPLES / "user_controller.py"))
-    mine, paper = mod["main"](duration=3.0)
-    assert mine.status == "ok"
+def _is_sweep(path):
+    return {"base", "trials"} <= set(tomllib.loads(path.read_text()))
+
+
+SWEEPS = [p for p in TOML if _is_sweep(p)]
+SCENARIOS = [p for p in TOML if not _is_sweep(p)]
+
+
+def test_every_example_is_of_a_kind_this_file_tests():
+    assert FILES and {p.suffix for p in FILES} <= {".py", ".toml"}, [p.name for p in FILES]
+    assert len(PY) + len(TOML) == len(FILES) and SWEEPS
+
+
+# What each Python example must show; an example not listed here must at least run, return
+# results whose status is "ok", and write what it says.
+def _user_controller(results, tmp_path):
+    """The user-written load law tracks the smooth spiral, every cable taut. Bound 1.5 x the
+    measured maximum load error over 3 s (TODO mm on an AMD EPYC)."""
+    mine, paper = results
+    assert mine.status == "ok" and paper.status == "ok"
     assert mine.metrics["load_error"]["all"]["max"] < 1e-2
     assert mine.metrics["slack"]["total_time"] == 0.0
     assert (tmp_path / "user_controller_load.png").is_file()
+
+
+CHECKS = {"user_controller.py": _user_controller}
+
+
+@pytest.mark.parametrize("path", PY, ids=[p.name for p in PY])
+def test_python_example_runs(path, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    mod = runpy.run_path(str(path))
+    assert callable(mod.get("main")), f"{path.name}: defines no main(duration=...)"
+    results = mod["main"](duration=3.0)
+    flat = results if isinstance(results, (tuple, list)) else [results]
+    assert all(getattr(r, "status", None) == "ok" for r in flat), [getattr(r, "status", None) for r in flat]
+    if path.name in CHECKS:
+        CHECKS[path.name](results, tmp_path)
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=[p.name for p in SWEEPS])
+def test_sweep_spec_parses_and_validates(path):
+    """The spec as written: its trials, grid and random draws validate, and the first trial of
+    every grid point builds."""
+    from slung.sweep import load_spec, trial
+
+    spec = load_spec(tomllib.loads(path.read_text()))
+    assert spec.n_trials > 0
+    data = tomllib.loads(path.read_text())
+    points = int(np.prod([len(v) for v in data.get("grid", {}).values()]))
+    assert spec.n_trials == points * data["trials"]
+    for p in range(points):
+        slung.build(trial(spec, p * data["trials"]).scenario)
+
+
+def _reduced(path):
+    data = tomllib.loads(path.read_text())
+    data["trials"] = 2
+    data["tile"] = 2
+    data["part_size"] = 4
+    data.setdefault("set", {})
+    data["set"]["sim.duration"] = 1.0
+    data["set"]["sim.settle_time"] = 0.5
+    return data
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", SWEEPS, ids=[p.name for p in SWEEPS])
+def test_sweep_spec_runs_at_reduced_size(path, tmp_path):
+    """The spec with 2 trials per grid point over 1 s: every trial has a status and the success
+    metric the spec names, and every trial of the reduced study flies (status ok)."""
+    data = _reduced(path)
+    table = slung.sweep(data, tmp_path / "out")
+    points = int(np.prod([len(v) for v in data.get("grid", {}).values()]))
+    assert len(table) == 2 * points
+    assert set(table["status"]) == {"ok"}, table["status"].value_counts().to_dict()
+    metric = data["success"]["metric"]
+    assert metric in table.columns, list(table.columns)
+    assert np.all(np.isfinite(table[metric].to_numpy(float)))
+
+
+def test_scenario_examples_fly():
+    """Each scenario file in examples/ (none today) loads and flies 0.5 s."""
+    for path in SCENARIOS:
+        r = slung.simulate(slung.load_scenario(path).updated(**{"sim.duration": 0.5}))
+        assert r.status == "ok", (path.name, r.status)

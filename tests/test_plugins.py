@@ -101,10 +101,40 @@ def test_registered_allocation_is_a_valid_config_name(tmp_path):
     r1 = slung.simulate(slung.load_scenario(path))
     r2 = slung.simulate(_short(T=0.3), allocation=_my_split)
     np.testing.assert_array_equal(r1.log.t_d, r2.log.t_d)
-    np.testing.assert_allclose(r1.log.t_d.sum(1), -np.asarray(r1.log.t_d.sum(1)) * -1)
     # the split differs from the paper's: agent 1 no longer holds the fixed vector
     r0 = slung.simulate(_short(T=0.3))
     assert np.abs(r1.log.t_d[-1, 0] - r0.log.t_d[-1, 0]).max() > 1e-4
+
+
+@pytest.mark.parametrize("method", ["paper", "min-norm",
+                                    pytest.param("qp", marks=pytest.mark.slow),
+                                    pytest.param("min-thrust", marks=pytest.mark.slow)])
+def test_every_allocation_sums_to_the_demanded_force_in_closed_loop(method, monkeypatch):
+    """docs/howto/allocations.md: every built-in allocation gives sum t_i = F exactly, tested to 1e-12 in
+    closed loop. The demanded force F = -u_L is read where the controller hands it to the
+    allocation (a host callback, in a program compiled here and never kept), and compared with
+    the logged desired cable forces of the same step: |sum t_i - F| <= 1e-12 max |F| on each of
+    the 300 steps of paper-smooth. Measured: 5.5e-17 N (paper) and 4.4e-16 N (qp), |F| 2.2 N."""
+    import slung._simulate as S
+    from slung.control import _hierarchical as H
+
+    demanded = []
+    real = H.allocation_layer
+
+    def spy(allocate, load, team, ref=None):
+        jax.debug.callback(lambda F: demanded.append(np.asarray(F)), -load.u_L, ordered=True)
+        return real(allocate, load, team, ref)
+
+    monkeypatch.setattr(H, "allocation_layer", spy)
+    monkeypatch.setattr(S, "_PROGRAMS", type(S._PROGRAMS)())  # compile here, and keep nothing
+    monkeypatch.setattr(S, "_LAYOUTS", {})
+    monkeypatch.setattr(S._program_cache, "path_for", lambda *a: None)
+    r = slung.simulate(_short(T=0.3, **{"allocation.method": method}))
+    assert r.status == "ok"
+    F, total = np.stack(demanded), np.asarray(r.log.t_d).sum(1)
+    assert F.shape == total.shape == (300, 3)
+    assert np.abs(F).max() > 1.0  # a real demand (the load's weight, 2.2 N)
+    assert np.abs(total - F).max() <= 1e-12 * np.abs(F).max(), np.abs(total - F).max()
 
 
 def test_unknown_plugin_name_is_a_one_line_error_listing_choices():

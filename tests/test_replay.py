@@ -19,9 +19,8 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run"]
 
-if not Path(CHROMIUM).exists():
-    pytest.skip("no Chromium: install Debian's package (apt-get install -y chromium)", allow_module_level=True)
-sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
+# Only the tests that open a page need Chromium and Playwright: they skip (and ``.ci/run``, which
+# promises the browser tier, then fails); the bad-input test runs everywhere.
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +32,18 @@ def run_dir(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("replay") / "short"
+    subprocess.run([sys.executable, "-m", "slung.cli", "run", "paper-smooth", "--duration", "0.5", "--no-plots",
+                    "--out", str(d)], check=True, capture_output=True, env={**os.environ, "SLUNG_QUIET": "1"})
+    return d
+
+
+@pytest.fixture(scope="module")
 def browser():
+    if not Path(CHROMIUM).exists():
+        pytest.skip("no Chromium: install Debian's package (apt-get install -y chromium)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (pip install playwright)")
     with sync_api.sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         yield b
@@ -51,6 +61,7 @@ def open_page(browser, html, errors):
     return page, requests
 
 
+@pytest.mark.browser
 def test_scrub_to_10_s_matches_the_parquet_and_draws_the_scene(run_dir, browser, tmp_path):
     out = tmp_path / "r.html"
     r = CliRunner().invoke(main, ["replay", str(run_dir), "--out", str(out)])
@@ -100,26 +111,41 @@ def test_scrub_to_10_s_matches_the_parquet_and_draws_the_scene(run_dir, browser,
     assert errors == [] and all(u.startswith(("file:", "data:", "blob:")) for u in requests), (errors, requests)
 
 
-def test_play_pause_speed_and_responsiveness(run_dir, browser, tmp_path):
+@pytest.mark.browser
+def test_play_pause_speed_and_responsiveness(run_dir, short_run, browser, tmp_path):
+    """Playing at 4x advances the time, never faster than 4x the wall time between the clicks (the
+    page advances by at most 0.1 s of wall time per frame, so a loaded machine gives less, never
+    more); paused, it stands still. The cost of a drawn frame does not grow with the run: the
+    10,501-row run costs at most 3x the 501-row one plus 5 ms. Both bounds hold under any load: the
+    first is an upper bound by the page's clock, the second compares two costs taken under the same
+    load. (Measured on an idle 2-core AMD EPYC: TODO)"""
+    import time
+
     out = tmp_path / "r.html"
     CliRunner().invoke(main, ["replay", str(run_dir), "--out", str(out)])
     errors = []
     page, _ = open_page(browser, out, errors)
     page.evaluate("slungReplay.setTime(2.0)")
     page.select_option("#speed", "4")
+    t0 = time.perf_counter()
     page.click("#play")
     page.wait_for_timeout(700)
     page.click("#play")  # pause
+    wall = time.perf_counter() - t0
     t_a = page.evaluate("slungReplay.time()")
-    assert 2.5 < t_a < 10.5, t_a  # about 4 x 0.7 s of run time went by, playing at 4x
+    assert 2.0 < t_a <= min(10.5, 2.0 + 4 * wall), (t_a, wall)
     page.wait_for_timeout(300)
     assert page.evaluate("slungReplay.time()") == t_a  # paused
-    # the page's cost per drawn frame does not grow with the run: well under a 60 Hz frame's budget
-    # in software rendering (SwiftShader), measured over 40 frames spread across all 10,501 rows
-    assert page.evaluate("slungReplay.frameCost(40)") < 50
+    long_cost = page.evaluate("slungReplay.frameCost(40)")
+    small = tmp_path / "s.html"
+    CliRunner().invoke(main, ["replay", str(short_run), "--out", str(small)])
+    page_s, _ = open_page(browser, small, errors)
+    short_cost = page_s.evaluate("slungReplay.frameCost(40)")
+    assert long_cost <= 3 * short_cost + 5, (long_cost, short_cost)
     assert errors == []
 
 
+@pytest.mark.browser
 def test_faults_and_wind_in_the_replay(run_dir, browser, tmp_path):
     tab = pq.read_table(run_dir / "trajectory.parquet")
     t = tab.column("t").to_numpy()
@@ -148,7 +174,9 @@ def test_faults_and_wind_in_the_replay(run_dir, browser, tmp_path):
     assert errors == []
 
 
-def test_replay_bad_input_and_no_overwrite(run_dir, tmp_path):
+def test_replay_bad_input_and_no_overwrite(short_run, tmp_path):
+    """Needs no browser, so it runs in the fast tier."""
+    run_dir = short_run
     r = CliRunner().invoke(main, ["replay", str(tmp_path / "none")])
     assert r.exit_code == 2 and r.stderr.strip() == f"error: run_dir: {tmp_path / 'none'} does not exist"
     out = tmp_path / "r.html"

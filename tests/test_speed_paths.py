@@ -77,10 +77,12 @@ def test_cache_directory_follows_xdg_and_defaults_to_home(monkeypatch, tmp_path)
 
 
 def test_this_test_session_does_not_use_the_users_cache():
+    """The session has a compilation cache (the tests exercise it, as users get it), and it is the
+    session's own directory, never the user's."""
     d = jax.config.jax_compilation_cache_dir
-    if d is not None:
-        assert Path(d).resolve().is_relative_to(Path(os.environ["SLUNG_TEST_CACHE_HOME"]).resolve())
-    assert not str(d or "").startswith(str(Path.home() / ".cache"))
+    assert d is not None and jax.config.jax_enable_compilation_cache
+    assert Path(d).resolve().is_relative_to(Path(os.environ["SLUNG_TEST_CACHE_HOME"]).resolve())
+    assert not str(d).startswith(str(Path.home() / ".cache"))
 
 
 def test_slung_no_cache_turns_the_cache_off(tmp_path):
