@@ -162,6 +162,47 @@ def test_lcp_matches_brute_force(seed):
     np.testing.assert_allclose(np.asarray(apply_M(m, m_L, alpha, z)), M @ np.asarray(z), atol=1e-12)
 
 
+def _hard_lcp(n, seed):
+    """A cable LCP with masses over e^+-5, a load mass over e^-6..e^3, directions clustered about
+    a common axis and right-hand sides over e^+-3: some need more than the block iterations."""
+    rng = np.random.default_rng(seed)
+    m = np.exp(rng.uniform(-5, 5, n))
+    alpha = rng.normal(size=(n, 3)) + rng.normal(size=3) * rng.uniform(0, 5)
+    alpha /= np.linalg.norm(alpha, axis=1, keepdims=True)
+    m_L = np.exp(rng.uniform(-6, 3))
+    b = rng.normal(size=n) * np.exp(rng.uniform(-3, 3, n))
+    K = rng.uniform(size=n) > 0.1
+    return m, m_L, alpha, b, K
+
+
+# found by a search over 16,000 such problems: these take 13 to 20 iterations in all (block
+# principal pivoting cycles on them), against at most 8 for all but 20 of the rest
+@pytest.mark.parametrize("n, seed", [(8, 181), (8, 1779), (8, 2161), (12, 1559), (12, 2528)])
+def test_lcp_reaches_murtys_fallback_and_solves(n, seed):
+    """README and docs/model.md: block principal pivoting switches to Murty's single-pivot rule
+    after a few block iterations. On these problems the block iterations alone
+    (``max_iter = _BLOCK_ITERS``) do not converge, so the fallback is reached; with it the solve
+    converges and agrees with enumeration of all 2^n active sets to 1e-8 of the largest z (these
+    matrices are ill-conditioned, masses over e^+-5: measured worst 1.5e-10), and its w = M z - b
+    is non-negative and complementary to z (1e-9 of the largest |M| |z| + |b|)."""
+    from slung.dynamics._cables import _BLOCK_ITERS
+
+    m, m_L, alpha, b, K = _hard_lcp(n, seed)
+    args = (jnp.array(m), jnp.array(m_L), jnp.array(alpha), jnp.array(b), jnp.array(K))
+    _, ok_block = solve_lcp(*args, max_iter=_BLOCK_ITERS)
+    assert not bool(ok_block)  # block pivoting alone has not found it
+    z, ok = solve_lcp(*args)
+    M = np.diag(1 / m) + alpha @ alpha.T / m_L
+    zb = np.zeros(n)
+    zb[K] = _brute_force_lcp(M[np.ix_(K, K)], b[K])
+    assert bool(ok)
+    np.testing.assert_allclose(np.asarray(z), zb, rtol=0, atol=1e-8 * max(1.0, np.abs(zb).max()))
+    z = np.asarray(z)
+    w = M @ z - b
+    tol = 1e-9 * (np.abs(M) @ np.abs(z) + np.abs(b)).max()
+    assert np.all(z >= 0) and np.all(z[~K] == 0) and np.all(w[K] >= -tol) and np.all(np.abs(z * w)[K] <= tol * max(1, z.max()))
+
+
 def test_woodbury_solve_matches_dense():
     rng = np.random.default_rng(1)
     n = 50

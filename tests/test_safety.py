@@ -309,7 +309,7 @@ def test_location_that_refuses_writes(tmp_path):
     where mkdir fails for everyone."""
     if os.geteuid() == 0:
         if not Path("/sys").is_dir():
-            pytest.skip("no /sys to stand for a read-only location")
+            pytest.skip("not on this host: no /sys to stand for a read-only location")
         target = Path("/sys") / f"slung-test-{os.getpid()}"
     else:
         ro = tmp_path / "ro"

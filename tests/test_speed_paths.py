@@ -238,7 +238,7 @@ def test_large_reductions_stay_in_xlas_own_loops(monkeypatch):
     f, x = _big_reduction()
     plain = f.lower(x).compile()
     if "__ynn_fusion" not in plain.as_text():
-        pytest.skip("this XLA makes no YNNPACK fusions")
+        pytest.skip("not on this host: this XLA makes no YNNPACK fusions")
     monkeypatch.setenv("SLUNG_XLA_DEFAULTS", "1")
     monkeypatch.setitem(_jaxsetup.applied, "compiler_options", None)
     prog = _jaxsetup.compile_lowered(f.lower(x))
@@ -274,7 +274,7 @@ def test_a_large_team_with_the_compile_options_matches_one_without(monkeypatch):
         cols[on], ynn[on] = r.columns(), runner.compiled.as_text().count("__ynn_fusion")
     assert ynn["1"] == 0
     if ynn["0"] == 0:
-        pytest.skip("this XLA makes no YNNPACK fusions")
+        pytest.skip("not on this host: this XLA makes no YNNPACK fusions")
     assert cols["1"].keys() == cols["0"].keys()
     for k in cols["1"]:
         np.testing.assert_allclose(cols["1"][k], cols["0"][k], rtol=1e-9, atol=1e-12, err_msg=k)

@@ -15,13 +15,27 @@ from click.testing import CliRunner
 from slung import ConfigError
 from slung.cli import main
 
-imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg", reason="the 'video' extra (imageio-ffmpeg) is not installed")
+import slung.video as video
 
-import slung.video as video  # noqa: E402
+try:  # only the tests that draw need ffmpeg: they skip (and .ci/run, which promises them, then
+    import imageio_ffmpeg  # fails); the bad-input tests run everywhere
+except ImportError:
+    imageio_ffmpeg = None
+
+
+@pytest.fixture(scope="module")
+def plain_run(tmp_path_factory):
+    """A 1 s run without a video (for the bad-input tests, which need no ffmpeg)."""
+    d = tmp_path_factory.mktemp("video") / "plain"
+    subprocess.run([sys.executable, "-m", "slung.cli", "run", "paper-smooth", "--duration", "1.0", "--no-plots",
+                    "--out", str(d)], check=True, capture_output=True, env={**os.environ, "SLUNG_QUIET": "1"})
+    return d
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
+    if imageio_ffmpeg is None:
+        pytest.skip("the 'video' extra (imageio-ffmpeg) is not installed")
     d = tmp_path_factory.mktemp("video") / "run"
     subprocess.run([sys.executable, "-m", "slung.cli", "run", "paper-smooth", "--duration", "1.0", "--no-plots",
                     "--video", "--out", str(d)], check=True, capture_output=True, env={**os.environ, "SLUNG_QUIET": "1"})
@@ -47,6 +61,7 @@ def single(run_dir, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_run_video_flag_writes_a_decodable_video_into_the_run(run_dir):
     meta, frames = decode(run_dir / "video.mp4")
     assert meta["codec"].startswith("h264") and tuple(meta["size"]) == (1280, 720)
@@ -54,6 +69,7 @@ def test_run_video_flag_writes_a_decodable_video_into_the_run(run_dir):
     assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.1
 
 
+@pytest.mark.slow
 def test_decoded_video_has_the_frames_size_codec_and_moving_content(run_dir, single):
     out = single
     meta, frames = decode(out)
@@ -68,9 +84,14 @@ def test_decoded_video_has_the_frames_size_codec_and_moving_content(run_dir, sin
     assert all(f.std() > 20 for f in frames)
     diffs = [np.abs(frames[k + 1].astype(int) - frames[k]).mean() for k in range(len(frames) - 1)]
     assert min(diffs) > 0.05, diffs
-    assert np.abs(frames[-1].astype(int) - frames[0]).mean() > 4 * np.median(diffs) / 4
+    # over the 19 frame steps the scene moves beyond one step's change: the first and last frames
+    # differ by more than 2 median steps (measured on an AMD EPYC: 1.52 against a median step of
+    # 0.52, 2.9 steps)
+    span = np.abs(frames[-1].astype(int) - frames[0]).mean()
+    assert span > 2 * np.median(diffs), (span, np.median(diffs))
 
 
+@pytest.mark.slow
 def test_window_and_speed_set_the_frame_count(run_dir, tmp_path):
     info = video.render(run_dir, tmp_path / "w.mp4", fps=10, speed=2.0, t_from=0.2, t_to=0.8, quiet=True)
     # (0.8 - 0.2) s of simulation at 2x is 0.3 s of video: frames at 0.2, 0.4, 0.6, 0.8 s
@@ -80,6 +101,7 @@ def test_window_and_speed_set_the_frame_count(run_dir, tmp_path):
     assert list(rows) == [200, 400, 600, 800]
 
 
+@pytest.mark.slow
 def test_parallel_segments_match_a_single_process(run_dir, single, tmp_path, monkeypatch):
     monkeypatch.setattr(video, "_SEGMENT", 8)  # 3 segments of a 20-frame video
     two = video.render(run_dir, tmp_path / "two.mp4", fps=20, quiet=True, workers=2)
@@ -91,6 +113,7 @@ def test_parallel_segments_match_a_single_process(run_dir, single, tmp_path, mon
     assert not list(tmp_path.glob(".*"))  # segments and temporary names are cleaned up
 
 
+@pytest.mark.slow
 def test_faults_and_wind_are_drawn_when_logged(run_dir, tmp_path):
     """A released cable disappears, a wind arrow appears and rotors take their thrust's colour, from the
     optional columns."""
@@ -128,6 +151,7 @@ def test_faults_and_wind_are_drawn_when_logged(run_dir, tmp_path):
     assert info.frames == 5
 
 
+@pytest.mark.slow
 def test_existing_file_is_kept_without_force(run_dir, tmp_path):
     out = tmp_path / "v.mp4"
     out.write_bytes(b"old")
@@ -150,8 +174,8 @@ def test_existing_file_is_kept_without_force(run_dir, tmp_path):
     (["{run}", "--to", "5"], "error: --to: 5 s is outside the run"),
     (["{run}", "--out", "{tmp}/v.gif"], "error: --out: the video is an MP4 file; got 'v.gif'"),
 ])
-def test_bad_input_one_line(run_dir, tmp_path, args, message):
-    args = [a.format(tmp=tmp_path, run=run_dir) for a in args]
+def test_bad_input_one_line(plain_run, tmp_path, args, message):
+    args = [a.format(tmp=tmp_path, run=plain_run) for a in args]
     r = CliRunner().invoke(main, ["video", *args, "--quiet"])
     assert r.exit_code == 2, r.output
     lines = r.stderr.strip().splitlines()
@@ -159,6 +183,7 @@ def test_bad_input_one_line(run_dir, tmp_path, args, message):
     assert list(tmp_path.iterdir()) == []  # nothing written
 
 
+@pytest.mark.slow
 def test_progress_bar_on_a_terminal_and_silent_otherwise(run_dir, tmp_path):
     """The bar (tqdm: rate and time left) is drawn on a terminal, not with --quiet or into a pipe."""
     import fcntl
