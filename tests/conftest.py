@@ -67,3 +67,14 @@ def pytest_make_collect_report(collector):
         if HOST_SKIP not in reason:
             rep.outcome = "failed"
             rep.longrepr = f"{collector.nodeid} skipped, but SLUNG_TEST_NO_SKIP=1 promises every tier: {reason}"
+
+
+DOCS_MODULES = ("test_docs.py",)  # the documentation site: mkdocs and the pages' runnable blocks
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Tier markers for whole modules (before ``-m`` deselects)."""
+    for item in items:
+        if item.path.name in DOCS_MODULES:
+            item.add_marker(pytest.mark.docs)

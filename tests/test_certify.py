@@ -214,6 +214,7 @@ def test_sdp_paper_lmi_matches_fast_path(n):
         assert abs(sdp[k].size - J) <= SDP_RTOL * J
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("identical", [False, True])
 def test_sdp_paper_lmi_full_alpha_search(identical):
     if identical:
@@ -407,6 +408,7 @@ def test_json_and_summary():
     assert "agents, max" in big.summary()
 
 
+@pytest.mark.slow
 def test_bounds_are_worst_case_on_the_ellipsoid():
     cert = paper()
     P, r2 = cert.P, cert.radius2

@@ -27,6 +27,7 @@ def test_certify_paper_writes_verified_certificate(tmp_path):
     assert "worst-case error" in r.output
 
 
+@pytest.mark.slow
 def test_certify_bounds_from_short_simulation(tmp_path):
     """Validation: bounds from a 3 s smooth-start run after 1.5 s; the simulated chi(t) is
     reported entering the ellipsoid and staying inside from then on."""
@@ -65,15 +66,19 @@ def test_certify_unstable_gains_named(tmp_path):
     assert d["status"] == "unstable" and "load" in d["message"] and "z" in d["message"]
 
 
+@pytest.mark.slow
 def test_tune_shrinks_certificate_within_limits(tmp_path):
-    """A short search: the tuned gains' certificate (with their own simulated bounds) is no
-    larger than the starting one, the run respects the limits, and the TOML runs back."""
+    """A short search (12 simulations) finds gains whose certificate, with their own simulated
+    bounds, is at most 0.75 of the starting one (measured on an AMD EPYC: 1423 -> 800, 0.56; a
+    tuner that returns its start gives 1.0), the run respects the limits, and the TOML runs
+    back."""
     from slung.certify._tune import TuneLimits, tune
 
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 3.0, "sim.settle_time": 1.5})
     res = tune(sc, limits=TuneLimits(max_thrust=8.0, max_tilt_deg=25.0), max_evals=12)
     t, n = res.rows["table"], res.rows["tuned"]
-    assert n["size_own"] <= t["size_own"]
+    assert n["size_own"] <= 0.75 * t["size_own"], (n["size_own"], t["size_own"])
+    assert res.scenario.gains != sc.gains
     assert n["status"] == "ok" and n["thrust"] <= 8.0 and n["tilt"] <= 25.0
     path = tmp_path / "tuned.toml"
     path.write_text(res.scenario.to_toml())
@@ -82,6 +87,7 @@ def test_tune_shrinks_certificate_within_limits(tmp_path):
     assert "Table gains" in res.table()
 
 
+@pytest.mark.slow
 def test_tune_command_writes_runnable_toml_and_report(tmp_path):
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 2.0, "sim.settle_time": 1.0})
     cfg = tmp_path / "short.toml"

@@ -185,6 +185,7 @@ def test_min_norm_is_optimal_and_equal_split_at_unit_weight():
         assert cost(t + 1e-3 * d) > cost(t)
 
 
+@pytest.mark.slow
 def test_printed_load_sign_drops_the_load():
     """Erratum 1: the printed u_L = -m_L(g e3 + ddx_Ld) - nu_L asks cables to push; the load falls."""
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 3.0})
@@ -197,6 +198,7 @@ def test_printed_load_sign_drops_the_load():
     assert bad.metrics["slack"]["total_time"] > 0.1
 
 
+@pytest.mark.slow
 def test_paper_smooth_tracks_with_taut_cables():
     """The smooth-start case follows the spiral: load error < 5 mm, no slack cable, over 20 s."""
     r = slung.run("paper-smooth")
@@ -210,6 +212,7 @@ def test_paper_smooth_tracks_with_taut_cables():
     assert m["lcp_failures"] == 0
 
 
+@pytest.mark.slow
 def test_paper_case_goes_slack_on_pull_only_cables():
     """The printed case starts the reference at full speed: the cables go slack and the load does
     not settle. This records the behaviour the README reports."""
@@ -220,6 +223,7 @@ def test_paper_case_goes_slack_on_pull_only_cables():
     assert m["load_error"]["all"]["max"] > 0.3
 
 
+@pytest.mark.slow
 def test_closed_loop_converges_first_order_in_control_period():
     """Halving the control period (zero-order hold) halves the change in the load path:
     successive differences at 2, 1, 0.5 ms shrink by a factor in [1.6, 2.6]."""

@@ -46,6 +46,7 @@ def _user_controller(results, tmp_path):
 CHECKS = {"user_controller.py": _user_controller}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", PY, ids=[p.name for p in PY])
 def test_python_example_runs(path, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -121,6 +121,7 @@ def _rigid_body(R_d_of, k_R, k_W, q0, T=2.0, h=1e-3, feedforward=True, W0=jnp.ze
     return np.arange(psi.shape[0]) * h, np.asarray(psi)
 
 
+@pytest.mark.slow
 def test_so3_law_converges_exponentially_from_a_90_degree_error():
     """Psi = 1/2 tr(I - R_d'R) from 1 (90 deg) decreases monotonically and, after 0.3 s, at the
     rate of the linearised loop J th'' + k_W th' + k_R th = 0: Psi ~ th^2 / 2 decays at twice its
@@ -195,6 +196,7 @@ def test_geometric_hover_holds_the_closed_form_equilibrium():
     assert np.max(np.abs(np.asarray(s.x) - np.asarray(s0.x))) < 1e-9
 
 
+@pytest.mark.slow
 def test_geometric_tracks_paper_smooth_through_the_registry():
     """3 s of paper-smooth with ``controller.law = "geometric"`` and its default gains: the load
     error stays below 8 mm (the start, where agent 3's cable is 0.85 deg off the paper's split,

@@ -103,6 +103,7 @@ def test_a_users_cable_model_runs_batched_under_vmap(monkeypatch):
 
 
 # ------------------------------------------------------------------------------ the controller
+@pytest.mark.slow
 @pytest.mark.parametrize("changes", [
     {},
     {"allocation.method": "min-norm"},
@@ -207,6 +208,7 @@ def test_batched_programs_run_the_controller_lane_last_unless_agents_can_fail(mo
     assert [o.status for o in out] == [single.status] * 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("changes", [{"sim.substeps": 2}, {"sim.cables": "rigid"}, {"sim.log_every": 5}])
 def test_batched_rows_equal_single_runs_to_rounding(changes):
     """The printed case (taut events) in a 2-lane batch with rows kept: every lane's rows equal its

@@ -141,6 +141,7 @@ def test_large_rings_share_one_agent_type_for_the_certificate():
         assert ref.types.T == 1 and float(ref.L[0]) == float(tm.L[0])
 
 
+@pytest.mark.slow
 def test_closed_loop_disc_of_100_stays_taut_and_apart():
     """ring --n 100 (a disc of 6 circles, cables 12.6 m) for 0.5 s: status ok, no cable slack at any
     time, every tension at least 0.5 N, UAVs at least 0.99 m apart, load error under 1 cm, and the

@@ -237,6 +237,7 @@ def _write_parquet(df, path):
     pq.write_table(pa.Table.from_pandas(df, preserve_index=False), path)
 
 
+@pytest.mark.slow
 def test_figure_worker_draws_the_same_bytes_in_a_second_process(tmp_path):
     """Half of the figures drawn by a FigureWorker (a real second process, reading the rows
     from Parquet) are byte for byte the files this process draws."""
@@ -254,6 +255,7 @@ def test_figure_worker_draws_the_same_bytes_in_a_second_process(tmp_path):
         assert a.read_bytes() == b.read_bytes(), a.name
 
 
+@pytest.mark.slow
 def test_figure_worker_that_died_is_replaced_by_this_process(tmp_path):
     df = spiral_log(2)
     _write_parquet(df, tmp_path / "trajectory.parquet")

@@ -267,6 +267,7 @@ def test_metrics_from_scan_match_rows():
     np.testing.assert_allclose(m["tension"]["min"], lg.T.min(), rtol=0)
 
 
+@pytest.mark.slow
 def test_streamed_rows_equal_saved_rows(tmp_path):
     """simulate(out=dir) streams row groups to trajectory.parquet; the file equals Result.save's,
     and metrics.json and config.toml are written."""

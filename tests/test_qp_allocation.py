@@ -155,6 +155,7 @@ def _pad(pr, N, P):
     return H, c, A, np.asarray(pr.b), G, h
 
 
+@pytest.mark.slow
 def test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances():
     """Objective within 1e-8 relative of Clarabel's and every constraint (re-derived from its
     definition, not from the QP matrices) within 1e-9, on 56 feasible instances for each
@@ -340,6 +341,7 @@ def test_infeasible_team_gets_flagged_least_violation_split(kind):
     assert bool(jnp.all(jnp.isfinite(dt)))
 
 
+@pytest.mark.slow
 def test_closed_loop_ring_12_keeps_tension_bounds_and_separation():
     """ring --n 12 with qp for 0.3 s, the tension cap set inside the hover split's range so it binds:
     every desired a_i . t_id within [T_min, T_max] (1e-9), no cable slack, UAVs at least the
@@ -384,6 +386,7 @@ def test_ring_keeps_load_poles_and_neighbour_spacing(n):
             assert np.linalg.norm(x[i] - x[j], axis=1).min() >= 1.0 - 1e-12
 
 
+@pytest.mark.slow
 def test_certify_cli_million_agent_ring(tmp_path):
     """``slung certify ring --n 1000000`` returns a verified certificate through the command line
     (the ring's scaled load gains keep the load loop stable for every n)."""

@@ -193,6 +193,7 @@ def test_kill_9_in_the_middle_of_a_replace_is_recovered(tmp_path):
         assert sorted(q.name for q in root.iterdir()) == ["o"]
 
 
+@pytest.mark.slow
 def test_kill_9_during_a_real_run_leaves_a_marked_temp_that_the_next_run_cleans(tmp_path):
     env = dict(os.environ, SLUNG_QUIET="1")
     p = subprocess.Popen([sys.executable, "-m", "slung.cli", "run", "ring", "--n", "2", "--duration", "5",
@@ -488,6 +489,7 @@ def _check_finite_rows(out: Path):
     return bool(np.isfinite(data).all())
 
 
+@pytest.mark.slow
 def test_fuzz_mutated_configs_end_in_a_contract_outcome(tmp_path):
     """Seeded mutations of an exported config. Allowed outcomes: exit 0 with complete,
     finite output; exit 3 with finite rows; exit 2 with one error line and nothing written."""

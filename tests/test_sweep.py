@@ -235,6 +235,7 @@ def test_programs_split_on_static_choices_and_are_shared_across_data():
     assert gusty.min() > calm.max()  # 4 m/s of wind pushes the load further off than none
 
 
+@pytest.mark.slow
 def test_tables_identical_across_batch_sizes_and_dask(jax_cache):
     spec = _spec()
     b1 = slung.sweep(spec, batch=1)
@@ -246,6 +247,7 @@ def test_tables_identical_across_batch_sizes_and_dask(jax_cache):
     _same_table(b1, dask)
 
 
+@pytest.mark.slow
 def test_two_programs_in_one_part_give_the_same_results_with_threads_or_without():
     """A part whose trials alternate between two programs (wind off and on, the grid's inner axis)
     gives the same table with a pool of threads or without, and each trial equals its own run in
@@ -265,6 +267,7 @@ def test_two_programs_in_one_part_give_the_same_results_with_threads_or_without(
         assert alone["load_error.all.max"] == row["load_error.all.max"]
 
 
+@pytest.mark.slow
 def test_sweep_directory_parts_summary_and_figures(tmp_path):
     out = tmp_path / "sw"
     spec = _spec(keep={"trajectories": "all", "every": 50}, certify=True)
@@ -285,6 +288,7 @@ def test_sweep_directory_parts_summary_and_figures(tmp_path):
 
 
 # ---------------------------------------------------------------------- faults
+@pytest.mark.slow
 def test_sigkill_then_resume_gives_the_uninterrupted_table(tmp_path, jax_cache):
     spec = _spec(trials=12, part_size=2, set={"sim.duration": 1.0, "sim.settle_time": 0.5})
     path = tmp_path / "spec.toml"
@@ -313,6 +317,7 @@ def test_sigkill_then_resume_gives_the_uninterrupted_table(tmp_path, jax_cache):
     _same_table(resumed, slung.sweep(spec))
 
 
+@pytest.mark.slow
 def test_killed_dask_worker_is_replaced_and_no_trial_repeats(tmp_path, jax_cache):
     from dask.distributed import LocalCluster
 
