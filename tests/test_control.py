@@ -192,7 +192,8 @@ def test_printed_load_sign_drops_the_load():
     good = slung.simulate(sc)
     bad = slung.simulate(sc.updated(**{"controller.load_sign": "printed"}))
     assert "load_sign = \"printed\"" in bad.scenario.to_toml()  # config.toml reproduces the run
-    assert good.metrics["load_error"]["all"]["max"] < 0.01
+    # bound 1.5 x the measured 1.353 mm (scripts/closed_loop_bounds.py, AMD EPYC)
+    assert good.metrics["load_error"]["all"]["max"] < 2.1e-3
     z_drop = np.asarray(bad.log.x_Ld[:, 2] - bad.log.state.x_L[:, 2])
     assert bad.status == "diverged" or z_drop.max() > 1.0
     assert bad.metrics["slack"]["total_time"] > 0.1

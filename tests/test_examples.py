@@ -35,10 +35,10 @@ def test_every_example_is_of_a_kind_this_file_tests():
 # results whose status is "ok", and write what it says.
 def _user_controller(results, tmp_path):
     """The user-written load law tracks the smooth spiral, every cable taut. Bound 1.5 x the
-    measured maximum load error over 3 s (TODO mm on an AMD EPYC)."""
+    measured maximum load error over 3 s (1.35 mm on an AMD EPYC, scripts/closed_loop_bounds.py)."""
     mine, paper = results
     assert mine.status == "ok" and paper.status == "ok"
-    assert mine.metrics["load_error"]["all"]["max"] < 1e-2
+    assert mine.metrics["load_error"]["all"]["max"] < 2.1e-3
     assert mine.metrics["slack"]["total_time"] == 0.0
     assert (tmp_path / "user_controller_load.png").is_file()
 

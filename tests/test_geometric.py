@@ -206,6 +206,8 @@ def test_geometric_tracks_paper_smooth_through_the_registry():
     assert r.status == "ok"
     err = np.linalg.norm(np.asarray(r.log.state.x_L) - np.asarray(r.log.x_Ld), axis=1)
     assert err.size == 3000
+    # measured 5.53 mm and 0.483 mm (scripts/closed_loop_bounds.py, AMD EPYC): 1.45 x and 1.04 x;
+    # rounding moves these by far less than the margin, the controller's changes would not
     assert np.max(err) < 8e-3
     assert np.max(err[-500:]) < 5e-4
     assert r.metrics["slack"]["total_time"] == 0.0

@@ -144,7 +144,7 @@ def test_large_rings_share_one_agent_type_for_the_certificate():
 @pytest.mark.slow
 def test_closed_loop_disc_of_100_stays_taut_and_apart():
     """ring --n 100 (a disc of 6 circles, cables 12.6 m) for 0.5 s: status ok, no cable slack at any
-    time, every tension at least 0.5 N, UAVs at least 0.99 m apart, load error under 1 cm, and the
+    time, every tension at least 0.5 N, UAVs at least 0.99 m apart, load error under 0.56 mm, and the
     desired positions start on the UAVs (equilibrium start, 1e-9 m)."""
     sc = slung.scenarios.get("ring", 100).updated(**{"sim.duration": 0.5})
     r = slung.simulate(sc)
@@ -157,7 +157,8 @@ def test_closed_loop_disc_of_100_stays_taut_and_apart():
     assert np.abs(np.asarray(r.log.x_id)[0] - x[0]).max() <= 1e-9
     i, j = np.triu_indices(100, 1)
     assert np.linalg.norm(x[:, i] - x[:, j], axis=-1).min() >= 0.99
-    assert m["load_error"]["all"]["max"] < 0.01
+    # bound 1.5 x the measured 0.368 mm (scripts/closed_loop_bounds.py, AMD EPYC)
+    assert m["load_error"]["all"]["max"] < 5.6e-4
 
 
 @pytest.mark.parametrize("n", [12, 100, 101, 1000, 10_000, 1_000_000])

@@ -161,7 +161,8 @@ def test_swap_one_layer_alone():
     assert r.status == "ok"
     np.testing.assert_array_equal(r.log.f[0], base.log.f[0])  # same thrust at the first row
     assert np.abs(r.log.tau[1:] - base.log.tau[1:]).max() > 0
-    assert r.metrics["load_error"]["all"]["max"] < 5e-3
+    # bound 1.5 x the measured 1.353 mm (scripts/closed_loop_bounds.py, AMD EPYC)
+    assert r.metrics["load_error"]["all"]["max"] < 2.1e-3
 
 
 def test_user_controller_plain_function_hovers():

@@ -362,7 +362,8 @@ def test_closed_loop_ring_12_keeps_tension_bounds_and_separation():
     x = np.asarray(r.log.state.x)
     i, j = np.triu_indices(12, 1)
     assert np.linalg.norm(x[:, i] - x[:, j], axis=-1).min() >= 0.9
-    assert r.metrics["load_error"]["all"]["max"] < 0.05
+    # bound 1.5 x the measured 1.000 mm (scripts/closed_loop_bounds.py, AMD EPYC)
+    assert r.metrics["load_error"]["all"]["max"] < 1.5e-3
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 12, 1000, 5000])

@@ -118,7 +118,7 @@ def test_play_pause_speed_and_responsiveness(run_dir, short_run, browser, tmp_pa
     more); paused, it stands still. The cost of a drawn frame does not grow with the run: the
     10,501-row run costs at most 3x the 501-row one plus 5 ms. Both bounds hold under any load: the
     first is an upper bound by the page's clock, the second compares two costs taken under the same
-    load. (Measured on an idle 2-core AMD EPYC: TODO)"""
+    load."""
     import time
 
     out = tmp_path / "r.html"
