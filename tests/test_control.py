@@ -201,15 +201,18 @@ def test_printed_load_sign_drops_the_load():
 
 @pytest.mark.slow
 def test_paper_smooth_tracks_with_taut_cables():
-    """The smooth-start case follows the spiral: load error < 5 mm, no slack cable, over 20 s."""
+    """The smooth-start case follows the spiral over 20 s, no slack cable. Measured on an AMD EPYC
+    (scripts/closed_loop_bounds.py): load error 1.353 mm at most, 0.574 mm RMS steady, tension at
+    least 0.685 N, taut length drift 1.1e-11 m. Bounds: 1.5 x the errors, the tension over 1.5,
+    and the drift (a sum of roundings, so host-dependent in its digits) at 1e-10 m."""
     r = slung.run("paper-smooth")
     m = r.metrics
     assert m["status"] == "ok"
-    assert m["load_error"]["all"]["max"] < 5e-3
-    assert m["load_error"]["steady"]["rms"] < 2e-3
+    assert m["load_error"]["all"]["max"] < 2.1e-3
+    assert m["load_error"]["steady"]["rms"] < 8.7e-4
     assert m["slack"]["events"] == 0 and m["slack"]["total_time"] == 0.0
-    assert m["tension"]["min"] > 0.3
-    assert m["constraint_drift"]["max_length_error_taut"] < 1e-8
+    assert m["tension"]["min"] > 0.45
+    assert m["constraint_drift"]["max_length_error_taut"] < 1e-10
     assert m["lcp_failures"] == 0
 
 
