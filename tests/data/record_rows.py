@@ -4,9 +4,12 @@
 
 writes ``tests/data/rows_reference.npz``: the first 200 rows (every column, and the
 certification signals as ``dist_*``) of ``paper-smooth`` and ``paper`` run for 0.2 s, without
-slung's XLA loop option, as the test suite runs. Re-record only for a change that is meant to
-alter rounding, and say by how much in the commit (``rows_before_plugins.npz`` keeps the rows of
-the first opened simulator, compared to a tolerance).
+slung's XLA loop option, as they were first recorded (on an Intel host). The tests compare them
+to a rounding tolerance (``tests/_fixtures.py::rows_to_rounding``), so they hold on other hosts
+and with slung's default options too. Re-record only for a change that is meant to alter results
+beyond rounding, and say by how much in the commit (``rows_before_plugins.npz`` keeps the rows
+of the first opened simulator). To check that a change moves nothing, record on your host
+before it and compare bit for bit after it (see docs/reproducibility.md).
 """
 
 import os
