@@ -48,6 +48,8 @@ nav:
       - Plug-ins, rows and batches: plugins.md
       - Layout of the code: layout.md
       - Limits and memory: limits.md
+      - Reproducibility: reproducibility.md
+      - Running the tests: testing.md
   - Results:
       - Reproducing the paper's case: paper.md
       - Allocation: allocation.md

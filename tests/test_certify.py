@@ -214,6 +214,7 @@ def test_sdp_paper_lmi_matches_fast_path(n):
         assert abs(sdp[k].size - J) <= SDP_RTOL * J
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("identical", [False, True])
 def test_sdp_paper_lmi_full_alpha_search(identical):
     if identical:
@@ -407,6 +408,7 @@ def test_json_and_summary():
     assert "agents, max" in big.summary()
 
 
+@pytest.mark.slow
 def test_bounds_are_worst_case_on_the_ellipsoid():
     cert = paper()
     P, r2 = cert.P, cert.radius2
@@ -454,8 +456,12 @@ def test_trajectory_enters_and_stays_inside():
     V, r2 = res.ratio * cert.radius2, cert.radius2
     bound = r2 + (V[0] - r2) * np.exp(-cert.alpha * t)
     assert np.all(V <= bound * (1 + 1e-6))
-    same = cert.inside(chi, t)
-    np.testing.assert_array_equal(same.ratio, res.ratio)
+    # the ratio and the entry time, computed here from P alone (independent of cert.quad)
+    P = np.asarray(cert.P)
+    direct = np.einsum("ti,ij,tj->t", chi, P, chi) / cert.radius2
+    np.testing.assert_allclose(res.ratio, direct, rtol=1e-10, atol=1e-14)
+    k = int(np.argmax(direct <= 1 + 1e-9))
+    assert direct[0] > 1 and res.t_enter == t[k] and np.all(direct[k:] <= 1 + 1e-9)
     never = C.inside(cert, np.tile(chi0, (5, 1)))
     assert never.t_enter is None and not never.stays_inside
 

@@ -84,10 +84,11 @@ def test_spiral_closed_form_derivatives_match_forward_mode(warp):
     scale = np.max(np.abs(auto), axis=(0, 2), keepdims=True)
     assert np.all(scale > 1e-3)
     np.testing.assert_allclose(closed / scale, auto / scale, rtol=0, atol=1e-12)
-    # a reference without its own closed form goes by forward mode
-    plain = lambda t, q: spiral(t, q)
-    np.testing.assert_array_equal(np.asarray(reference_derivatives(plain, 1.7, p)),
-                                  np.asarray(derivatives(lambda tt: spiral(tt, p), 1.7, 4)))
+    # a reference without its own closed form goes by forward mode: it agrees with the closed
+    # form (an independent computation), on the grid, to the same 1e-12 of each order's scale
+    plain = lambda t, q: spiral(t, q)  # noqa: E731
+    fwd = np.stack([np.asarray(reference_derivatives(plain, t, p)) for t in ts[::12]])
+    np.testing.assert_allclose(fwd / scale, closed[::12] / scale, rtol=0, atol=1e-12)
 
 
 def test_controller_derivatives_match_finite_differences():
@@ -184,31 +185,38 @@ def test_min_norm_is_optimal_and_equal_split_at_unit_weight():
         assert cost(t + 1e-3 * d) > cost(t)
 
 
+@pytest.mark.slow
 def test_printed_load_sign_drops_the_load():
     """Erratum 1: the printed u_L = -m_L(g e3 + ddx_Ld) - nu_L asks cables to push; the load falls."""
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 3.0})
     good = slung.simulate(sc)
     bad = slung.simulate(sc.updated(**{"controller.load_sign": "printed"}))
     assert "load_sign = \"printed\"" in bad.scenario.to_toml()  # config.toml reproduces the run
-    assert good.metrics["load_error"]["all"]["max"] < 0.01
+    # bound 1.5 x the measured 1.353 mm (scripts/closed_loop_bounds.py, AMD EPYC)
+    assert good.metrics["load_error"]["all"]["max"] < 2.1e-3
     z_drop = np.asarray(bad.log.x_Ld[:, 2] - bad.log.state.x_L[:, 2])
     assert bad.status == "diverged" or z_drop.max() > 1.0
     assert bad.metrics["slack"]["total_time"] > 0.1
 
 
+@pytest.mark.slow
 def test_paper_smooth_tracks_with_taut_cables():
-    """The smooth-start case follows the spiral: load error < 5 mm, no slack cable, over 20 s."""
+    """The smooth-start case follows the spiral over 20 s, no slack cable. Measured on an AMD EPYC
+    (scripts/closed_loop_bounds.py): load error 1.353 mm at most, 0.574 mm RMS steady, tension at
+    least 0.685 N, taut length drift 1.1e-11 m. Bounds: 1.5 x the errors, the tension over 1.5,
+    and the drift (a sum of roundings, so host-dependent in its digits) at 1e-10 m."""
     r = slung.run("paper-smooth")
     m = r.metrics
     assert m["status"] == "ok"
-    assert m["load_error"]["all"]["max"] < 5e-3
-    assert m["load_error"]["steady"]["rms"] < 2e-3
+    assert m["load_error"]["all"]["max"] < 2.1e-3
+    assert m["load_error"]["steady"]["rms"] < 8.7e-4
     assert m["slack"]["events"] == 0 and m["slack"]["total_time"] == 0.0
-    assert m["tension"]["min"] > 0.3
-    assert m["constraint_drift"]["max_length_error_taut"] < 1e-8
+    assert m["tension"]["min"] > 0.45
+    assert m["constraint_drift"]["max_length_error_taut"] < 1e-10
     assert m["lcp_failures"] == 0
 
 
+@pytest.mark.slow
 def test_paper_case_goes_slack_on_pull_only_cables():
     """The printed case starts the reference at full speed: the cables go slack and the load does
     not settle. This records the behaviour the README reports."""
@@ -219,6 +227,7 @@ def test_paper_case_goes_slack_on_pull_only_cables():
     assert m["load_error"]["all"]["max"] > 0.3
 
 
+@pytest.mark.slow
 def test_closed_loop_converges_first_order_in_control_period():
     """Halving the control period (zero-order hold) halves the change in the load path:
     successive differences at 2, 1, 0.5 ms shrink by a factor in [1.6, 2.6]."""
