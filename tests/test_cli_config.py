@@ -59,7 +59,7 @@ def test_missing_file_and_unknown_scenario(tmp_path):
     r = CliRunner().invoke(main, ["run", "nosuch"])
     assert r.exit_code == 2 and "scenario" in r.output
     r = CliRunner().invoke(main, ["run", "ring", "--n", "0"])
-    assert r.exit_code == 2 and "team.n" in r.output
+    assert r.exit_code == 2 and r.output.startswith("error: --n: ")  # the option the user gave
     r = CliRunner().invoke(main, ["run", "paper", "--n", "5"])
     assert r.exit_code == 2 and "--n" in r.output
 

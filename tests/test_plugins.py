@@ -47,7 +47,7 @@ def test_rows_match_the_recorded_reference_to_rounding(name):
 def test_a_rerun_on_this_host_is_bit_for_bit(name):
     """On one host the rows are bit for bit: a second run, compiled afresh (the in-memory programs
     dropped), equals the first in every column and every metric but the timings."""
-    import slung._simulate as S
+    from slung.sim import _program as S
 
     a = slung.simulate(_short(name))
     programs, S._PROGRAMS = S._PROGRAMS, type(S._PROGRAMS)()
@@ -115,8 +115,9 @@ def test_every_allocation_sums_to_the_demanded_force_in_closed_loop(method, monk
     allocation (a host callback, in a program compiled here and never kept), and compared with
     the logged desired cable forces of the same step: |sum t_i - F| <= 1e-12 max |F| on each of
     the 300 steps of paper-smooth. Measured: 5.5e-17 N (paper) and 4.4e-16 N (qp), |F| 2.2 N."""
-    import slung._simulate as S
+    from slung import _program_cache
     from slung.control import _hierarchical as H
+    from slung.sim import _program as S
 
     demanded = []
     real = H.allocation_layer
@@ -128,7 +129,7 @@ def test_every_allocation_sums_to_the_demanded_force_in_closed_loop(method, monk
     monkeypatch.setattr(H, "allocation_layer", spy)
     monkeypatch.setattr(S, "_PROGRAMS", type(S._PROGRAMS)())  # compile here, and keep nothing
     monkeypatch.setattr(S, "_LAYOUTS", {})
-    monkeypatch.setattr(S._program_cache, "path_for", lambda *a: None)
+    monkeypatch.setattr(_program_cache, "path_for", lambda *a: None)
     r = slung.simulate(_short(T=0.3, **{"allocation.method": method}))
     assert r.status == "ok"
     F, total = np.stack(demanded), np.asarray(r.log.t_d).sum(1)

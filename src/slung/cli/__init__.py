@@ -9,6 +9,7 @@
 Bad input ends with a one-line ``error: <field>: <problem>`` on stderr and exit status 2.
 """
 
-from ._main import check_budget, main, output_bytes, output_columns, parse_size
+from ._main import DEFAULT_MAX_OUTPUT, MAX_OUTPUT_ENV, check_budget, main, output_bytes, output_columns, parse_size
 
-__all__ = ["check_budget", "main", "output_bytes", "output_columns", "parse_size"]
+__all__ = ["DEFAULT_MAX_OUTPUT", "MAX_OUTPUT_ENV", "check_budget", "main", "output_bytes", "output_columns",
+           "parse_size"]
