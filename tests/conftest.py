@@ -71,6 +71,81 @@ def pytest_make_collect_report(collector):
 
 DOCS_MODULES = ("test_docs.py",)  # the documentation site: mkdocs and the pages' runnable blocks
 
+#: Tests moved to the slow tier because each took 3.6 s or more in the fast tier on this project's
+#: 2-core machine (2026-12-18, ``pytest --durations=80``): together 1116 of its 1292 s. Every
+#: parametrisation of a listed test moves with it. They run in ``.ci/run``'s second step.
+SLOW_TESTS = frozenset({
+    "test_api_boundary.py::test_simulate_out_is_exclusive_unless_overwrite",
+    "test_certify.py::test_sdp_paper_lmi_matches_fast_path",
+    "test_cli_config.py::test_divergence_returns_status_and_time",
+    "test_cli_config.py::test_run_writes_outputs_and_reruns_from_config",
+    "test_control.py::test_controller_derivatives_match_finite_differences",
+    "test_control.py::test_spiral_closed_form_derivatives_match_forward_mode",
+    "test_dynamics.py::test_energy_conserved_taut_no_drive",
+    "test_dynamics.py::test_hover_tensions_equal_statics",
+    "test_dynamics.py::test_rk4_fourth_order_in_taut_phase",
+    "test_dynamics.py::test_taut_event_is_located_in_time_and_inelastic",
+    "test_export.py::test_mat_round_trip_with_units",
+    "test_figures_honest.py::test_vector_formats",
+    "test_figures_honest.py::test_worker_draws_the_same_marks",
+    "test_fuzz_inputs.py::test_fuzz_real_world_sections_end_in_a_contract_outcome",
+    "test_fuzz_inputs.py::test_fuzz_sweep_specs_end_in_a_contract_outcome",
+    "test_fuzz_rundir.py::test_fuzz_malformed_run_directories_end_in_a_contract_outcome",
+    "test_geometric.py::test_e_R_is_sin_theta_times_the_axis",
+    "test_geometric.py::test_geometric_hover_holds_the_closed_form_equilibrium",
+    "test_geometric.py::test_so3_attitude_law_swaps_into_the_paper_controller",
+    "test_geometric.py::test_so3_law_tracks_a_moving_attitude_exactly_with_its_feed_forward",
+    "test_handover.py::test_constrained_allocation_hands_an_agent_over_continuously",
+    "test_handover.py::test_ring_failure_default_handover_holds_and_no_demand_jumps",
+    "test_hardening_io.py::test_hostile_names_descriptions_and_directory_names_run_no_script",
+    "test_hardware_gains.py::test_anti_windup_clamps_every_integral_in_both_forms_of_the_controller",
+    "test_hardware_gains.py::test_printed_gains_still_fail_and_the_hardware_gains_fly",
+    "test_lanes.py::test_a_users_cable_model_runs_batched_under_vmap",
+    "test_lanes.py::test_batched_programs_run_the_controller_lane_last_unless_agents_can_fail",
+    "test_lanes.py::test_batched_programs_run_the_plant_lane_last_and_single_runs_do_not",
+    "test_lanes.py::test_lane_last_step_equals_the_vmapped_step",
+    "test_load.py::test_cli_figure_format_svg_of_a_failed_run",
+    "test_load.py::test_loaded_result_saves_a_copy_with_vector_figures",
+    "test_min_thrust_start.py::test_ring_12_flies_with_min_thrust_and_keeps_its_separation",
+    "test_plotting.py::test_run_that_stopped_early",
+    "test_plotting.py::test_save_figures_writes_six_pngs",
+    "test_plugins.py::test_batch_lanes_are_independent",
+    "test_plugins.py::test_log_every_keeps_rows_and_metrics_use_every_step",
+    "test_plugins.py::test_registered_allocation_is_a_valid_config_name",
+    "test_plugins.py::test_registered_controller_is_selected_by_name",
+    "test_plugins.py::test_swap_one_layer_alone",
+    "test_plugins.py::test_user_controller_plain_function_hovers",
+    "test_presets.py::test_crazyflie_trio_description_tells_the_truth",
+    "test_qp_allocation.py::test_derivatives_match_central_differences_at_an_active_set",
+    "test_qp_allocation.py::test_dual_active_set_on_degenerate_and_infeasible_problems",
+    "test_qp_allocation.py::test_infeasible_team_gets_flagged_least_violation_split",
+    "test_qp_allocation.py::test_qp_is_min_norm_when_no_constraint_binds",
+    "test_qp_allocation.py::test_sum_equals_F_for_every_allocation",
+    "test_qp_allocation.py::test_vmapped_solve_matches_single_solves_and_runs_twice",
+    "test_readme.py::test_readme_example_runs",
+    "test_safety.py::test_name_set_on_the_command_line_and_in_a_written_config",
+    "test_shared_chunk.py::test_runs_of_different_durations_share_one_program_bit_for_bit",
+    "test_speed_paths.py::test_a_corrupt_jax_cache_entry_is_removed_and_written_again",
+    "test_speed_paths.py::test_an_entry_point_sets_the_option_in_a_fresh_process_and_keeps_a_users_value",
+    "test_speed_paths.py::test_lean_rows_drop_only_the_controllers_signals",
+    "test_speed_paths.py::test_no_cache_flag_second_run_and_a_corrupt_entry",
+    "test_speed_paths.py::test_one_piece_run_hands_back_rows_without_a_copy_and_equal_to_two_pieces",
+    "test_speed_paths.py::test_streamed_parquet_without_pandas",
+    "test_status.py::test_event_limit_is_detected_in_the_plant_step",
+    "test_status.py::test_lcp_failure_is_a_status_with_its_time",
+    "test_sweep.py::test_a_shared_reference_moves_results_by_rounding_only_and_is_refused_when_they_differ",
+    "test_sweep.py::test_batch_of_one_equals_simulate",
+    "test_sweep.py::test_programs_split_on_static_choices_and_are_shared_across_data",
+    "test_sweep_hardening.py::test_unusable_scheduler_fails_before_the_marker_is_written",
+    "test_turbulence.py::test_simulated_turbulence_intensity_against_mean_wind",
+    "test_world.py::test_falling_bodies_reach_their_drag_terminal_velocities",
+    "test_world.py::test_measurement_noise_statistics",
+    "test_world.py::test_neutral_effects_match_the_plain_run",
+    "test_world.py::test_release_zero_tension_and_momentum_continuity",
+    "test_world.py::test_seeded_runs_repeat_and_a_batch_over_seeds_matches_single_runs",
+    "test_world.py::test_turbulence_sample_sigma_within_5_percent",
+})
+
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
@@ -78,3 +153,5 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if item.path.name in DOCS_MODULES:
             item.add_marker(pytest.mark.docs)
+        if f"{item.path.name}::{getattr(item, 'originalname', item.name)}" in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)

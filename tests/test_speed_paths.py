@@ -323,6 +323,9 @@ def test_runner_traces_the_step_once_and_a_second_runner_not_at_all(monkeypatch)
 
     monkeypatch.setattr(S, "control_period", counting)
     monkeypatch.setattr(P._program_cache, "path_for", lambda *a: None)  # trace, whatever is on disk
+    # nor in this process: short runs share one program, which an earlier test may have compiled
+    monkeypatch.setattr(P, "_PROGRAMS", type(P._PROGRAMS)())
+    monkeypatch.setattr(P, "_LAYOUTS", {})
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.013, "load.mass": 0.3123})
     r = slung.Runner(sc)
     assert len(calls) == 1
