@@ -47,6 +47,7 @@ nav:
       - Departures from the paper: departures.md
       - Plug-ins, rows and batches: plugins.md
       - Layout of the code: layout.md
+      - Architecture: architecture.md
       - Limits and memory: limits.md
       - Reproducibility: reproducibility.md
       - Running the tests: testing.md

@@ -158,9 +158,9 @@ def config_reference() -> str:
 # ---- command reference -------------------------------------------------------------------------
 
 def _real_command(name, cmd):
-    from slung import cli
+    from slung.cli import _main
 
-    target = getattr(cli, "LAZY_COMMANDS", {}).get(name)
+    target = _main.LAZY_COMMANDS.get(name)
     if target:
         mod, attr = target.split(":")
         return getattr(importlib.import_module(mod), attr)
