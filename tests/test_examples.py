@@ -14,7 +14,9 @@ import slung
 
 EXAMPLES = Path(__file__).parents[1] / "examples"
 FILES = sorted(p for p in EXAMPLES.iterdir() if p.is_file() and not p.name.startswith("."))
-PY = [p for p in FILES if p.suffix == ".py"]
+#: Scripts that read a finished sweep's output instead of running one (test_robustness_table_reads_a_sweep).
+TABLE_SCRIPTS = {"robustness_table.py"}
+PY = [p for p in FILES if p.suffix == ".py" and p.name not in TABLE_SCRIPTS]
 TOML = [p for p in FILES if p.suffix == ".toml"]
 
 
@@ -74,6 +76,11 @@ def test_sweep_spec_parses_and_validates(path):
         slung.build(trial(spec, p * data["trials"]).scenario)
 
 
+#: Sweep specs whose grid holds configurations that fail by design (the printed gains in the real
+#: world), so that their table shows where the stack stops.
+SHOWS_FAILURES = {"robustness.toml"}
+
+
 def _reduced(path):
     data = tomllib.loads(path.read_text())
     data["trials"] = 2
@@ -94,10 +101,14 @@ def test_sweep_spec_runs_at_reduced_size(path, tmp_path):
     table = slung.sweep(data, tmp_path / "out")
     points = int(np.prod([len(v) for v in data.get("grid", {}).values()]))
     assert len(table) == 2 * points
-    assert set(table["status"]) == {"ok"}, table["status"].value_counts().to_dict()
+    if path.name in SHOWS_FAILURES:  # rows of printed gains, which fail by design in that world
+        assert set(table["status"]) <= set(slung.STATUS), table["status"].value_counts().to_dict()
+    else:
+        assert set(table["status"]) == {"ok"}, table["status"].value_counts().to_dict()
     metric = data["success"]["metric"]
     assert metric in table.columns, list(table.columns)
-    assert np.all(np.isfinite(table[metric].to_numpy(float)))
+    flew = (table["status"] == "ok").to_numpy()
+    assert flew.any() and np.all(np.isfinite(table[metric].to_numpy(float)[flew]))  # a failed trial may read inf
 
 
 def test_scenario_examples_fly():
@@ -105,3 +116,21 @@ def test_scenario_examples_fly():
     for path in SCENARIOS:
         r = slung.simulate(slung.load_scenario(path).updated(**{"sim.duration": 0.5}))
         assert r.status == "ok", (path.name, r.status)
+
+
+@pytest.mark.slow
+def test_robustness_table_reads_a_sweep(tmp_path, capsys):
+    """examples/robustness_table.py prints a Markdown table from the reduced robustness sweep."""
+    import sys
+
+    spec = next(p for p in SWEEPS if p.name == "robustness.toml")
+    out = tmp_path / "out"
+    slung.sweep(_reduced(spec), out)
+    argv = sys.argv
+    try:
+        sys.argv = ["robustness_table.py", str(out)]
+        runpy.run_path(str(spec.parent / "robustness_table.py"), run_name="__main__")
+    finally:
+        sys.argv = argv
+    text = capsys.readouterr().out
+    assert "|" in text and "---" in text, text[:500]
