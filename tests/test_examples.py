@@ -30,7 +30,8 @@ SCENARIOS = [p for p in TOML if not _is_sweep(p)]
 
 def test_every_example_is_of_a_kind_this_file_tests():
     assert FILES and {p.suffix for p in FILES} <= {".py", ".toml"}, [p.name for p in FILES]
-    assert len(PY) + len(TOML) == len(FILES) and SWEEPS
+    assert len(PY) + len(TABLE_SCRIPTS) + len(TOML) == len(FILES) and SWEEPS
+    assert all((EXAMPLES / name).is_file() for name in TABLE_SCRIPTS)
 
 
 # What each Python example must show; an example not listed here must at least run, return
