@@ -133,3 +133,43 @@ def test_slung_sweep_is_the_package_and_runs_a_sweep_when_called():
 
     assert slung.sweep.__name__ == "slung.sweep" and slung.sweep.program_groups is not None
     assert callable(slung.sweep) and slung.sweep.sweep is S.sweep
+
+
+def test_one_writer_replaces_files_in_place():
+    """Every file that slung rewrites in place goes through ``_output.replace_file``: no other
+    module calls ``os.replace`` or ``os.rename`` (``_output`` itself commits staged outputs)."""
+    src = Path(__file__).resolve().parents[1] / "src" / "slung"
+    offenders = []
+    for path in src.rglob("*.py"):
+        if path.name == "_output.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Attribute) and node.attr in {"replace", "rename"}
+                    and isinstance(node.value, ast.Name) and node.value.id == "os"):
+                offenders.append(f"{path.relative_to(src)}:{node.lineno}")
+    assert not offenders, offenders
+
+
+def test_replace_file_keeps_the_old_file_when_the_writer_fails(tmp_path):
+    from slung import _output
+
+    target = tmp_path / "part.parquet"
+    target.write_bytes(b"old")
+
+    def broken(tmp):
+        tmp.write_bytes(b"half")
+        raise OSError("disk full")
+
+    try:
+        _output.replace_file(target, broken)
+    except OSError as e:
+        assert "disk full" in str(e)
+    else:
+        raise AssertionError("the writer's error was swallowed")
+    assert target.read_bytes() == b"old"
+    assert _output.stale_temporaries(tmp_path) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["part.parquet"]
+    _output.write_bytes(target, b"new")
+    assert target.read_bytes() == b"new" and len(list(tmp_path.iterdir())) == 1
+    # a killed writer leaves a hidden temporary, which is found by name
+    (tmp_path / f"{_output.TMP_PREFIX}part.parquet.123.abcdef").write_bytes(b"x")
+    assert [p.name for p in _output.stale_temporaries(tmp_path)] == [f"{_output.TMP_PREFIX}part.parquet.123.abcdef"]

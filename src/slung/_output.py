@@ -33,6 +33,12 @@ to), a device node (``--out /dev/null --force``), a FIFO or a socket; this is ch
 
 Errors are :class:`slung.ConfigError` with a one-line message naming ``field`` (``--out``,
 ``--json``, ...).
+
+Files that slung rewrites in place inside a directory it owns (a sweep's parts and marker, its
+figures, a kept program) go through :func:`replace_file`, the one writer for a single file: it is
+filled under a hidden temporary name beside it (``.slung-tmp.<name>.<pid>.<random>``) and renamed
+onto it, so a reader sees the old file or the new one, never half of one, and a killed writer
+leaves only a hidden temporary that :func:`stale_temporaries` finds.
 """
 
 from __future__ import annotations
@@ -54,6 +60,35 @@ OLD_PREFIX = ".slung-old."
 PARTIAL_MARKER = ".slung-partial"
 OUTPUT_MARKER = ".slung-output"
 _CONFLICT = {errno.EEXIST, errno.ENOTEMPTY, errno.ENOTDIR, errno.EISDIR}
+
+
+def replace_file(path: str | os.PathLike, write) -> Path:
+    """Write one file whole: ``write(tmp)`` fills a hidden temporary file beside ``path``, which is
+    then renamed onto ``path`` (``os.replace``, atomic on POSIX). If ``write`` raises, the temporary
+    is removed, the old file (if any) is left as it was, and the error propagates. Returns ``path``."""
+    path = Path(path)
+    tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{os.getpid()}.{secrets.token_hex(3)}")
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            tmp.unlink(missing_ok=True)
+        except OSError:
+            pass
+        raise
+    return path
+
+
+def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """:func:`replace_file` with ``data`` as the content."""
+    return replace_file(path, lambda tmp: tmp.write_bytes(data))
+
+
+def stale_temporaries(directory: str | os.PathLike) -> list[Path]:
+    """The temporaries that :func:`replace_file` left in ``directory`` when its writer was killed."""
+    d = Path(directory)
+    return sorted(p for p in d.glob(f"{TMP_PREFIX}*") if p.is_file()) if d.is_dir() else []
 
 
 def _why(err: OSError) -> str:

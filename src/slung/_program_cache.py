@@ -20,7 +20,6 @@ exactly when slung manages jax's cache (not with ``SLUNG_NO_CACHE=1``, ``slung r
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -34,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _jaxsetup
+from ._output import write_bytes
 
 _FORMAT = 1
 
@@ -153,18 +153,15 @@ def load(path: Path | None):
 
 
 def save(path: Path | None, program, layout) -> None:
-    """Keep ``program`` and its row layout at ``path`` (written whole, then renamed into place)."""
+    """Keep ``program`` and its row layout at ``path`` (written whole by :func:`slung._output.write_bytes`)."""
     if path is None:
         return
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
     try:
         from jax.experimental import serialize_executable
 
         payload, in_tree, out_tree = serialize_executable.serialize(program)
         blob = pickle.dumps((_FORMAT, payload, in_tree, out_tree, layout))
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(blob)
-        os.replace(tmp, path)
+        write_bytes(path, blob)
     except Exception:  # noqa: BLE001 - a program that cannot be kept only costs the next trace
-        with contextlib.suppress(OSError):
-            tmp.unlink(missing_ok=True)
+        pass

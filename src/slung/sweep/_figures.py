@@ -103,16 +103,13 @@ def figures(spec: Spec, df) -> dict:
 
 def save(spec: Spec, df, directory) -> list:
     """Write every figure as PNG into ``directory``; returns the paths."""
-    import os
     from pathlib import Path
+
+    from .._output import replace_file
 
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, fig in figures(spec, df).items():
-        p = d / f"{name}.png"
-        tmp = d / f".{name}.{os.getpid()}.png"
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, p)
-        paths.append(p)
+        paths.append(replace_file(d / f"{name}.png", lambda tmp, fig=fig: fig.savefig(tmp, dpi=110, format="png")))
     return paths

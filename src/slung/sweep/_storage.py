@@ -7,7 +7,7 @@ Layout of DIR::
     trajectories/trial-0000042.parquet   kept trajectories (keep.trajectories)
     summary.json, figures/          written when the sweep completes
 
-Every file is written under a temporary name and renamed into place, so a killed sweep leaves
+Every file is written by :func:`slung._output.replace_file` (a hidden temporary name, renamed into place), so a killed sweep leaves
 only whole files; a part's trajectories are in place before the part itself, so a part on disk
 is complete. A directory without the marker is never written into or replaced.
 
@@ -24,11 +24,11 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import shutil
 from pathlib import Path
 
 from .._config import ConfigError
+from .._output import replace_file, stale_temporaries, write_bytes
 from ._spec import Spec
 
 MARKER = "sweep.json"
@@ -36,18 +36,15 @@ FORMAT = 1
 
 
 def _atomic_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    write_bytes(path, data)
 
 
 def _atomic_parquet(path: Path, df) -> None:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp)
-    os.replace(tmp, path)
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    replace_file(path, lambda tmp: pq.write_table(table, tmp))
 
 
 def part_path(out: Path, p: int) -> Path:
@@ -75,7 +72,7 @@ def prepare(out: Path, spec: Spec, *, resume: bool, force: bool) -> set[int]:
         if resume:
             if old.get("digest") != marker["digest"]:
                 raise ConfigError(f"--resume: {out} holds a sweep of another spec (use another --out, or --force)")
-            for stale in list((out / "trials").glob(".*.tmp")) + list((out / "trajectories").glob(".*.tmp")):
+            for stale in stale_temporaries(out / "trials") + stale_temporaries(out / "trajectories"):
                 stale.unlink(missing_ok=True)  # half-written by a killed sweep
             records = old.get("parts") if isinstance(old.get("parts"), dict) else {}
             done, redo = set(), []
