@@ -173,3 +173,17 @@ def test_replace_file_keeps_the_old_file_when_the_writer_fails(tmp_path):
     # a killed writer leaves a hidden temporary, which is found by name
     (tmp_path / f"{_output.TMP_PREFIX}part.parquet.123.abcdef").write_bytes(b"x")
     assert [p.name for p in _output.stale_temporaries(tmp_path)] == [f"{_output.TMP_PREFIX}part.parquet.123.abcdef"]
+
+
+def test_each_concept_has_one_name():
+    """No two public classes in slung share a name (a configuration section is ``...Config``, the
+    certificate's closed loop a ``TeamModel``, a sweep's planned trial a ``SampledTrial``)."""
+    src = Path(__file__).resolve().parents[1] / "src" / "slung"
+    seen: dict[str, list[str]] = {}
+    for path in sorted(src.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+                seen.setdefault(node.name, []).append(f"{path.relative_to(src)}:{node.lineno}")
+    twice = {k: v for k, v in seen.items() if len(v) > 1}
+    assert not twice, twice
+    assert {"Team", "Gains", "Trial", "TeamConfig", "GainsConfig", "TeamModel", "SampledTrial"} <= set(seen)

@@ -59,7 +59,7 @@ def _team(n=4):
 @pytest.mark.parametrize("objective", ["qp", "min-thrust"])
 def test_constrained_allocation_hands_an_agent_over_continuously(objective):
     team, F = _team()
-    solve = jax.jit(lambda F, team: aq.allocate(F, team, aq.Context(jnp.zeros(3)), objective))
+    solve = jax.jit(lambda F, team: aq.allocate(F, team, aq.AllocationContext(jnp.zeros(3)), objective))
     share = float(team.m_L * team.g) / 4
     prev = None
     for w in np.linspace(1.0, 0.0, 41):

@@ -164,7 +164,7 @@ def test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances():
     pytest.importorskip("cvxpy")
     rng = np.random.default_rng(7)
     per_n = 56
-    build = {k: jax.jit(lambda F, tm, a, k=k: aq.problem(F, tm, aq.Context(a), k), static_argnums=()) for k in
+    build = {k: jax.jit(lambda F, tm, a, k=k: aq.problem(F, tm, aq.AllocationContext(a), k), static_argnums=()) for k in
              ("qp", "min-thrust")}
     # one compiled solve per padded size, called per instance (a vmap over all of them would hold
     # the (N, N, N) element-wise products of every lane at once)
@@ -238,7 +238,7 @@ def test_vmapped_solve_matches_single_solves_and_runs_twice():
     data = []
     for _ in range(12):
         p, F, a_Ld = _instance(rng, 5)
-        data.append(aq.problem(jnp.asarray(F), _team(p), aq.Context(jnp.asarray(a_Ld)), "qp")[:6])
+        data.append(aq.problem(jnp.asarray(F), _team(p), aq.AllocationContext(jnp.asarray(a_Ld)), "qp")[:6])
     one = jax.jit(_qp.solve)
     single = [one(*d) for d in data]
     assert sum(int(s.active.sum()) > 0 for s in single) >= 3
@@ -255,7 +255,7 @@ def _pick_instance(seed, n, kind):
     rng = np.random.default_rng(seed)
     while True:
         p, F, a_Ld = _instance(rng, n)
-        tm, ctx = _team(p), aq.Context(jnp.asarray(a_Ld))
+        tm, ctx = _team(p), aq.AllocationContext(jnp.asarray(a_Ld))
         sol = aq.allocate(jnp.asarray(F), tm, ctx, kind)
         pr = aq.problem(jnp.asarray(F), tm, ctx, kind)
         full = _qp.solve(pr.H, pr.c, pr.A, pr.b, pr.G, pr.h)
@@ -301,7 +301,7 @@ def test_sum_equals_F_for_every_allocation():
             p, F, a_Ld = _instance(rng, n)
             if trial == 3:
                 p["f_max"] = 1.0  # cannot lift: infeasible
-            tm, ctx = _team(p), aq.Context(jnp.asarray(a_Ld))
+            tm, ctx = _team(p), aq.AllocationContext(jnp.asarray(a_Ld))
             F = jnp.asarray(F)
             base = alloc.Team(tm.a, tm.m_L, tm.g, tm.weight)
             outs = {"paper": alloc.paper(F, base), "min-norm": alloc.min_norm(F, base),
@@ -316,7 +316,7 @@ def test_qp_is_min_norm_when_no_constraint_binds():
     p, F, a_Ld = _instance(rng, 5)
     p.update(T_max=1e3, f_max=1e3, d_min=0.0, theta_max=np.radians(80), T_min=1e-3)
     tm = _team(p)
-    out = aq.qp(jnp.asarray(F), tm, aq.Context(jnp.asarray(a_Ld)))
+    out = aq.qp(jnp.asarray(F), tm, aq.AllocationContext(jnp.asarray(a_Ld)))
     ref = _min_norm_np(F, p["a"], p["weight"])
     np.testing.assert_allclose(np.asarray(out.t), ref, rtol=0, atol=1e-13)
     assert int(out.status) == 0
@@ -331,7 +331,7 @@ def test_infeasible_team_gets_flagged_least_violation_split(kind):
     rng = np.random.default_rng(2)
     p, F, a_Ld = _instance(rng, n)
     p.update(m=np.full(n, 0.5), f_max=3.0)
-    tm, ctx = _team(p), aq.Context(jnp.asarray(a_Ld))
+    tm, ctx = _team(p), aq.AllocationContext(jnp.asarray(a_Ld))
     out = jax.jit(lambda F: aq.allocate(F, tm, ctx, kind))(jnp.asarray(F))
     assert bool(out.infeasible) and int(out.status) == _qp.INFEASIBLE
     assert bool(jnp.all(jnp.isfinite(out.t))) and float(out.violation) > 0

@@ -98,7 +98,7 @@ class Load(_Strict):
     _v3 = field_validator("position", "velocity")(lambda cls, v: _vec3(v))
 
 
-class Team(_Strict):
+class TeamConfig(_Strict):
     """The quadrotors and their cables. Every list has one entry per agent."""
 
     n: int = Field(3, description="number of UAVs")
@@ -191,7 +191,7 @@ class UavPID(PID):
     )
 
 
-class Geometric(_Strict):
+class GeometricConfig(_Strict):
     """Gains of the geometric controller (``controller.law = "geometric"``, Lee et al.).
 
     Load gains are per unit load mass and cable gains per unit m_i l_i, so they are rates
@@ -210,7 +210,7 @@ class Geometric(_Strict):
     )
 
 
-class Gains(_Strict):
+class GainsConfig(_Strict):
     """The controllers' gains, and which named set a run flies with (``set``): ``printed`` (these
     values as they are; the paper's Table by default), ``hardware`` (derived from the actuators,
     sensing and control period, ``slung.control._gains``, see the Gains that fit the hardware page; these values are then not used) or
@@ -221,10 +221,10 @@ class Gains(_Strict):
     load: PID = PID(kp=[9.0] * 3, kd=[3.5] * 3, ki=[0.2] * 3)
     uav: UavPID = UavPID(kp=[40.0, 40.0, 60.0], kd=[10.0, 10.0, 12.0], ki=[2.0, 2.0, 4.0])
     attitude: Attitude = Attitude()
-    geometric: Geometric = Geometric()
+    geometric: GeometricConfig = GeometricConfig()
 
 
-class Reference(_Strict):
+class ReferenceConfig(_Strict):
     """Desired load trajectory x_Ld(t).
 
     ``spiral`` is the paper's `eq:traj`: centre + [r(1 - cos wt), r sin wt, c t] with
@@ -257,7 +257,7 @@ class Reference(_Strict):
     _c = field_validator("center")(lambda cls, v: _vec3(v))
 
 
-class Allocation(_Strict):
+class AllocationConfig(_Strict):
     """How the load's virtual control is split into desired cable forces T_id alpha_id.
 
     ``paper``: agents 1..n-1 hold the fixed force -(m_L g / n) a_i along their nominal
@@ -324,7 +324,7 @@ class Allocation(_Strict):
         return ALLOCATIONS.check(v)
 
 
-class Controller(_Strict):
+class ControllerConfig(_Strict):
     """Which controller flies the team, and the sign of its load law."""
 
     law: str = Field("paper", description="paper (the hierarchical controller) or a registered controller")
@@ -427,11 +427,11 @@ class Scenario(_Strict):
     name: str = Field("custom", description="scenario name (default output directory)")
     description: str = Field("", description="free text")
     load: Load = Load()
-    team: Team
-    gains: Gains = Gains()
-    reference: Reference = Reference()
-    allocation: Allocation = Allocation()
-    controller: Controller = Controller()
+    team: TeamConfig
+    gains: GainsConfig = GainsConfig()
+    reference: ReferenceConfig = ReferenceConfig()
+    allocation: AllocationConfig = AllocationConfig()
+    controller: ControllerConfig = ControllerConfig()
     sim: Sim = Sim()
     # real-world effects (slung.world), all off by default
     wind: Wind = Wind()

@@ -18,12 +18,12 @@ so any split is admissible. An allocation is ``allocate(F (3,) N, team) -> t (n,
 import sys as _sys
 
 from . import _constrained
-from ._constrained import (AIR_DENSITY, DISK_AREA, MIN_THRUST, QP, ConstrainedAllocation, Context, QPTeam,
+from ._constrained import (AIR_DENSITY, DISK_AREA, MIN_THRUST, QP, AllocationContext, ConstrainedAllocation, QPTeam,
                            induced_power, neighbour_pairs, polygon_normals)
 from ._nominal import LEFT_OUT_FORCE, METHODS, Team, min_norm, paper
 
 _sys.modules.setdefault(__name__.rpartition(".")[0] + ".allocation_qp", _constrained)
 
-__all__ = ["AIR_DENSITY", "ConstrainedAllocation", "Context", "DISK_AREA", "LEFT_OUT_FORCE", "METHODS",
+__all__ = ["AIR_DENSITY", "AllocationContext", "ConstrainedAllocation", "DISK_AREA", "LEFT_OUT_FORCE", "METHODS",
            "MIN_THRUST", "QP", "QPTeam", "Team", "induced_power", "min_norm", "neighbour_pairs", "paper",
            "polygon_normals"]

@@ -35,7 +35,7 @@ Objectives:
   the paper's "minimise the total energy" (hover induced power grows as f^{3/2}).
 
 Infeasible constraints (say the team cannot lift the load within f_max) give the least-violation
-split, flagged by ``Allocated.infeasible``; see :mod:`slung.allocation._solver`. Derivatives in F (the
+split, flagged by ``QPAllocated.infeasible``; see :mod:`slung.allocation._solver`. Derivatives in F (the
 controller's two ``jvp``) are the implicit derivatives at the active set.
 """
 
@@ -114,7 +114,7 @@ class QPTeam(NamedTuple):
     live: jax.Array | None = None  # (n,) bool or weights in [0, 1]: agents the allocation may use (None: all)
 
 
-class Context(NamedTuple):
+class AllocationContext(NamedTuple):
     """What the allocation needs from the controller at this period.
 
     Attributes
@@ -126,7 +126,7 @@ class Context(NamedTuple):
     a_Ld: jax.Array  # (3,) desired load acceleration (feed-forward), m/s^2
 
 
-class Allocated(NamedTuple):
+class QPAllocated(NamedTuple):
     """What a constrained allocation returns.
 
     Attributes
@@ -240,7 +240,7 @@ def _blockdiag(B):
     return (B[:, :, None, :] * jnp.eye(n)[:, None, :, None]).reshape(n * r, 3 * n)
 
 
-def _rows(F, team: QPTeam, ctx: Context):
+def _rows(F, team: QPTeam, ctx: AllocationContext):
     """The inequality rows in factored form: per agent B (n, r, 3) and h_agent (n, r), row k of
     agent i being B[i, k] . t_i <= h_agent[i, k]; per separation pair gi, gj (P, 3) and h_sep,
     gi . t_i - gj . t_j <= h_sep (one always-slack row 0 <= 1 when there are no pairs); and
@@ -298,7 +298,7 @@ def _rows(F, team: QPTeam, ctx: Context):
     return B, h_agent, gi, gj, h_sep, t_ref
 
 
-def residual(F, team: QPTeam, ctx: Context, x):
+def residual(F, team: QPTeam, ctx: AllocationContext, x):
     """(G x - h, h) of :func:`constraints` for x = vec(t) (3n,), computed row family by row
     family without forming G (O(n r + P) work instead of O((n r + P) n)).
 
@@ -308,7 +308,7 @@ def residual(F, team: QPTeam, ctx: Context, x):
         (3,) the total cable force to split, N.
     team : QPTeam
         The team's data and bounds (:meth:`ConstrainedAllocation.team`).
-    ctx : Context
+    ctx : AllocationContext
         What the controller passes each period (the feed-forward a_Ld).
     x : jax.Array
         (3n,) vec(t), the split to check.
@@ -324,7 +324,7 @@ def residual(F, team: QPTeam, ctx: Context, x):
     return jnp.concatenate([r_agent.reshape(-1), r_sep]), jnp.concatenate([h_agent.reshape(-1), h_sep])
 
 
-def constraints(F, team: QPTeam, ctx: Context):
+def constraints(F, team: QPTeam, ctx: AllocationContext):
     """The inequality rows G vec(t) <= h and the reference split, with the row blocks in order:
     tension low (n), tension high (n), cone (SIDES n), thrust vertical (n), thrust horizontal
     (SIDES n), separation (P, or one slack row when P = 0). Returns (G, h, t_ref, blocks).
@@ -335,7 +335,7 @@ def constraints(F, team: QPTeam, ctx: Context):
         (3,) the total cable force to split, N.
     team : QPTeam
         The team's data and bounds (:meth:`ConstrainedAllocation.team`).
-    ctx : Context
+    ctx : AllocationContext
         What the controller passes each period (the feed-forward a_Ld).
     """
     n = team.a.shape[0]
@@ -357,7 +357,7 @@ def constraints(F, team: QPTeam, ctx: Context):
     return G, h, t_ref, blocks
 
 
-def problem(F, team: QPTeam, ctx: Context, objective: str) -> Problem:
+def problem(F, team: QPTeam, ctx: AllocationContext, objective: str) -> Problem:
     """The QP of ``objective`` ("qp" or "min-thrust") for F (3,), N.
 
     Parameters
@@ -366,7 +366,7 @@ def problem(F, team: QPTeam, ctx: Context, objective: str) -> Problem:
         (3,) the total cable force to split, N.
     team : QPTeam
         The team's data and bounds (:meth:`ConstrainedAllocation.team`).
-    ctx : Context
+    ctx : AllocationContext
         What the controller passes each period (the feed-forward a_Ld).
     objective : str
         ``"qp"`` (closest to the min-norm split) or ``"min-thrust"``.
@@ -394,8 +394,8 @@ def problem(F, team: QPTeam, ctx: Context, objective: str) -> Problem:
     return Problem(H, c, A, F, G, h, t_ref)
 
 
-def allocate(F, team: QPTeam, ctx: Context, objective: str = "qp") -> Allocated:
-    """Solve the allocation QP. F (3,) N -> :class:`Allocated` with t (n, 3), N.
+def allocate(F, team: QPTeam, ctx: AllocationContext, objective: str = "qp") -> QPAllocated:
+    """Solve the allocation QP. F (3,) N -> :class:`QPAllocated` with t (n, 3), N.
 
     Pure and ``jit``/``vmap``-able; forward-mode differentiable in F (and in the team data)
     away from active-set changes.
@@ -406,7 +406,7 @@ def allocate(F, team: QPTeam, ctx: Context, objective: str = "qp") -> Allocated:
         (3,) the total cable force to split, N.
     team : QPTeam
         The team's data and bounds (:meth:`ConstrainedAllocation.team`).
-    ctx : Context
+    ctx : AllocationContext
         What the controller passes each period (the feed-forward a_Ld).
     objective : str
         ``"qp"`` (closest to the min-norm split) or ``"min-thrust"``.
@@ -414,10 +414,10 @@ def allocate(F, team: QPTeam, ctx: Context, objective: str = "qp") -> Allocated:
     sol = _qp.solve_built(lambda args: problem(*args, objective)[:6], (F, team, ctx),
                           check=lambda args, x: residual(*args, x))
     t = sol.x.reshape(-1, 3)
-    return Allocated(t, sol.status == _qp.INFEASIBLE, sol.status, sol.violation)
+    return QPAllocated(t, sol.status == _qp.INFEASIBLE, sol.status, sol.violation)
 
 
-def qp(F, team: QPTeam, ctx: Context) -> Allocated:
+def qp(F, team: QPTeam, ctx: AllocationContext) -> QPAllocated:
     """``qp``: the min-norm split projected (weights w_i) onto the constraints.
 
     Parameters
@@ -426,13 +426,13 @@ def qp(F, team: QPTeam, ctx: Context) -> Allocated:
         (3,) the total cable force to split, N.
     team : QPTeam
         The team's data and bounds (:meth:`ConstrainedAllocation.team`).
-    ctx : Context
+    ctx : AllocationContext
         What the controller passes each period (the feed-forward a_Ld).
     """
     return allocate(F, team, ctx, "qp")
 
 
-def min_thrust(F, team: QPTeam, ctx: Context) -> Allocated:
+def min_thrust(F, team: QPTeam, ctx: AllocationContext) -> QPAllocated:
     """``min-thrust``: minimise sum_i |u_i^ff|^2 under the same constraints.
 
     Parameters
@@ -441,7 +441,7 @@ def min_thrust(F, team: QPTeam, ctx: Context) -> Allocated:
         (3,) the total cable force to split, N.
     team : QPTeam
         The team's data and bounds (:meth:`ConstrainedAllocation.team`).
-    ctx : Context
+    ctx : AllocationContext
         What the controller passes each period (the feed-forward a_Ld).
     """
     return allocate(F, team, ctx, "min-thrust")
@@ -514,7 +514,7 @@ class ConstrainedAllocation(Allocation):
     def with_context(self, F, team: QPTeam, ref):
         if team.a.shape[0] == 1:  # one cable: t = F is the only split
             return F[None, :], jnp.zeros(())
-        out = allocate(F, team, Context(ref[2]), self.objective)
+        out = allocate(F, team, AllocationContext(ref[2]), self.objective)
         return out.t, out.infeasible.astype(F.dtype)
 
     def __call__(self, F, team: QPTeam):
@@ -615,7 +615,7 @@ HOVER_ITER = 60
 @functools.lru_cache(maxsize=1)
 def _hover_problem():
     """The hover QP of min-thrust, compiled (its rows are many small operations: traced once)."""
-    return jax.jit(lambda F, team: problem(F, team, Context(jnp.zeros(3)), "min-thrust"))
+    return jax.jit(lambda F, team: problem(F, team, AllocationContext(jnp.zeros(3)), "min-thrust"))
 
 
 @functools.lru_cache(maxsize=16)

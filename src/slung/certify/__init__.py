@@ -30,11 +30,11 @@ from ._modes import Mode
 from ._plot import plot
 from ._result import Bounds, Certificate
 from ._structured import ArrowQ
-from ._team import Disturbance, Team, make_team, team_from_scenario
+from ._team import Disturbance, TeamModel, make_team, team_from_scenario
 from ._verify import Verification, verify
 
 __all__ = [
-    "ArrowQ", "Bounds", "Certificate", "CertifyError", "Disturbance", "Inside", "Mode", "Team",
+    "ArrowQ", "Bounds", "Certificate", "CertifyError", "Disturbance", "Inside", "Mode", "TeamModel",
     "Verification", "certify", "certify_scenario", "certify_team", "chi_index", "inside", "make_team",
     "matrices", "plot", "team_from_scenario", "verify", "zeta_index",
 ]

@@ -14,7 +14,7 @@ from ._modes import spectrum
 from ._result import DENSE_P_MAX_N, Bounds, Certificate
 from ._search import alpha_interval, minimise
 from ._structured import ArrowQ
-from ._team import Disturbance, Team, make_bounds, make_team, team_from_scenario
+from ._team import Disturbance, TeamModel, make_bounds, make_team, team_from_scenario
 from ._verify import TOL, verify
 
 #: Relative tolerance of the fast-path alpha search (on alpha).
@@ -97,14 +97,14 @@ def certify_scenario(scenario, bounds, *, method: str = "lyapunov", **kwargs) ->
     return certify_team(team_from_scenario(scenario), c1, c2, c3, method=method, _t0=t0, **kwargs)
 
 
-def certify_team(team: Team, c1, c2, c3, *, method: str = "lyapunov", alpha_range=None,
+def certify_team(team: TeamModel, c1, c2, c3, *, method: str = "lyapunov", alpha_range=None,
                  solver: str | None = None, form: str | None = None, tol: float = TOL,
                  _t0: float | None = None) -> Certificate:
-    """:func:`certify` for a validated :class:`Team`.
+    """:func:`certify` for a validated :class:`TeamModel`.
 
     Parameters
     ----------
-    team : Team
+    team : TeamModel
         The validated team (:func:`slung.certify.make_team`).
     c1, c2, c3 : array_like
         Bounds of Assumptions 1-3, as for :func:`certify`.
@@ -175,7 +175,7 @@ def certify_team(team: Team, c1, c2, c3, *, method: str = "lyapunov", alpha_rang
     return replace(cert, verified=ver.passed, verification=ver)
 
 
-def _bounds_and_size(team: Team, dist: Disturbance, alpha: float, eps: float, P, Q: ArrowQ | None):
+def _bounds_and_size(team: TeamModel, dist: Disturbance, alpha: float, eps: float, P, Q: ArrowQ | None):
     """Per-component bounds sqrt(beta/alpha (P^-1)_jj) and size tr(beta/alpha P^-1)."""
     c = dist.total
     n = team.n

@@ -88,7 +88,7 @@ import numpy as np
 
 from ._matrices import arrow_weights, companion, load_coefficients, type_coefficients
 from ._structured import ArrowQ
-from ._team import Team
+from ._team import TeamModel
 
 _E = np.zeros((3, 3))
 _E[2, 2] = 1.0
@@ -153,13 +153,13 @@ class Objective:
 
     Parameters
     ----------
-    team : Team
+    team : TeamModel
     total : float
         c = sum_i (c1i + c2i + c3i). When 0, the shape is optimised with c = 1 (the size is
         then 0 for every alpha).
     """
 
-    def __init__(self, team: Team, total: float):
+    def __init__(self, team: TeamModel, total: float):
         self.cl = load_coefficients(team)  # (3, 3)
         self.ct = type_coefficients(team)  # (T, 3, 3)
         w00, _, wtt = arrow_weights(team)
@@ -184,12 +184,12 @@ class Objective:
         return self.scale / alpha * self.trace_q(alpha)
 
 
-def arrow_solution(team: Team, alpha: float, eps: float = 1.0) -> ArrowQ:
+def arrow_solution(team: TeamModel, alpha: float, eps: float = 1.0) -> ArrowQ:
     """Q*(alpha) in arrow form: all blocks of reduction (b), batched over axes and agent types.
 
     Parameters
     ----------
-    team : Team
+    team : TeamModel
     alpha : float
         Decay rate, 0 < alpha < alpha_max, 1/s.
     eps : float

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._errors import CertifyError
-from ._team import Team, make_team
+from ._team import TeamModel, make_team
 
 #: Largest team for which dense 9(n+1) x 9(n+1) matrices are built.
 DENSE_LIMIT = 500
@@ -61,18 +61,18 @@ def companion(c0, c1, c2) -> np.ndarray:
     return F
 
 
-def load_coefficients(team: Team) -> np.ndarray:
+def load_coefficients(team: TeamModel) -> np.ndarray:
     """(c0, c1, c2) of the load block per axis, shape (3 axes, 3): (k_iL, k_pL, k_dL) / m_L, 1/s^3, 1/s^2, 1/s."""
     return np.stack([team.kiL, team.kpL, team.kdL], axis=-1) / team.m_L
 
 
-def type_coefficients(team: Team) -> np.ndarray:
+def type_coefficients(team: TeamModel) -> np.ndarray:
     """(c0, c1, c2) of each agent type per axis, shape (T, 3 axes, 3)."""
     t = team.types
     return np.stack([t.ki, t.kp, t.kd], axis=-1) / t.m[:, None, None]
 
 
-def arrow_weights(team: Team) -> tuple[float, np.ndarray, np.ndarray]:
+def arrow_weights(team: TeamModel) -> tuple[float, np.ndarray, np.ndarray]:
     """Weights of the e3 e3' blocks of B~ B~' (the same on every axis).
 
     Returns ``(n / m_L^2, 1 / (m_L m_t), 2 / m_t^2 + L_t^2)``: load-load (float), load-agent
@@ -82,7 +82,7 @@ def arrow_weights(team: Team) -> tuple[float, np.ndarray, np.ndarray]:
     return team.n / team.m_L**2, 1.0 / (team.m_L * t.m), 2.0 / t.m**2 + t.L**2
 
 
-def team_matrices(team: Team) -> tuple[np.ndarray, np.ndarray]:
+def team_matrices(team: TeamModel) -> tuple[np.ndarray, np.ndarray]:
     """Dense A~ (9(n+1), 9(n+1)) and B~ (9(n+1), 9n) of `model:errorfullstate`, built as printed."""
     n = team.n
     if n > DENSE_LIMIT:
@@ -109,7 +109,7 @@ def team_matrices(team: Team) -> tuple[np.ndarray, np.ndarray]:
     return At, Bt
 
 
-def axis_matrices(team: Team, axis: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def axis_matrices(team: TeamModel, axis: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """A~ and B~ restricted to one axis: rows/columns of chi and zeta for that axis.
 
     Returns ``(A_a, B_a, chi_idx, zeta_idx)`` with A_a (3(n+1), 3(n+1)), B_a (3(n+1), 3n),

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._matrices import companion, load_coefficients, type_coefficients
-from ._team import AXES, Team
+from ._team import AXES, TeamModel
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,7 @@ def _hurwitz(c: np.ndarray) -> np.ndarray:
     return (c2 > 0) & (c0 > 0) & (c1 * c2 > c0)
 
 
-def spectrum(team: Team) -> Spectrum:
+def spectrum(team: TeamModel) -> Spectrum:
     """Routh-Hurwitz test and slowest mode of A~, per block and axis; O(#types)."""
     types = team.types
     cl = load_coefficients(team)  # (3, 3)

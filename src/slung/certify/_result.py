@@ -9,7 +9,7 @@ import numpy as np
 
 from ._modes import Mode
 from ._structured import ArrowQ
-from ._team import AXES, Disturbance, Team
+from ._team import AXES, Disturbance, TeamModel
 from ._verify import Verification
 
 #: Teams up to this size carry P as a full matrix; larger ones carry the arrow form of Q.
@@ -136,7 +136,7 @@ class Certificate:
         Seconds: ``"total"``, ``"search"``, ``"assemble"``, ``"verify"``.
     n_evaluations : int
         Evaluations of the inner problem in the alpha search.
-    team : Team
+    team : TeamModel
     disturbance : Disturbance
     """
 
@@ -156,7 +156,7 @@ class Certificate:
     slowest: Mode
     verified: bool
     verification: Verification | None
-    team: Team
+    team: TeamModel
     disturbance: Disturbance
     timing: dict = field(default_factory=dict)
     n_evaluations: int = 0

@@ -60,7 +60,7 @@ from ._errors import CertifyError
 from ._matrices import arrow_weights, axis_matrices, load_coefficients, team_matrices, type_coefficients
 from ._search import minimise
 from ._structured import ArrowQ
-from ._team import Team
+from ._team import TeamModel
 
 #: Largest n for which each formulation is offered.
 PAPER_MAX_N = 10
@@ -144,7 +144,7 @@ class _Problem:
 class _PaperForm(_Problem):
     """Per-axis W_L of the Theorem (eps = 1) with epigraph Z >= P^-1."""
 
-    def __init__(self, cp, team: Team, dense: bool):
+    def __init__(self, cp, team: TeamModel, dense: bool):
         self.n = team.n
         self.alpha = cp.Parameter(nonneg=True, value=1.0)
         if dense:
@@ -195,7 +195,7 @@ def _T(X):
 class _ArrowForm(_Problem):
     """Chordal (clique-wise) Q-form over arrow Q, per axis, one cone pair per agent type."""
 
-    def __init__(self, cp, team: Team):
+    def __init__(self, cp, team: TeamModel):
         self.team = team
         t = team.types
         T = t.T
@@ -271,13 +271,13 @@ def default_form(n: int) -> str:
     return "paper" if n <= PAPER_DEFAULT_MAX_N else "arrow"
 
 
-def solve_sdp(team: Team, total: float, lo: float, hi: float, alpha_max: float, form: str | None = None,
+def solve_sdp(team: TeamModel, total: float, lo: float, hi: float, alpha_max: float, form: str | None = None,
               solver: str | None = None, alpha_given: bool = False) -> SdpOutcome:
     """Outer Brent search over alpha with an SDP inner problem; see the module notes.
 
     Parameters
     ----------
-    team : Team
+    team : TeamModel
     total : float
         c = sum of the bounds (the shape is optimised with c = 1 when it is 0).
     lo, hi : float

@@ -1,6 +1,6 @@
 """The numeric data of a team: masses, cable lengths and PID gains, validated.
 
-A :class:`Team` holds exactly what enters the closed-loop error dynamics
+A :class:`TeamModel` holds exactly what enters the closed-loop error dynamics
 `model:errorfullstate`: the load mass and gains, and each agent's mass, cable length and
 gains. Agents with identical data form one *type*; every reduction in this package works
 per type, so a team of identical agents costs the same as a team of one.
@@ -113,7 +113,7 @@ class Types:
 
 
 @dataclass(frozen=True, eq=False)
-class Team:
+class TeamModel:
     """A load and n agents, as they enter `model:errorfullstate`.
 
     Attributes
@@ -172,8 +172,8 @@ class Team:
         return np.zeros(self.n, dtype=int) if t.index is None else t.index
 
 
-def make_team(m_L, kL, m, L, kU, n: int | None = None) -> Team:
-    """Validate the numeric inputs of :func:`slung.certify.certify` into a :class:`Team`.
+def make_team(m_L, kL, m, L, kU, n: int | None = None) -> TeamModel:
+    """Validate the numeric inputs of :func:`slung.certify.certify` into a :class:`TeamModel`.
 
     Parameters
     ----------
@@ -211,7 +211,7 @@ def make_team(m_L, kL, m, L, kU, n: int | None = None) -> Team:
     m_ = _array("m", m, (n,), positive=True)
     L_ = _array("L", L, (n,), positive=True)
     kp_, kd_, ki_ = (_array(f"kU.{k}", v, (n, 3)) for k, v in zip(("kp", "kd", "ki"), (kp, kd, ki)))
-    return Team(m_L, kpL, kdL, kiL, m_, L_, kp_, kd_, ki_)
+    return TeamModel(m_L, kpL, kdL, kiL, m_, L_, kp_, kd_, ki_)
 
 
 @dataclass(frozen=True, eq=False)
@@ -256,8 +256,8 @@ def make_bounds(c1, c2, c3, n: int) -> Disturbance:
     return Disturbance(out[0][0], out[1][0], out[2][0], out[0][1] + out[1][1] + out[2][1])
 
 
-def team_from_scenario(scenario) -> Team:
-    """The :class:`Team` of a :class:`slung.Scenario`.
+def team_from_scenario(scenario) -> TeamModel:
+    """The :class:`TeamModel` of a :class:`slung.Scenario`.
 
     Reads ``scenario.load.mass``, ``scenario.team.mass``, ``scenario.team.cable_length``,
     ``scenario.gains.load.kp/kd/ki`` and ``scenario.gains.uav.kp/kd/ki`` (one 3-vector

@@ -262,9 +262,9 @@ def pid(w: float, M: float = 1.0):
 
 
 def hardware_gains(sc):
-    """The hardware gain set of a scenario as a ``gains`` section (:class:`slung._config.Gains`),
+    """The hardware gain set of a scenario as a ``gains`` section (:class:`slung._config.GainsConfig`),
     with per-agent gains where the agents differ."""
-    from .._config import Gains
+    from .._config import GainsConfig
 
     n, m_all, J_all, m_L = _agent_data(sc)
     ds = [design(sc, i) for i in range(n)]
@@ -278,7 +278,7 @@ def hardware_gains(sc):
     kx, kv, ki = pid(d0.w_load)
     one = lambda rows: rows[0] if all(r == rows[0] for r in rows) else rows
     base = sc.gains
-    return Gains(
+    return GainsConfig(
         set="hardware",
         load=base.load.model_copy(update=dict(kp=[kpL] * 3, kd=[kdL] * 3, ki=[kiL] * 3)),
         uav=base.uav.model_copy(update=dict(kp=one([[u[0]] * 3 for u in uav]), kd=one([[u[1]] * 3 for u in uav]),

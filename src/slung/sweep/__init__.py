@@ -14,7 +14,7 @@ import sys as _sys
 import types as _types
 
 from ._execute import program_groups, program_key, run_group, run_part
-from ._sampling import Trial, trial
+from ._sampling import SampledTrial, trial
 from ._spec import Random, Spec, load_spec
 from ._summary import summarize, wilson
 from ._sweep import sweep
@@ -51,7 +51,7 @@ metric = "load_error.all.max"   # m
 threshold = 0.05                # m
 '''
 
-__all__ = ["EXAMPLE", "Random", "Spec", "Trial", "load_spec", "program_groups", "program_key",
+__all__ = ["EXAMPLE", "Random", "Spec", "SampledTrial", "load_spec", "program_groups", "program_key",
            "run_group", "run_part",
            "summarize", "sweep", "trial", "wilson"]
 

@@ -17,7 +17,7 @@ import jax
 import numpy as np
 
 from .._config import Scenario
-from ._sampling import Trial, trial
+from ._sampling import SampledTrial, trial
 from ._spec import Spec
 from ._columns import TIMING, flatten  # noqa: F401  (flatten: the trial table's columns)
 
@@ -286,7 +286,7 @@ def run_parts(spec: Spec, parts: list[int], threads: int = 1) -> list:
 
     points = spec.points
     base = spec.base.model_dump(exclude_none=True)  # once, not once a trial
-    trials: list[Trial] = [trial(spec, k, points, base) for p in parts for k in spec.part_range(p)]
+    trials: list[SampledTrial] = [trial(spec, k, points, base) for p in parts for k in spec.part_range(p)]
     runnable = [t for t in trials if t.scenario is not None]
     rows_for = None
     if spec.keep == "all":

@@ -18,7 +18,7 @@ from .._config import ConfigError, Scenario, updated_dump
 from ._spec import Random, Spec, get_value
 
 
-class Trial(NamedTuple):
+class SampledTrial(NamedTuple):
     """One trial, ready to run.
 
     ``scenario`` is None when the sampled values are rejected by the scenario schema; the
@@ -76,7 +76,7 @@ def sim_seed_field() -> bool:
     return "seed" in Sim.model_fields
 
 
-def trial(spec: Spec, k: int, points: list[dict] | None = None, base: dict | None = None) -> Trial:
+def trial(spec: Spec, k: int, points: list[dict] | None = None, base: dict | None = None) -> SampledTrial:
     """Trial ``k`` (0 <= k < spec.n_trials) of ``spec``.
 
     ``points`` (``spec.points``) and ``base`` (``spec.base.model_dump(exclude_none=True)``), when
@@ -105,9 +105,9 @@ def trial(spec: Spec, k: int, points: list[dict] | None = None, base: dict | Non
         changes["sim.seed"] = s
         params["sim.seed"] = s
     if not changes:
-        return Trial(k, p, params, spec.base, None)
+        return SampledTrial(k, p, params, spec.base, None)
     try:
         sc = spec.base.updated(**changes) if base is None else updated_dump(base, changes)
-        return Trial(k, p, params, sc, None)
+        return SampledTrial(k, p, params, sc, None)
     except ConfigError as err:
-        return Trial(k, p, params, None, str(err))
+        return SampledTrial(k, p, params, None, str(err))

@@ -21,7 +21,7 @@ from ._faults import FaultParams, cable_lengths, fault_params, masks
 from ._model import controller_plant
 from ._report import columns, recovery
 from ._sensors import SensorParams, buffer_init, delay, measure, small_rotation
-from ._stage import Context, World, WorldParams, WorldState, enabled
+from ._stage import SenseContext, World, WorldParams, WorldState, enabled
 from ._wind import (
     WindParams,
     airspeed,
@@ -38,7 +38,7 @@ from ._wind import (
 )
 
 __all__ = [
-    "Actuators", "Aero", "AeroParams", "Context", "Fault", "FaultParams", "Gust", "RotorParams", "SensorParams",
+    "Actuators", "Aero", "AeroParams", "SenseContext", "Fault", "FaultParams", "Gust", "RotorParams", "SensorParams",
     "Sensors", "Wind", "WindParams", "World", "WorldParams", "WorldState", "airspeed", "allocation_matrix",
     "at_limit", "buffer_init", "cable_lengths", "columns", "controller_plant", "delay", "discretize", "dryden_psd", "enabled", "fault_params",
     "filters", "gusts", "load_drag", "masks", "measure", "mix", "motor_step", "preset", "recovery", "rotor_params",

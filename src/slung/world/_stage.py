@@ -71,7 +71,7 @@ class WorldState(NamedTuple):
     buf: object  # the sensor ring buffer: the plant State with a leading (latency,) axis, or None
 
 
-class Context(NamedTuple):
+class SenseContext(NamedTuple):
     """Per-step values handed from :meth:`World.sense` to :meth:`World.act`.
 
     Attributes
@@ -150,7 +150,7 @@ class World:
             meas, buf = _sensors.delay(ws.buf, meas, k)
             ws = ws._replace(buf=buf)
         live = _faults.masks(t, wp.faults, self.n)[2] if self.has_faults else jnp.ones(self.n, bool)
-        return meas, live, Context(k_turb, live), ws._replace(key=key)
+        return meas, live, SenseContext(k_turb, live), ws._replace(key=key)
 
     def with_live(self, cp, live):
         """Controller params with the allocation's live weights set (unchanged without faults, or for
@@ -168,7 +168,7 @@ class World:
                              f"cannot leave a failed agent out ([[faults]] with detect_delay)")
         return cp._replace(team=cp.team._replace(live=live))
 
-    def act(self, k, t, s, u, pp, ctx: Context, ws: WorldState, wp: WorldParams):
+    def act(self, k, t, s, u, pp, ctx: SenseContext, ws: WorldState, wp: WorldParams):
         """Between the controller and the plant.
 
         Parameters
