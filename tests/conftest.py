@@ -15,7 +15,7 @@ with ``HOST_SKIP`` (a property of the machine, not of the install, such as an XL
 YNNPACK fusions).
 
 The tests run with slung's default XLA options, as users get them (``SLUNG_XLA_DEFAULTS`` is left
-as the caller set it).
+as the caller set it), established before collection.
 """
 
 import os
@@ -38,6 +38,13 @@ os.environ["XDG_CACHE_HOME"] = os.environ["SLUNG_TEST_CACHE_HOME"]
 
 import jax  # noqa: E402
 
+from slung import _jaxsetup  # noqa: E402
+
+# Before any test module makes a jax array (collection does): this process compiles with slung's
+# XLA options as a user's `slung` command and its sweep workers do, so a table computed here and
+# one computed in a subprocess agree bit for bit. test_sweep.py checks the other case, a process
+# whose jax started before slung, in a subprocess of its own.
+_jaxsetup.establish()
 jax.config.update("jax_enable_x64", True)
 
 

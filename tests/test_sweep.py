@@ -236,9 +236,6 @@ def test_programs_split_on_static_choices_and_are_shared_across_data():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="open defect: with slung's default XLA options a sweep run in other "
-                   "processes (Dask workers, a resume) differs from the local one by rounding (1e-15 relative "
-                   "in load_error.transient.max); bit for bit with SLUNG_XLA_DEFAULTS=0")
 def test_tables_identical_across_batch_sizes_and_dask(jax_cache):
     spec = _spec()
     b1 = slung.sweep(spec, batch=1)
@@ -248,6 +245,39 @@ def test_tables_identical_across_batch_sizes_and_dask(jax_cache):
     _same_table(b1, b7)
     dask = slung.sweep(spec, workers=2)
     _same_table(b1, dask)
+
+
+@pytest.mark.slow
+def test_workers_mirror_a_process_whose_jax_started_before_slung(tmp_path, jax_cache):
+    """A process that ran jax before slung runs without slung's XLA loop option; its sweep's Dask
+    workers compile the same way, so their table equals the local one bit for bit."""
+    script = tmp_path / "first_jax.py"
+    script.write_text(f"""
+import jax
+import pandas as pd
+
+
+def main():
+    jax.config.update("jax_enable_x64", True)
+    jax.numpy.zeros(1).block_until_ready()  # the user's own jax code, before slung
+    import slung
+    from slung import _jaxsetup
+    spec = {_spec()!r}
+    local = slung.sweep(spec, batch=1)
+    assert not _jaxsetup.loop_option_in_effect()
+    dask = slung.sweep(spec, workers=2)
+    assert list(local.columns) == list(dask.columns)
+    pd.testing.assert_frame_equal(local.reset_index(drop=True), dask.reset_index(drop=True), check_exact=True)
+    print("same", len(local))
+
+
+if __name__ == "__main__":  # the workers are spawned processes that import this file
+    main()
+""")
+    env = {**os.environ, "XLA_FLAGS": ""}  # not this process's flags, which carry the option
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.strip().endswith("same 6"), r.stdout
 
 
 @pytest.mark.slow
@@ -292,9 +322,6 @@ def test_sweep_directory_parts_summary_and_figures(tmp_path):
 
 # ---------------------------------------------------------------------- faults
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="open defect: with slung's default XLA options a sweep run in other "
-                   "processes (Dask workers, a resume) differs from the local one by rounding (1e-15 relative "
-                   "in load_error.transient.max); bit for bit with SLUNG_XLA_DEFAULTS=0")
 def test_sigkill_then_resume_gives_the_uninterrupted_table(tmp_path, jax_cache):
     spec = _spec(trials=12, part_size=2, set={"sim.duration": 1.0, "sim.settle_time": 0.5})
     path = tmp_path / "spec.toml"
@@ -324,9 +351,6 @@ def test_sigkill_then_resume_gives_the_uninterrupted_table(tmp_path, jax_cache):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="open defect: with slung's default XLA options a sweep run in other "
-                   "processes (Dask workers, a resume) differs from the local one by rounding (1e-15 relative "
-                   "in load_error.transient.max); bit for bit with SLUNG_XLA_DEFAULTS=0")
 def test_killed_dask_worker_is_replaced_and_no_trial_repeats(tmp_path, jax_cache):
     from dask.distributed import LocalCluster
 

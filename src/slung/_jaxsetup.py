@@ -141,9 +141,31 @@ def _backend_started() -> bool:
     return bool(xb is not None and getattr(xb, "_backends", None))
 
 
+_no_loop_option = False  # set by match_loop_option(False): this process mirrors one without it
+
+
+def loop_option_in_effect() -> bool:
+    """Whether this process's ``XLA_FLAGS`` carries the small-while-loop option (item 1), as set by
+    :func:`configure` or by the user. A process whose backend started before :func:`establish`
+    runs without it (its results then differ from another process's by rounding)."""
+    return _OPTION in os.environ.get("XLA_FLAGS", "")
+
+
+def match_loop_option(wanted: bool) -> bool:
+    """Make this process compile like one whose loop option is ``wanted`` (a sweep's workers mirror
+    the process that started the sweep, so a table does not depend on where a trial ran), then
+    :func:`establish`. Returns whether they now match: they cannot where this process's backend
+    had already started in the other state."""
+    global _no_loop_option
+    if not _backend_started() and not _established:
+        _no_loop_option = not wanted
+    establish()
+    return loop_option_in_effect() == wanted
+
+
 def configure() -> None:
     """Apply slung's XLA option and compilation cache defaults (see the module docstring)."""
-    if _xla_defaults_wanted() and not _backend_started():
+    if _xla_defaults_wanted() and not _no_loop_option and not _backend_started():
         new = xla_flags_with_defaults(os.environ.get("XLA_FLAGS", ""))
         if new != os.environ.get("XLA_FLAGS", ""):
             os.environ["XLA_FLAGS"] = new

@@ -51,14 +51,33 @@ def _run_dask(spec: Spec, pending: list[int], batch, client, done):
     """
     from dask.distributed import as_completed
 
+    from .._jaxsetup import establish, loop_option_in_effect
+
+    establish()
+    loop = loop_option_in_effect()
     token = uuid.uuid4().hex[:8]
-    futures = [client.submit(run_part, spec, p, 1, key=f"slung-part-{p:05d}-{token}", pure=False,
+    futures = [client.submit(_worker_part, spec, p, loop, key=f"slung-part-{p:05d}-{token}", pure=False,
                              retries=3) for p in pending]
     index = {f.key: p for f, p in zip(futures, pending)}
     for fut in as_completed(futures):
         df, trajectories = fut.result()
         done(index[fut.key], df, trajectories)
         fut.release()
+
+
+def _worker_part(spec: Spec, p: int, loop: bool):
+    """:func:`run_part` on a worker that compiles as the sweep's own process does (its XLA loop
+    option, :func:`slung._jaxsetup.match_loop_option`), so a table is the same wherever its
+    trials ran; a worker that already ran jax in the other state warns that its parts may
+    differ by rounding."""
+    import warnings
+
+    from .._jaxsetup import match_loop_option
+
+    if not match_loop_option(loop):
+        warnings.warn("slung: this worker's XLA loop option differs from the sweep's process (its jax had "
+                      "started); its parts may differ from a local run by rounding", RuntimeWarning, stacklevel=1)
+    return run_part(spec, p, 1)
 
 
 def sweep(spec, out: str | Path | None = None, *, resume: bool = False, batch: int | None = None,
