@@ -24,6 +24,21 @@ from ._matrices import companion, load_coefficients, type_coefficients
 from ._team import AXES, Team
 
 
+#: An eigenvalue whose imaginary part is at most this fraction of its modulus is printed as the
+#: real number it is (numpy returns the real roots of a block with complex ones as ``x+0j``).
+REAL_RTOL = 1e-9
+
+
+def format_eigenvalue(lam: complex, digits: int = 6) -> str:
+    """``lam`` for people: its real part when ``|Im lam| <= REAL_RTOL * |lam|``, otherwise the
+    conjugate pair ``re ± |im|j`` (A~ is real, so its complex eigenvalues come in pairs)."""
+    lam = complex(lam)
+    re, im = lam.real, lam.imag
+    if abs(im) <= REAL_RTOL * abs(lam):
+        return f"{re + 0.0:.{digits}g}"  # + 0.0: no "-0"
+    return f"{re + 0.0:.{digits}g} ± {abs(im):.{digits}g}j"
+
+
 @dataclass(frozen=True)
 class Mode:
     """One eigenvalue of A~ and where it lives.
@@ -47,6 +62,10 @@ class Mode:
     block: str
     axis: str
     shared_by: int
+
+    def eigenvalue_text(self, digits: int = 6) -> str:
+        """The eigenvalue as :func:`format_eigenvalue` prints it."""
+        return format_eigenvalue(self.eigenvalue, digits)
 
     def label(self) -> str:
         extra = f" (and {self.shared_by - 1} identical agents)" if self.shared_by > 1 else ""
@@ -113,7 +132,7 @@ def spectrum(team: Team) -> Spectrum:
         nbad = int(sum(count[b_] if b_ else 1 for b_, _ in bad))
         more = f" (and {nbad - 1} more blocks)" if nbad > 1 else ""
         msg = (f"A~ is not Hurwitz: {md.label()}{more} has eigenvalue "
-               f"{md.eigenvalue.real:.6g}{md.eigenvalue.imag:+.6g}j with Re >= 0 - check its gains")
+               f"{md.eigenvalue_text()} with Re >= 0 - check its gains")
         return Spectrum(False, md, 0.0, msg)
     # the slowest mode; on ties, the block that comes first in the paper's order
     rates = -re_max

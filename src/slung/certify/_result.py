@@ -269,7 +269,7 @@ class Certificate:
         add(f"  method       {self.method}" + (f" / {self.form}" if self.form else "")
             + (f" [{self.solver}]" if self.solver else ""))
         sm = self.slowest
-        add(f"  slowest mode {sm.eigenvalue.real:.6g}{sm.eigenvalue.imag:+.6g}j 1/s in {sm.label()}")
+        add(f"  slowest mode {sm.eigenvalue_text()} 1/s in {sm.label()}")
         if self.status != "optimal":
             return "\n".join(lines)
         add(f"  alpha        {self.alpha:.6g} 1/s   (feasible 0 < alpha < {self.alpha_max:.6g})")
