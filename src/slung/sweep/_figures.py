@@ -12,6 +12,93 @@ from ._spec import Spec
 from ._summary import success_mask, wilson
 
 
+# ------------------------------------------------------------------ units of the axes
+#: Units an axis label may carry: a parameter's schema description must end in one of these (or be
+#: one), so that a description that ends in prose, a count or a qualified unit gives no unit rather
+#: than a false one.
+_SI_UNITS = frozenset({
+    "m", "s", "kg", "N", "m/s", "m/s^2", "rad", "rad/s", "deg", "N/m", "N s/m", "N/(m s)", "1/s", "N m",
+    "N m s/rad", "s/rad", "kg m^2", "m^2", "kg/m^3", "m s", "N s",
+})
+
+#: Units of the trial table's metric columns (``slung.sweep._columns.flatten`` names; see the docs
+#: page "What a run writes"), by pattern; a column that matches none has no unit.
+_METRIC_UNITS = (
+    (r"(load_error|uav_error)\.(transient|steady|all)\.(max|rms)", "m"),
+    (r"uav_error_per_agent_rms\[\d+\]", "m"),
+    (r"tension\.(min|max|ref_min|ref_max)", "N"),
+    (r"slack\.(first_time|total_time|per_cable_time\[\d+\])", "s"),
+    (r"compression\.total_time", "s"),
+    (r"compression\.min_tension", "N"),
+    (r"taut_events\.total_impulse", "N s"),
+    (r"thrust\.(peak|min)", "N"),
+    (r"tilt_deg\.peak", "deg"),
+    (r"constraint_drift\.max_length_error_taut", "m"),
+    (r"world\.rotor_saturation\.any_time", "s"),
+    (r"world\.wind\.(peak_speed|rms_speed)", "m/s"),
+    (r"world\.faults\[\d+\]\.(time|recovery_time)", "s"),
+    (r"world\.faults\[\d+\]\.peak_error", "m"),
+    (r"cert\.load_bound", "m"),
+    (r"(t_fail|wall_time|compile_time)", "s"),
+)
+
+
+def metric_unit(name: str) -> str:
+    """SI unit of a trial-table metric column, e.g. ``"m"`` for ``load_error.steady.max``; ``""`` when
+    the column is a count, a ratio or unknown."""
+    for pat, unit in _METRIC_UNITS:
+        if re.fullmatch(pat, name):
+            return unit
+    return ""
+
+
+def _field(model, key: str):
+    """The pydantic field that the dotted scenario path ``key`` names, or None."""
+    import typing
+
+    from pydantic import BaseModel
+
+    field = None
+    for part in key.split("."):
+        if model is None or part not in getattr(model, "model_fields", {}):
+            return None
+        field = model.model_fields[part]
+        ann, model = field.annotation, None
+        for t in (ann, *typing.get_args(ann)):
+            if isinstance(t, type) and issubclass(t, BaseModel):
+                model = t
+                break
+    return field
+
+
+def parameter_unit(key: str) -> str:
+    """SI unit of a swept scenario field (``"m/s"`` for ``wind.mean``, ``"kg"`` for ``load.mass``),
+    read from the end of its description in the scenario schema (``"mean wind velocity (world),
+    m/s"``); ``""`` for a field without a plain unit there (a count, a name, a gain scaled by a
+    mass, an unknown key)."""
+    from .._config import Scenario
+
+    field = _field(Scenario, key)
+    desc = (field.description or "").strip() if field is not None else ""
+    note = ""
+    if desc.endswith(")"):  # a closing remark, "(default ...)": set it aside (its parentheses may nest)
+        depth = 0
+        for i in range(len(desc) - 1, -1, -1):
+            depth += {")": 1, "(": -1}.get(desc[i], 0)
+            if depth == 0:
+                desc, note = desc[:i].rstrip(), desc[i + 1:-1]
+                break
+    if note.startswith("times"):  # "1/s^2 (times m_L)": not the field's own unit
+        return ""
+    unit = desc.rsplit(", ", 1)[-1]
+    return unit if unit in _SI_UNITS else ""
+
+
+def _with_unit(text: str, unit: str) -> str:
+    """An axis label as the run figures write it, ``t (s)``; no parentheses without a unit."""
+    return f"{text} ({unit})" if unit else text
+
+
 def _label(v) -> str:
     return v if isinstance(v, str) else json.dumps(v)
 
@@ -57,7 +144,10 @@ def figures(spec: Spec, df) -> dict:
                 f"{k} = {_label(c)}" for k, c in zip(others, combo))
             ax.errorbar(x, rates, yerr=[np.clip(np.nan_to_num(rates - lo), 0, None), np.clip(np.nan_to_num(hi - rates), 0, None)], marker="o",
                         capsize=3, label=label)
-        ax.set_xlabel(key + ("" if numeric else " (index)") + (" (norm)" if isinstance(values[0], list) else ""))
+        if not numeric:
+            ax.set_xlabel(key)  # the values are the tick labels
+        else:
+            ax.set_xlabel(_with_unit(f"|{key}|" if isinstance(values[0], list) else key, parameter_unit(key)))
         if not numeric:
             ax.set_xticks(x, [_label(v) for v in values])
         ax.set_ylabel("success rate (95 % Wilson interval)")
@@ -77,7 +167,7 @@ def figures(spec: Spec, df) -> dict:
             if e.min() > 0:
                 ax.set_xscale("log")
         ax.axvline(spec.success_threshold, color="k", ls="--", lw=0.8, label="success threshold")
-        ax.set_xlabel(f"{spec.success_metric} (SI units)")
+        ax.set_xlabel(_with_unit(spec.success_metric, metric_unit(spec.success_metric)))
         ax.set_ylabel("fraction of ok trials")
         ax.set_title(f"CDF over {e.size} trials with status ok", fontsize=9)
         ax.legend(fontsize=8)
@@ -94,8 +184,8 @@ def figures(spec: Spec, df) -> dict:
             lim = [min(s[has].min(), b[has].min()), max(s[has].max(), b[has].max())]
             ax.plot(lim, lim, "k--", lw=0.8, label="bound = simulated")
             ax.legend(fontsize=8)
-        ax.set_xlabel("simulated max |x_e| after settling, m")
-        ax.set_ylabel("certified bound on |x_e|, m")
+        ax.set_xlabel(_with_unit("simulated max |x_e| after settling", metric_unit("load_error.steady.max")))
+        ax.set_ylabel(_with_unit("certified bound on |x_e|", metric_unit("cert.load_bound")))
         ax.set_title("each trial's certificate against its run", fontsize=9)
         figs["certified_vs_simulated"] = fig
     return figs
