@@ -14,6 +14,8 @@ from pathlib import Path
 
 import click
 
+from ..video import _SEGMENT
+
 _RUN_DIR = click.argument("run_dir", type=click.Path(path_type=Path))
 _FORCE = click.option("--force", is_flag=True, help="Replace an existing output file.")
 
@@ -22,12 +24,19 @@ _FORCE = click.option("--force", is_flag=True, help="Replace an existing output 
 @_RUN_DIR
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="MP4 file to write (default RUN_DIR/video.mp4).")
-@click.option("--fps", type=str, default="30", show_default=True, help="Frames per second, 0 < fps <= 240.")
-@click.option("--speed", type=str, default="1.0", show_default=True,
+# The numbers are read by slung.video (not click), so that a bad one gets the same message from the
+# command line and from the Python API; the metavar says what they are.
+@click.option("--fps", type=str, default="30", show_default=True, metavar="FLOAT",
+              help="Frames per second, 0 < fps <= 240.")
+@click.option("--speed", type=str, default="1.0", show_default=True, metavar="FLOAT",
               help="Simulated seconds per second of video.")
-@click.option("--from", "t_from", type=str, default=None, help="Start of the window, s (default: the start).")
-@click.option("--to", "t_to", type=str, default=None, help="End of the window, s (default: the end).")
-@click.option("--workers", type=int, default=None, help="Processes drawing frames (default: one per core).")
+@click.option("--from", "t_from", type=str, default=None, metavar="SECONDS",
+              help="Start of the window, s (default: the start).")
+@click.option("--to", "t_to", type=str, default=None, metavar="SECONDS",
+              help="End of the window, s (default: the end).")
+@click.option("--workers", type=int, default=None,
+              help=f"Processes drawing frames (default: one per two CPU cores available to this process, "
+                   f"at most one per {_SEGMENT} frames, at least 1; so 1 on a 2-core machine).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @_FORCE
 def video_cmd(run_dir, out, fps, speed, t_from, t_to, workers, quiet, force):
@@ -56,7 +65,7 @@ def replay_cmd(run_dir, out, force):
 
 @click.command("export")
 @_RUN_DIR
-@click.option("--format", "fmt", type=str, required=True,
+@click.option("--format", "fmt", type=str, required=True, metavar="[mat|csv|mcap|rerun]",
               help="mat (MATLAB, with units), csv, mcap (Foxglove) or rerun (.rrd); mcap and rerun need slung[logs].")
 @click.option("--out", type=click.Path(path_type=Path), default=None,
               help="File to write (default RUN_DIR/trajectory.<format>).")
