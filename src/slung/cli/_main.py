@@ -163,8 +163,11 @@ def check_budget(sc, max_output: str | None) -> int:
 @click.option("--video", is_flag=True, help="Also render video.mp4 into the output (needs slung[video]).")
 @click.option("--figure-format", type=click.Choice(["png", "pdf", "svg"]), default="png", show_default=True,
               help="File format of the figures (pdf and svg are vector graphics).")
+@click.option("--quiet", is_flag=True,
+              help="No progress bar and no summary; errors, notes and a failed run's status still print "
+                   "(on stderr), and the exit status is the same.")
 def run(scenario, out, duration, n, dt, no_plots, force, max_output, max_memory, sets, no_cache, video,
-        figure_format):
+        figure_format, quiet):
     """Run SCENARIO (a built-in name or a .toml file; default paper-smooth) and write its outputs."""
     if no_cache:
         from .._jaxsetup import configure_cache
@@ -212,25 +215,30 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, max_memory,
             except OSError:
                 worker = None
         steps = int(round(sc.sim.duration / sc.sim.control_dt))
-        click.echo(f"slung: {sc.name}, n = {sc.team.n}, {sc.sim.duration:g} s at "
-                   f"{1 / sc.sim.control_dt:g} Hz ({steps} steps)", err=True)
+        if not quiet:
+            click.echo(f"slung: {sc.name}, n = {sc.team.n}, {sc.sim.duration:g} s at "
+                       f"{1 / sc.sim.control_dt:g} Hz ({steps} steps)", err=True)
         with warnings.catch_warnings():
             # numbers of a diverged run are reported as status and data, not as numpy warnings
             warnings.simplefilter("ignore", RuntimeWarning)
             try:
-                with progress(steps, "simulating", "step") as bar:
+                with progress(steps, "simulating", "step", quiet=quiet) as bar:
                     def on_progress(frac):
                         bar.update(int(frac * steps) - bar.n)
 
+                    # building and compiling the program takes seconds before the first step: the bar
+                    # says so, with the time it has taken, instead of sitting at 0 %
+                    with bar.phase("compiling"):
+                        runner = Runner(sc)
                     # rows stream into the staging directory chunk by chunk; the figures need them in memory
-                    result = write_run(Runner(sc), staged.path, progress=on_progress, keep_rows=not no_plots)
+                    result = write_run(runner, staged.path, progress=on_progress, keep_rows=not no_plots)
                 if not no_plots:
                     result.save(staged.path, plots=True, trajectory=False, figure_worker=worker,
                                 figure_format=figure_format)
                 if video:
                     from ..video import render
 
-                    render(staged.path, staged.path / "video.mp4")
+                    render(staged.path, staged.path / "video.mp4", quiet=quiet)
             except OSError as err:
                 raise ConfigError(f"--out: writing the output failed ({err.strerror or err}); "
                                   f"nothing was written to {out}") from None
@@ -241,7 +249,10 @@ def run(scenario, out, duration, n, dt, no_plots, force, max_output, max_memory,
     finally:
         if worker is not None:
             worker.close()
-    _summary(result, out)
+    if not quiet:
+        _summary(result, out)
+    elif result.status != "ok":  # a failure is never silent
+        click.echo(_status_line(result.metrics), err=True)
     if result.status != "ok":
         sys.exit(EXIT_DIVERGED)
 
@@ -262,10 +273,14 @@ def _parse_set(item: str):
         raise ConfigError(f"--set {key}: the value is nested too deeply") from None
 
 
+def _status_line(m: dict) -> str:
+    return f"status: {m['status']}" + (f" at t = {m['t_fail']:.3f} s" if m.get("t_fail") is not None else "")
+
+
 def _summary(result, out):
     m = result.metrics
     e = m.get("load_error", {})
-    lines = [f"status: {m['status']}" + (f" at t = {m['t_fail']:.3f} s" if m.get("t_fail") else "")]
+    lines = [_status_line(m)]
     if e and e["all"]["max"] is not None:
         lines += [
             f"load error: max {e['all']['max']:.4g} m, RMS {e['all']['rms']:.4g} m "
