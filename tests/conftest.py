@@ -48,6 +48,25 @@ _jaxsetup.establish()
 jax.config.update("jax_enable_x64", True)
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _free_compiled_programs():
+    """After each test module, drop the programs this process compiled for it (jax's caches and
+    slung's in-process ones). A tier runs in one process; every live XLA:CPU executable holds
+    memory mappings (about 260 for a run's chunk program), and a tier that kept them all passed
+    the kernel's limit of 65530 mappings per process, where the next compile crashed. Later
+    modules still find their programs in the compilation caches on disk."""
+    yield
+    import gc
+
+    from slung.sim import _program
+    from slung.sweep import _execute
+
+    _program._PROGRAMS.clear()
+    _execute._PROGRAMS.clear()
+    jax.clear_caches()
+    gc.collect()
+
+
 def _no_skip():
     return os.environ.get("SLUNG_TEST_NO_SKIP", "").strip().lower() in ("1", "true", "yes", "on")
 

@@ -177,3 +177,21 @@ def test_a_stray_file_beside_the_parts_is_not_read(done_sweep, tmp_path):
     shutil.copy(work / "trials" / "part-00000.parquet", work / "trials" / "part-00000 copy.parquet")
     resumed = slung.sweep(SMALL, work, resume=True)
     pd.testing.assert_frame_equal(resumed, table, check_exact=True)
+
+
+@pytest.mark.slow
+def test_a_workers_compiled_programs_are_bounded(monkeypatch):
+    """A long-lived process keeps at most _RUNNER_CACHE sweep programs, the least recently used
+    dropped first (each holds machine code and hundreds of memory mappings)."""
+    from slung.sweep import _execute as E
+
+    monkeypatch.setattr(E, "_PROGRAMS", type(E._PROGRAMS)())
+    monkeypatch.setattr(E, "_RUNNER_CACHE", 2)
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": 0.1})
+    key = E.program_key(sc)
+    a = E._runner(key + "a", sc)
+    b = E._runner(key + "b", sc)
+    assert E._runner(key + "a", sc) is a  # a is now the most recent
+    E._runner(key + "c", sc)
+    assert list(E._PROGRAMS) == [key + "a", key + "c"]
+    assert E._runner(key + "b", sc) is not b  # dropped, built again

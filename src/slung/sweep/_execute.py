@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections import OrderedDict
 
 import jax
 import numpy as np
@@ -95,7 +96,11 @@ def program_key(sc: Scenario) -> str:
     return _key_static(sc)[0]
 
 
-_PROGRAMS: dict = {}  # program key -> [(key, static parts, compiled Runner)], per process
+# (program key, static parts) -> compiled Runner, per process; the least recently used beyond
+# _RUNNER_CACHE are dropped, so a long-lived worker that runs many sweeps does not keep every
+# program it ever compiled (each holds its machine code: memory, and hundreds of memory mappings)
+_PROGRAMS: "OrderedDict[str, list]" = OrderedDict()
+_RUNNER_CACHE = 16
 
 
 def _static(sc: Scenario):
@@ -110,9 +115,13 @@ def _runner(key: str, sc: Scenario, static=None):
     static = _static(sc) if static is None else static
     for k, st, r in _PROGRAMS.get(key, []):
         if st == static:
+            _PROGRAMS.move_to_end(key)
             return r
     r = Runner(sc)
     _PROGRAMS.setdefault(key, []).append((key, static, r))
+    _PROGRAMS.move_to_end(key)
+    while sum(len(v) for v in _PROGRAMS.values()) > _RUNNER_CACHE and len(_PROGRAMS) > 1:
+        _PROGRAMS.popitem(last=False)
     return r
 
 
