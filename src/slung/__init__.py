@@ -28,11 +28,14 @@ from ._load import LoadedResult, load
 from .errors import ConfigError, PrecisionError
 from .sim import STATUS, Acc, Log, Runner, build, simulate
 from . import scenarios
+from . import costs
+from ._grad import Gradient, grad, rollout, value_and_grad
 from . import sweep  # the package; calling it runs a sweep (slung.sweep(spec, out))
 from . import _builtins  # noqa: F401  (registers the built-in plug-ins, in one place)
 
 from ._version import __version__
 
 __all__ = ["Acc", "ConfigError", "LoadedResult", "Log", "PrecisionError", "Result", "Runner", "STATUS", "Scenario",
-           "TrajectoryWriter", "build", "load", "load_scenario", "register_allocation", "register_attitude",
-           "register_cables", "register_controller", "run", "scenarios", "simulate", "sweep", "validate_scenario"]
+           "TrajectoryWriter", "Gradient", "build", "costs", "grad", "load", "load_scenario", "register_allocation", "register_attitude",
+           "register_cables", "register_controller", "rollout", "run", "scenarios", "simulate", "sweep", "validate_scenario",
+           "value_and_grad"]

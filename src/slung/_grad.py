@@ -1,0 +1,286 @@
+"""Exact derivatives of a run's scalar cost: :func:`value_and_grad`, :func:`grad`, :func:`rollout`.
+
+A run is a pure function of its per-trial data (:class:`slung.sim.Trial`: the plant's
+parameters, the controller's gains and model, the reference's parameters, the initial state,
+the real-world effects' parameters). :func:`rollout` exposes it as ``trial -> rows``, built
+from the simulator's own control period (:func:`slung.sim.control_period`), so the derivative
+is that of the very arithmetic a run does; nothing of the simulator is rewritten here.
+
+Forward mode
+------------
+The derivative is taken in forward mode (:func:`jax.jacfwd`, one tangent per parameter, all of
+them pushed through the run together). Forward mode suits this case: the parameters are tens
+(the paper's controller with three UAVs has 9 + 7 x 3 x 3 = 72 gains) and the cost is one
+scalar, and forward mode needs no memory proportional to the run's length (reverse mode keeps
+or recomputes every step's state). Reverse mode is not offered yet: the plant's event loop,
+the cable LCP (:func:`slung.dynamics._cables.solve_lcp`) and the event bisection are
+``lax.while_loop`` s, which JAX differentiates in forward mode only; they need fixed-trip or
+custom-derivative forms first.
+
+Taut events
+-----------
+When a slack cable reaches its length inside a plant step, the plant locates the instant by
+bisection on the step's Hermite interpolant and applies an inelastic impulse there. The located
+fraction of the step is a piecewise-constant function of the parameters (a sequence of
+comparisons), so its derivative through the bisection is zero: the derivative returned here
+**drops the term dt*/dp** of the event time (the implicit-function term
+-(dg/dp)/(dg/dt) and the saltation jump it brings). It is exact for runs with no taut event
+(``Gradient.events == 0``) and only an approximation for runs with events; ``tests/test_grad.py``
+measures how far it is off for a run with one event. Where a small change of the parameters
+makes an event appear or vanish, the cost itself is not differentiable (it has a kink or a
+jump) and no derivative is meaningful there. One such place is known in advance and refused
+(a :class:`ConfigError`): the cable lengths and the initial positions and velocities when the
+run starts with a pull-only cable at its length, since a change either way starts that cable
+slack or stretched.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ._config import Scenario
+from .errors import ConfigError
+from .sim import OK, STATUS, Carry, Flags, Log, Trial, build, control_period
+from .sim._metrics import zero_acc
+
+#: Short names for paths into the trial (``wrt``): any other dotted path into
+#: :class:`slung.sim.Trial` (``plant.m``, ``state0.x_L``, ``ref.radius``, ``control.m``) works too.
+ALIASES = {
+    "gains": "control.gains",
+    "mass": "plant.m",
+    "load_mass": "plant.m_L",
+    "cable_length": "plant.L",
+    "drag": "world.aero.D",
+    "load_drag": "world.aero.c_L",
+}
+
+
+class Gradient(NamedTuple):
+    """What :func:`value_and_grad` returns (a NamedTuple; ``g.value`` and ``g.grad`` are the
+    fields most read).
+
+    Attributes
+    ----------
+    value : float
+        the cost of the run (NaN when ``status`` is not ``"ok"``)
+    grad : dict
+        ``{path: derivative}``, each derivative shaped like the parameter it is taken with
+        respect to (a pytree such as :class:`slung.control.Gains` for ``"gains"``); NaN when
+        ``status`` is not ``"ok"``
+    status : str
+        the run's status (:data:`slung.STATUS`): only an ``"ok"`` run has a cost and derivative
+    t_fail : float or None
+        time of the first failure, s
+    events : int
+        located taut events in the run; the derivative drops the event times' dependence on the
+        parameters, so it is exact only when this is 0 (see :mod:`slung._grad`)
+    compile_time : float
+        seconds spent compiling the derivative program
+    run_time : float
+        seconds spent running it
+    """
+
+    value: float
+    grad: dict
+    status: str
+    t_fail: float | None
+    events: int
+    compile_time: float
+    run_time: float
+
+
+def _resolve(path: str) -> tuple[str, ...]:
+    if not isinstance(path, str) or not path:
+        raise ConfigError(f"wrt: expected parameter names such as 'gains' or 'plant.m' (got {path!r})")
+    head, _, tail = path.partition(".")
+    return tuple(ALIASES.get(head, head).split(".")) + (tuple(tail.split(".")) if tail else ())
+
+
+def _get(tree, parts, name):
+    node = tree
+    for p in parts:
+        if node is None or not hasattr(node, p) or p.startswith("_"):
+            raise ConfigError(f"wrt: {name}: no such parameter in this run (see slung.sim.Trial)")
+        node = getattr(node, p)
+    leaves = jax.tree_util.tree_leaves(node)
+    if not leaves or any(not jnp.issubdtype(jnp.result_type(x), jnp.floating) for x in leaves):
+        raise ConfigError(f"wrt: {name}: not a real-valued parameter")
+    return node
+
+
+def _set(tree, parts, value):
+    if not parts:
+        return value
+    child = _set(getattr(tree, parts[0]), parts[1:], value)
+    if dataclasses.is_dataclass(tree):
+        return dataclasses.replace(tree, **{parts[0]: child})
+    return tree._replace(**{parts[0]: child})
+
+
+def _carry0(b, tr: Trial) -> Carry:
+    """The run's first carry for trial ``tr`` (its own initial state: a parameter like any other)."""
+    flags = Flags(jnp.asarray(OK), jnp.asarray(np.nan), jnp.asarray(False))
+    acc = zero_acc(b.plant.L.shape[0])
+    if b.world is None:
+        return Carry(tr.state0, tr.memory0, flags, acc)
+    return Carry(tr.state0, tr.memory0, flags, acc._replace(world=b.world.acc0()), b.world.init(tr.state0))
+
+
+def rollout(scenario: Scenario, **plugins) -> tuple[Callable, Trial]:
+    """A run as a pure function of its per-trial data: ``(fn, trial)``.
+
+    ``fn(trial) -> (log, flags)``: ``log`` a :class:`slung.Log` of JAX arrays with a row for every
+    control period (``n_steps`` rows, whatever ``sim.log_every``), ``flags`` the run's
+    :class:`slung.sim.Flags` (status code, t_fail, halted). ``trial`` is the scenario's own
+    :class:`slung.sim.Trial`; replace any of its leaves and call ``fn`` (under ``jax.jit``,
+    ``jax.jvp`` or ``jax.jacfwd``). Rows after a halt hold the state at the halt.
+
+    The step is the simulator's :func:`slung.sim.control_period`, scanned over the run; the
+    rows equal those of :func:`slung.simulate` to rounding (the program is compiled apart, so
+    XLA may fuse it differently; the tests check 1e-12).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    **plugins
+        ``controller``, ``allocation``, ``reference``, ``cables``, ``attitude``, as for
+        :func:`slung.simulate`.
+    """
+    if not isinstance(scenario, Scenario):
+        raise ConfigError(f"scenario: expected a slung.Scenario (got {type(scenario).__name__})")
+    b = build(scenario, **plugins)
+    period = control_period(b)
+
+    def fn(tr: Trial):
+        def body(c, k):
+            c, row, _, _ = period(c, k, tr)
+            return c, row
+
+        carry, log = jax.lax.scan(body, _carry0(b, tr), jnp.arange(b.n_steps))
+        return log, carry.flags
+
+    return fn, b.trial()
+
+
+#: Parameters that move the start off the cable constraint while the cables start at length.
+_KINKED = {("plant",): "cable_length", ("plant", "L"): "cable_length", ("state0",): "state0",
+           ("state0", "x"): "state0.x", ("state0", "x_L"): "state0.x_L", ("state0", "v"): "state0.v",
+           ("state0", "v_L"): "state0.v_L"}
+
+
+def _refuse_kinks(tr: Trial, paths: dict) -> None:
+    """A ConfigError for a parameter in which the cost has a kink at the start: with a cable at
+    its length, a longer cable (or a position or velocity moved along it) starts slack and a
+    shorter one starts stretched (projected back), so the two one-sided derivatives differ and
+    the forward-mode tangent (0 through the inactive projection) is neither."""
+    from .dynamics import at_length
+
+    if tr.plant.rigid or not np.any(np.asarray(at_length(tr.state0, tr.plant))):
+        return  # a rod's length is always enforced (bilateral projection): smooth in it
+    for name, parts in paths.items():
+        if parts in _KINKED:
+            raise ConfigError(f"wrt: {name}: the run starts with a cable at its length, where its cost is not "
+                              "differentiable in this parameter (a change either way starts a cable slack or "
+                              "stretched); start with the cables slack, or use another parameter")
+
+
+def _cost_fn(cost) -> Callable:
+    from . import costs as _costs
+
+    if isinstance(cost, str):
+        if cost not in _costs.BUILTIN:
+            raise ConfigError(f"cost: unknown built-in cost {cost!r} (known: {', '.join(sorted(_costs.BUILTIN))})")
+        return _costs.BUILTIN[cost]
+    if not callable(cost):
+        raise ConfigError(f"cost: expected a function of the rows or a built-in cost's name (got {cost!r})")
+    return cost
+
+
+def value_and_grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> Gradient:
+    """A run's scalar cost and its exact derivative with respect to chosen parameters.
+
+    Forward mode (:func:`jax.jacfwd`): one tangent per scalar parameter, pushed through the run
+    together with it (see :mod:`slung._grad` for why forward mode, what blocks reverse mode, and
+    what the derivative means when the run has taut events).
+
+    Parameters
+    ----------
+    cost : callable or str
+        ``cost(log) -> scalar``, a JAX function of the rows (a :class:`slung.Log` of arrays with
+        a leading axis of one row per control period; e.g. ``log.state.x_L``, ``log.x_Ld``,
+        ``log.f``), or the name of a built-in cost in :mod:`slung.costs`
+        (``"rms_load_error"``, ``"thrust_penalty"``, ...).
+    scenario : Scenario
+        The run (its duration sets the rows' count).
+    wrt : str or sequence of str
+        The parameters: ``"gains"`` (every gain of the controller), a field of them
+        (``"gains.kpL"``), the plant's ``"plant.m"``, ``"plant.L"``, ``"plant.m_L"``,
+        ``"plant.J"`` (aliases ``"mass"``, ``"cable_length"``, ``"load_mass"``), the drag
+        ``"drag"`` and ``"load_drag"`` (when ``[aero]`` is on), the initial state
+        ``"state0"`` or a field of it (``"state0.x_L"``), the reference's parameters ``"ref"``
+        or a field (``"ref.radius"``), the controller's own model ``"control.m"``; any dotted
+        path into :class:`slung.sim.Trial`. The plant's and the controller's masses are
+        separate: ``"plant.m"`` perturbs the true masses with the controller's model held.
+    **plugins
+        ``controller``, ``allocation``, ``reference``, ``cables``, ``attitude``, as for
+        :func:`slung.simulate`.
+
+    Returns
+    -------
+    Gradient
+        ``value``, ``grad`` (``{path: derivative}``, each shaped like its parameter), the run's
+        ``status``, ``t_fail`` and ``events``, and the compile and run seconds. A run that does
+        not end ``"ok"`` has a NaN value and derivative, with its status saying why.
+    """
+    f = _cost_fn(cost)
+    wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
+    if not wrt:
+        raise ConfigError("wrt: name at least one parameter")
+    fn, tr0 = rollout(scenario, **plugins)
+    paths = {name: _resolve(name) for name in wrt}
+    _refuse_kinks(tr0, paths)
+    theta0, unravel = ravel_pytree({name: _get(tr0, parts, name) for name, parts in paths.items()})
+
+    def objective(theta):
+        tr = tr0
+        for name, value in unravel(theta).items():
+            tr = _set(tr, paths[name], value)
+        log, flags = fn(tr)
+        v = jnp.asarray(f(log), float)
+        if v.shape != ():
+            raise ConfigError(f"cost: must return a scalar (got shape {v.shape})")
+        return v, (v, flags.status, flags.t_fail, jnp.sum(log.events))
+
+    t0 = time.perf_counter()
+    prog = jax.jit(jax.jacfwd(objective, has_aux=True)).lower(theta0).compile()
+    compile_time = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    g, (v, status, t_fail, events) = jax.block_until_ready(prog(theta0))
+    run_time = time.perf_counter() - t0
+    status = int(status)
+    g = np.asarray(g)
+    value = float(v)
+    if status != OK:
+        value, g = float("nan"), np.full_like(g, np.nan)
+    return Gradient(value=value, grad=jax.tree_util.tree_map(np.asarray, unravel(g)), status=STATUS[status],
+                    t_fail=None if status == OK else float(t_fail), events=int(events),
+                    compile_time=compile_time, run_time=run_time)
+
+
+def grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> dict:
+    """The derivative of a run's cost, ``{path: derivative}``: :func:`value_and_grad`'s ``grad``.
+
+    Raises a RuntimeError naming the status when the run does not end ``"ok"`` (it then has no
+    derivative); :func:`value_and_grad` returns the status instead.
+    """
+    out = value_and_grad(cost, scenario, wrt, **plugins)
+    if out.status != "ok":
+        raise RuntimeError(f"run: ended {out.status!r} at t = {out.t_fail} s, so its cost has no derivative")
+    return out.grad

@@ -1,0 +1,121 @@
+"""Derivatives of a run's cost (slung.value_and_grad) against central differences of the run.
+
+Oracle: a fourth-order central difference of the same cost, through :func:`slung.rollout`
+(compiled once, called at perturbed parameters), with a step of 1e-4 of each parameter's size.
+Tolerances: 1e-6 relative to the largest component for a run with no taut event; 1e-4 for a
+run with one event.
+"""
+
+import jax
+from jax.flatten_util import ravel_pytree
+import numpy as np
+import pytest
+
+import slung
+from slung._grad import _get, _resolve, _set
+from slung.errors import ConfigError
+
+
+def _scenario(duration, dz=0.0):
+    sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": duration})
+    if dz:  # the load raised: every cable starts slack, and they come taut together
+        sc = sc.updated(**{"load.position": [0.0, 0.0, dz]})
+    return sc
+
+
+def _central(cost, sc, names):
+    """{name: 4th-order central difference of cost(run) in each component of that parameter}."""
+    fn, tr = slung.rollout(sc)
+    paths = {n: _resolve(n) for n in names}
+    p0 = {n: _get(tr, paths[n], n) for n in names}
+    flat0, unravel = ravel_pytree(p0)
+    flat0 = np.asarray(flat0)
+
+    def tr_of(flat):
+        t = tr
+        for n, v in unravel(flat).items():
+            t = _set(t, paths[n], v)
+        return t
+
+    f = jax.jit(lambda flat: cost(fn(tr_of(flat))[0]))
+    out = np.empty_like(flat0)
+    for i in range(flat0.size):
+        h = 1e-4 * max(1e-2, abs(flat0[i]))
+        e = np.zeros_like(flat0)
+        e[i] = h
+        fp1, fm1, fp2, fm2 = (float(f(flat0 + k * e)) for k in (1, -1, 2, -2))
+        out[i] = (8 * (fp1 - fm1) - (fp2 - fm2)) / (12 * h)
+    return jax.tree_util.tree_map(np.asarray, unravel(out))
+
+
+def _rel(ad, fd):
+    a, b = (np.concatenate([np.ravel(x) for x in jax.tree_util.tree_leaves(t)]) for t in (ad, fd))
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+def test_bad_parameter_and_cost_are_one_line_errors():
+    sc = _scenario(0.01)
+    with pytest.raises(ConfigError, match=r"^wrt: gains\.nope: no such parameter"):
+        slung.value_and_grad("rms_load_error", sc, wrt="gains.nope")
+    with pytest.raises(ConfigError, match=r"^wrt: team: no such parameter"):
+        slung.value_and_grad("rms_load_error", sc, wrt=["team"])
+    with pytest.raises(ConfigError, match=r"^cost: unknown built-in cost 'rms'"):
+        slung.value_and_grad("rms", sc)
+    with pytest.raises(ConfigError, match=r"^wrt: name at least one parameter"):
+        slung.value_and_grad("rms_load_error", sc, wrt=[])
+
+
+def test_kinked_parameters_are_refused_when_cables_start_at_length():
+    # the paper's start has every cable at its length: a longer cable would start slack
+    sc = _scenario(0.01)
+    for name in ("cable_length", "state0.x_L", "state0"):
+        with pytest.raises(ConfigError, match=rf"^wrt: {name}: the run starts with a cable at its length"):
+            slung.value_and_grad("rms_load_error", sc, wrt=name)
+
+
+@pytest.mark.slow
+def test_rollout_rows_equal_the_simulators():
+    sc = _scenario(0.2)
+    fn, tr = slung.rollout(sc)
+    log, flags = jax.jit(fn)(tr)
+    r = slung.simulate(sc)
+    assert int(flags.status) == 0 and r.status == "ok"
+    for a, b in ((log.state.x_L, r.log.state.x_L), (log.state.x, r.log.state.x), (log.f, r.log.f),
+                 (log.x_Ld, r.log.x_Ld), (log.T, r.log.T)):
+        np.testing.assert_allclose(np.asarray(a), b, rtol=0, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_derivative_without_events_matches_central_differences():
+    sc = _scenario(0.5)
+    cost = lambda log: slung.costs.rms_load_error(log) + 1e-4 * slung.costs.thrust_penalty(log)  # noqa: E731
+    names = ["gains", "load_mass", "mass", "state0.w", "ref.radius"]
+    g = slung.value_and_grad(cost, sc, wrt=names)
+    assert g.status == "ok" and g.events == 0 and np.isfinite(g.value)
+    assert set(g.grad) == set(names) and type(g.grad["gains"]).__name__ == "Gains"
+    fd = _central(cost, sc, names)
+    for n in names:
+        assert _rel(g.grad[n], fd[n]) < 1e-6, (n, _rel(g.grad[n], fd[n]))
+
+
+@pytest.mark.slow
+def test_event_time_independent_of_the_parameter_matches_central_differences():
+    # One taut event (all three cables together, at about 48 ms). Before it the load falls
+    # freely, so the event time does not depend on the load's mass: nothing is dropped.
+    sc = _scenario(0.1, dz=0.02)
+    g = slung.value_and_grad("rms_load_error", sc, wrt=["load_mass"])
+    assert g.status == "ok" and g.events == 1
+    fd = _central(slung.costs.rms_load_error, sc, ["load_mass"])
+    assert _rel(g.grad["load_mass"], fd["load_mass"]) < 1e-4
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="the derivative drops the event time's dependence dt*/dp (autodiff through "
+                   "the bisection): against central differences the gains' derivative is off by 4.1e-3 of its "
+                   "largest component on this one-event run (measured)")
+def test_derivative_through_one_taut_event_matches_central_differences():
+    sc = _scenario(0.1, dz=0.02)
+    g = slung.value_and_grad("rms_load_error", sc, wrt=["gains.kpL", "gains.kdL"])
+    assert g.status == "ok" and g.events == 1
+    fd = _central(slung.costs.rms_load_error, sc, ["gains.kpL", "gains.kdL"])
+    assert max(_rel(g.grad[n], fd[n]) for n in fd) < 1e-4
