@@ -1,7 +1,13 @@
 """Derivatives of a run's cost (slung.value_and_grad) against central differences of the run.
 
 Oracle: a fourth-order central difference of the same cost, through :func:`slung.rollout`
-(compiled once, called at perturbed parameters), with a step of 1e-4 of each parameter's size.
+(compiled once, called at perturbed parameters), with a step of 1e-5 of each parameter (1e-5 for
+one smaller than 1), 1e-4 for the initial body rates (zero). The step is bounded on both sides,
+measured on the run without events: below, the run's rounding (the body rates' derivative is
+5e-5 off at a step of 1e-6, 7e-6 at 1e-5, 6e-7 at 1e-4); above, the cost's curvature and, for
+the reference's centre, a nearby change of regime (the load mass's derivative 1.3e-5 off at 1e-3;
+the centre's 3.3e-6 at 1e-4, 3e-10 at 1e-5). A parameter whose derivative is tiny against the
+cost is not a fair test at 1e-6 (the spiral's rate: 7e-7 against a cost of 0.03, 2.3e-5 off).
 Tolerances: 1e-6 relative to the largest component for a run with no taut event; 1e-4 for a
 run with one event.
 """
@@ -16,14 +22,18 @@ from slung._grad import _get, _resolve, _set
 from slung.errors import ConfigError
 
 
-def _scenario(duration, dz=0.0):
+def _scenario(duration, dz=0.0, swing=0.0):
     sc = slung.scenarios.get("paper-smooth").updated(**{"sim.duration": duration})
     if dz:  # the load raised: every cable starts slack, and they come taut together
         sc = sc.updated(**{"load.position": [0.0, 0.0, dz]})
+    if swing:  # the load moved towards UAV 3 on the cables of UAVs 1 and 2: cable 3 starts slack
+        a = 0.3535533905932737  # UAVs 1 and 2 at (-a, +-a, cos 30 deg), cables 1 m
+        z = 0.8660254037844387 - np.sqrt(1 - (swing + a) ** 2 - a**2)
+        sc = sc.updated(**{"load.position": [swing, 0.0, float(z)]})
     return sc
 
 
-def _central(cost, sc, names):
+def _central(cost, sc, names, step=1e-5):
     """{name: 4th-order central difference of cost(run) in each component of that parameter}."""
     fn, tr = slung.rollout(sc)
     paths = {n: _resolve(n) for n in names}
@@ -40,7 +50,7 @@ def _central(cost, sc, names):
     f = jax.jit(lambda flat: cost(fn(tr_of(flat))[0]))
     out = np.empty_like(flat0)
     for i in range(flat0.size):
-        h = 1e-4 * max(1e-2, abs(flat0[i]))
+        h = step * max(1.0, abs(flat0[i]))
         e = np.zeros_like(flat0)
         e[i] = h
         fp1, fm1, fp2, fm2 = (float(f(flat0 + k * e)) for k in (1, -1, 2, -2))
@@ -89,11 +99,12 @@ def test_rollout_rows_equal_the_simulators():
 def test_derivative_without_events_matches_central_differences():
     sc = _scenario(0.5)
     cost = lambda log: slung.costs.rms_load_error(log) + 1e-4 * slung.costs.thrust_penalty(log)  # noqa: E731
-    names = ["gains", "load_mass", "mass", "state0.w", "ref.radius"]
+    names = ["gains", "load_mass", "mass", "state0.w", "ref.center"]
     g = slung.value_and_grad(cost, sc, wrt=names)
     assert g.status == "ok" and g.events == 0 and np.isfinite(g.value)
     assert set(g.grad) == set(names) and type(g.grad["gains"]).__name__ == "Gains"
-    fd = _central(cost, sc, names)
+    fd = _central(cost, sc, [n for n in names if n != "state0.w"])
+    fd.update(_central(cost, sc, ["state0.w"], step=1e-4))
     for n in names:
         assert _rel(g.grad[n], fd[n]) < 1e-6, (n, _rel(g.grad[n], fd[n]))
 
@@ -111,11 +122,13 @@ def test_event_time_independent_of_the_parameter_matches_central_differences():
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="the derivative drops the event time's dependence dt*/dp (autodiff through "
-                   "the bisection): against central differences the gains' derivative is off by 4.1e-3 of its "
-                   "largest component on this one-event run (measured)")
+                   "the bisection): on this one-event run the derivative in gains.kdL is off by 0.49 of its largest "
+                   "component, in gains.kpL by 0.18 (measured against central differences)")
 def test_derivative_through_one_taut_event_matches_central_differences():
-    sc = _scenario(0.1, dz=0.02)
-    g = slung.value_and_grad("rms_load_error", sc, wrt=["gains.kpL", "gains.kdL"])
+    # Cable 3 starts slack and comes taut alone at 32 ms, as the load swings back: one event.
+    sc = _scenario(0.2, swing=0.05)
+    names = ["gains.kpL", "gains.kdL"]
+    g = slung.value_and_grad("rms_load_error", sc, wrt=names)
     assert g.status == "ok" and g.events == 1
-    fd = _central(slung.costs.rms_load_error, sc, ["gains.kpL", "gains.kdL"])
-    assert max(_rel(g.grad[n], fd[n]) for n in fd) < 1e-4
+    fd = _central(slung.costs.rms_load_error, sc, names)
+    assert max(_rel(g.grad[n], fd[n]) for n in names) < 1e-4
