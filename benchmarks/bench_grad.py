@@ -19,7 +19,7 @@ import os
 import statistics
 import time
 
-os.environ.setdefault("SLUNG_PROGRAM_CACHE", "0")
+os.environ.setdefault("SLUNG_NO_CACHE", "1")  # every compile a first compile
 
 
 def _stats(xs):

@@ -8,8 +8,8 @@ measured on the run without events: below, the run's rounding (the body rates' d
 the reference's centre, a nearby change of regime (the load mass's derivative 1.3e-5 off at 1e-3;
 the centre's 3.3e-6 at 1e-4, 3e-10 at 1e-5). A parameter whose derivative is tiny against the
 cost is not a fair test at 1e-6 (the spiral's rate: 7e-7 against a cost of 0.03, 2.3e-5 off).
-Tolerances: 1e-6 relative to the largest component for a run with no taut event; 1e-4 for a
-run with one event.
+Tolerances: 1e-6 relative to the largest component for a run with no taut event; 1e-4 for runs
+with one and with several events (measured: within 1e-9 and 5e-7).
 """
 
 import jax
@@ -112,7 +112,8 @@ def test_derivative_without_events_matches_central_differences():
 @pytest.mark.slow
 def test_event_time_independent_of_the_parameter_matches_central_differences():
     # One taut event (all three cables together, at about 48 ms). Before it the load falls
-    # freely, so the event time does not depend on the load's mass: nothing is dropped.
+    # freely, so the event time does not depend on the load's mass: the derivative held here even
+    # while the event time's dependence was dropped.
     sc = _scenario(0.1, dz=0.02)
     g = slung.value_and_grad("rms_load_error", sc, wrt=["load_mass"])
     assert g.status == "ok" and g.events == 1
@@ -121,14 +122,25 @@ def test_event_time_independent_of_the_parameter_matches_central_differences():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="the derivative drops the event time's dependence dt*/dp (autodiff through "
-                   "the bisection): on this one-event run the derivative in gains.kdL is off by 0.49 of its largest "
-                   "component, in gains.kpL by 0.18 (measured against central differences)")
 def test_derivative_through_one_taut_event_matches_central_differences():
     # Cable 3 starts slack and comes taut alone at 32 ms, as the load swings back: one event.
+    # Through the bisection alone (the event time's dependence dropped) the kdL derivative was
+    # 0.49 off and the kpL one 0.18; with the located time's implicit derivative, 1e-9.
     sc = _scenario(0.2, swing=0.05)
-    names = ["gains.kpL", "gains.kdL"]
+    names = ["gains.kpL", "gains.kdL", "load_mass"]
     g = slung.value_and_grad("rms_load_error", sc, wrt=names)
     assert g.status == "ok" and g.events == 1
     fd = _central(slung.costs.rms_load_error, sc, names)
-    assert max(_rel(g.grad[n], fd[n]) for n in names) < 1e-4
+    assert max(_rel(g.grad[n], fd[n]) for n in names) < 1e-4, {n: _rel(g.grad[n], fd[n]) for n in names}
+
+
+@pytest.mark.slow
+def test_derivative_through_several_taut_events_matches_central_differences():
+    # The load dropped onto its cables 2 cm: six events in 0.5 s (all three cables at once, then
+    # again as the load rebounds). Through the bisection alone the kpL derivative was 4.3 off.
+    sc = _scenario(0.5, dz=0.02)
+    names = ["gains.kpL", "gains.kdL", "load_mass"]
+    g = slung.value_and_grad("rms_load_error", sc, wrt=names)
+    assert g.status == "ok" and g.events == 6
+    fd = _central(slung.costs.rms_load_error, sc, names)
+    assert max(_rel(g.grad[n], fd[n]) for n in names) < 1e-4, {n: _rel(g.grad[n], fd[n]) for n in names}

@@ -20,15 +20,16 @@ custom-derivative forms first.
 Taut events
 -----------
 When a slack cable reaches its length inside a plant step, the plant locates the instant by
-bisection on the step's Hermite interpolant and applies an inelastic impulse there. The located
-fraction of the step is a piecewise-constant function of the parameters (a sequence of
-comparisons), so its derivative through the bisection is zero: the derivative returned here
-**drops the term dt*/dp** of the event time (the implicit-function term
--(dg/dp)/(dg/dt) and the saltation jump it brings). It is exact for runs with no taut event
-(``Gradient.events == 0``) and only an approximation for runs with events; ``tests/test_grad.py``
-measures how far it is off for a run with one event. Where a small change of the parameters
-makes an event appear or vanish, the cost itself is not differentiable (it has a kink or a
-jump) and no derivative is meaningful there. One such place is known in advance and refused
+bisection on the step's Hermite interpolant and applies an inelastic impulse there. The event's
+time depends on the parameters; differentiated through the bisection's comparisons its
+derivative would be zero and the term dt*/dp lost. The located fraction carries the
+implicit-function derivative instead (``slung.dynamics._plant._located``: dth = -(dg/dp)/(dg/dth)
+at the root g = r_i - L_i = 0 of the cable that comes taut), so the segment up to the event, the
+impulse there and the rest of the step move with it, and the jump of the impulse map (the
+saltation) follows by the chain rule. ``tests/test_grad.py`` checks the derivative against
+central differences through one taut event and through six. Where a small change of the
+parameters makes an event appear or vanish, the cost itself is not differentiable (it has a kink
+or a jump) and no derivative is meaningful there. One such place is known in advance and refused
 (a :class:`ConfigError`): the cable lengths and the initial positions and velocities when the
 run starts with a pull-only cable at its length, since a change either way starts that cable
 slack or stretched.
@@ -79,8 +80,8 @@ class Gradient(NamedTuple):
     t_fail : float or None
         time of the first failure, s
     events : int
-        located taut events in the run; the derivative drops the event times' dependence on the
-        parameters, so it is exact only when this is 0 (see :mod:`slung._grad`)
+        located taut events in the run (the derivative includes their times' dependence on the
+        parameters, see :mod:`slung._grad`)
     compile_time : float
         seconds spent compiling the derivative program
     run_time : float
@@ -208,7 +209,7 @@ def value_and_grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> Gradi
 
     Forward mode (:func:`jax.jacfwd`): one tangent per scalar parameter, pushed through the run
     together with it (see :mod:`slung._grad` for why forward mode, what blocks reverse mode, and
-    what the derivative means when the run has taut events).
+    how taut events are differentiated).
 
     Parameters
     ----------

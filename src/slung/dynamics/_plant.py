@@ -415,6 +415,39 @@ def _hermite(x0, v0, x1, v1, th, h):
 
 
 def _event_fraction(s0: State, s1: State, p: Params, slack, h, locate):
+    """See :func:`_bisected_fraction`; its derivative is the implicit-function one (dth = -dg / g_th
+    at the root), which a derivative through the bisection's comparisons (zero) would drop."""
+    return _located(s0, s1, p.L, slack, jnp.asarray(h, float), locate)
+
+
+@jax.custom_jvp
+def _located(s0, s1, L, slack, h, locate):
+    return _bisected_fraction(s0, s1, L, slack, h, locate)
+
+
+def _gap_of(i, th, s0, s1, L, h):
+    """r - L of cable i on the step's Hermite interpolant at fraction th."""
+    x = _hermite(s0.x[i], s0.v[i], s1.x[i], s1.v[i], th, h)
+    xL = _hermite(s0.x_L, s0.v_L, s1.x_L, s1.v_L, th, h)
+    return jnp.linalg.norm(xL - x) - L[i]
+
+
+@_located.defjvp
+def _located_jvp(primals, tangents):
+    s0, s1, L, slack, h, locate = primals
+    ds0, ds1, dL, _, dh, _ = tangents
+    th = _bisected_fraction(s0, s1, L, slack, h, locate)
+    # the cable that reaches its length at th (the largest gap there)
+    x = _hermite(s0.x, s0.v, s1.x, s1.v, th, h)
+    xL = _hermite(s0.x_L, s0.v_L, s1.x_L, s1.v_L, th, h)
+    i = jnp.argmax(jnp.where(slack, jnp.linalg.norm(xL - x, axis=-1) - L, -jnp.inf))
+    _, g_th = jax.jvp(lambda t: _gap_of(i, t, s0, s1, L, h), (th,), (jnp.ones_like(th),))
+    _, g_p = jax.jvp(lambda a, b, c, d: _gap_of(i, th, a, b, c, d), (s0, s1, L, h), (ds0, ds1, dL, dh))
+    dth = jnp.where(locate & (g_th != 0), -g_p / jnp.where(g_th != 0, g_th, 1.0), 0.0)
+    return th, dth
+
+
+def _bisected_fraction(s0: State, s1: State, L, slack, h, locate):
     """Earliest fraction th in (0, 1] of the step at which a slack cable reaches its length.
 
     Bisects only when ``locate`` (otherwise th = 1). The bisection is a ``while_loop`` gated on
@@ -426,7 +459,7 @@ def _event_fraction(s0: State, s1: State, p: Params, slack, h, locate):
         x = _hermite(s0.x, s0.v, s1.x, s1.v, th, h)
         xL = _hermite(s0.x_L, s0.v_L, s1.x_L, s1.v_L, th, h)
         r = jnp.linalg.norm(xL - x, axis=-1)
-        return jnp.max(jnp.where(slack, r - p.L, -jnp.inf))
+        return jnp.max(jnp.where(slack, r - L, -jnp.inf))
 
     def bis(c_):
         i, a, b = c_
