@@ -35,11 +35,9 @@ def main(argv=None):
     a = ap.parse_args(argv)
 
     import jax
-    import numpy as np
-    from jax.flatten_util import ravel_pytree
 
     import slung
-    from slung._grad import _cost_fn
+    from slung._grad import _cost_fn, _program
 
     sc = slung.scenarios.get(a.scenario).updated(**{"sim.duration": a.duration})
     out = {"scenario": a.scenario, "duration_s": a.duration, "repeats": a.repeats}
@@ -60,13 +58,16 @@ def main(argv=None):
         walls.append(time.perf_counter() - t0)
     out["rollout_cost"] = {"compile_s": compile_s, "run_s": _stats(walls)}
 
-    n_gains = int(ravel_pytree(tr.control.gains)[0].size)
-    g = [slung.value_and_grad("rms_load_error", sc, wrt="gains") for _ in range(a.repeats)]
-    # each call compiles afresh (value_and_grad keeps no program): the first compile is the figure
-    out["grad_all_gains"] = {"n_params": n_gains, "compile_s": g[0].compile_time,
-                             "run_s": _stats([x.run_time for x in g]), "events": g[0].events,
-                             "status": g[0].status}
+    prog, theta0, _, compile_s = _program("rms_load_error", sc, "gains", {})
+    walls = []
+    for _ in range(a.repeats):
+        t0 = time.perf_counter()
+        _, (value, status, _, events) = jax.block_until_ready(prog(theta0))
+        walls.append(time.perf_counter() - t0)
+    out["grad_all_gains"] = {"n_params": int(theta0.size), "compile_s": compile_s, "run_s": _stats(walls),
+                             "events": int(events), "status": slung.STATUS[int(status)], "cost": float(value)}
     out["ratio_run_grad_over_simulate"] = out["grad_all_gains"]["run_s"]["median"] / out["simulate"]["run_s"]["median"]
+    out["ratio_compile_grad_over_rollout"] = out["grad_all_gains"]["compile_s"] / out["rollout_cost"]["compile_s"]
     out["ratio_run_grad_over_rollout"] = out["grad_all_gains"]["run_s"]["median"] / out["rollout_cost"]["run_s"]["median"]
     print(json.dumps(out, indent=1))
     if a.out:

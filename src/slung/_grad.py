@@ -204,6 +204,35 @@ def _cost_fn(cost) -> Callable:
     return cost
 
 
+def _program(cost, scenario, wrt, plugins):
+    """The compiled derivative program: ``(prog, theta0, unravel, compile seconds)``;
+    ``prog(theta) -> (d cost / d theta, (cost, status, t_fail, events))``, theta the chosen
+    parameters raveled into one vector (``unravel`` gives back ``{path: value}``)."""
+    f = _cost_fn(cost)
+    wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
+    if not wrt:
+        raise ConfigError("wrt: name at least one parameter")
+    fn, tr0 = rollout(scenario, **plugins)
+    paths = {name: _resolve(name) for name in wrt}
+    _refuse_kinks(tr0, paths)
+    theta0, unravel = ravel_pytree({name: _get(tr0, parts, name) for name, parts in paths.items()})
+
+    def objective(theta):
+        tr = tr0
+        for name, value in unravel(theta).items():
+            tr = _set(tr, paths[name], value)
+        log, flags = fn(tr)
+        v = jnp.asarray(f(log), float)
+        if v.shape != ():
+            raise ConfigError(f"cost: must return a scalar (got shape {v.shape})")
+        return v, (v, flags.status, flags.t_fail, jnp.sum(log.events))
+
+    t0 = time.perf_counter()
+    prog = jax.jit(jax.jacfwd(objective, has_aux=True)).lower(theta0).compile()
+    compile_time = time.perf_counter() - t0
+    return prog, theta0, unravel, compile_time
+
+
 def value_and_grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> Gradient:
     """A run's scalar cost and its exact derivative with respect to chosen parameters.
 
@@ -240,28 +269,7 @@ def value_and_grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> Gradi
         ``status``, ``t_fail`` and ``events``, and the compile and run seconds. A run that does
         not end ``"ok"`` has a NaN value and derivative, with its status saying why.
     """
-    f = _cost_fn(cost)
-    wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
-    if not wrt:
-        raise ConfigError("wrt: name at least one parameter")
-    fn, tr0 = rollout(scenario, **plugins)
-    paths = {name: _resolve(name) for name in wrt}
-    _refuse_kinks(tr0, paths)
-    theta0, unravel = ravel_pytree({name: _get(tr0, parts, name) for name, parts in paths.items()})
-
-    def objective(theta):
-        tr = tr0
-        for name, value in unravel(theta).items():
-            tr = _set(tr, paths[name], value)
-        log, flags = fn(tr)
-        v = jnp.asarray(f(log), float)
-        if v.shape != ():
-            raise ConfigError(f"cost: must return a scalar (got shape {v.shape})")
-        return v, (v, flags.status, flags.t_fail, jnp.sum(log.events))
-
-    t0 = time.perf_counter()
-    prog = jax.jit(jax.jacfwd(objective, has_aux=True)).lower(theta0).compile()
-    compile_time = time.perf_counter() - t0
+    prog, theta0, unravel, compile_time = _program(cost, scenario, wrt, plugins)
     t0 = time.perf_counter()
     g, (v, status, t_fail, events) = jax.block_until_ready(prog(theta0))
     run_time = time.perf_counter() - t0
