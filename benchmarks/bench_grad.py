@@ -58,11 +58,11 @@ def main(argv=None):
         walls.append(time.perf_counter() - t0)
     out["rollout_cost"] = {"compile_s": compile_s, "run_s": _stats(walls)}
 
-    prog, theta0, _, compile_s = _program("rms_load_error", sc, "gains", {})
+    prog, theta0, tr0, _, compile_s = _program("rms_load_error", sc, "gains", {})
     walls = []
     for _ in range(a.repeats):
         t0 = time.perf_counter()
-        _, (value, status, _, events) = jax.block_until_ready(prog(theta0))
+        _, (value, status, _, events) = jax.block_until_ready(prog(theta0, tr0))
         walls.append(time.perf_counter() - t0)
     out["grad_all_gains"] = {"n_params": int(theta0.size), "compile_s": compile_s, "run_s": _stats(walls),
                              "events": int(events), "status": slung.STATUS[int(status)], "cost": float(value)}

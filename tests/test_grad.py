@@ -144,3 +144,21 @@ def test_derivative_through_several_taut_events_matches_central_differences():
     assert g.status == "ok" and g.events == 6
     fd = _central(slung.costs.rms_load_error, sc, names)
     assert max(_rel(g.grad[n], fd[n]) for n in names) < 1e-4, {n: _rel(g.grad[n], fd[n]) for n in names}
+
+
+@pytest.mark.slow
+def test_runs_that_differ_in_data_share_one_derivative_program():
+    from slung import _grad
+
+    cost = slung.costs.rms_load_error  # the program is kept per cost function, parameters and static parts
+    sc_a = _scenario(0.1)
+    sc_b = sc_a.updated(**{"load.mass": 0.25})
+    g_a = slung.value_and_grad(cost, sc_a, wrt=["gains.kpL", "load_mass"])
+    g_b = slung.value_and_grad(cost, sc_b, wrt=["gains.kpL", "load_mass"])
+    assert g_b.compile_time == 0.0 and g_b.value != g_a.value
+    _grad._PROGRAMS.clear()
+    g_fresh = slung.value_and_grad(cost, sc_b, wrt=["gains.kpL", "load_mass"])
+    assert g_fresh.compile_time > 0
+    assert abs(g_fresh.value - g_b.value) <= 1e-12 * abs(g_b.value)
+    for n in g_b.grad:
+        np.testing.assert_allclose(g_b.grad[n], g_fresh.grad[n], rtol=1e-12, atol=0)

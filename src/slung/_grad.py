@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections import OrderedDict
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -83,7 +84,8 @@ class Gradient(NamedTuple):
         located taut events in the run (the derivative includes their times' dependence on the
         parameters, see :mod:`slung._grad`)
     compile_time : float
-        seconds spent compiling the derivative program
+        seconds spent compiling the derivative program (0 when a run of the same static parts,
+        duration, parameters and cost function compiled it before in this process)
     run_time : float
         seconds spent running it
     """
@@ -154,6 +156,12 @@ def rollout(scenario: Scenario, **plugins) -> tuple[Callable, Trial]:
         ``controller``, ``allocation``, ``reference``, ``cables``, ``attitude``, as for
         :func:`slung.simulate`.
     """
+    fn, tr, _ = _rollout(scenario, plugins)
+    return fn, tr
+
+
+def _rollout(scenario, plugins):
+    """:func:`rollout`, with the :class:`slung.sim.Built` it was made from."""
     if not isinstance(scenario, Scenario):
         raise ConfigError(f"scenario: expected a slung.Scenario (got {type(scenario).__name__})")
     b = build(scenario, **plugins)
@@ -167,7 +175,7 @@ def rollout(scenario: Scenario, **plugins) -> tuple[Callable, Trial]:
         carry, log = jax.lax.scan(body, _carry0(b, tr), jnp.arange(b.n_steps))
         return log, carry.flags
 
-    return fn, b.trial()
+    return fn, b.trial(), b
 
 
 #: Parameters that move the start off the cable constraint while the cables start at length.
@@ -204,21 +212,34 @@ def _cost_fn(cost) -> Callable:
     return cost
 
 
+_PROGRAMS: "OrderedDict[tuple, Any]" = OrderedDict()
+_PROGRAM_CACHE = 8
+
+
 def _program(cost, scenario, wrt, plugins):
-    """The compiled derivative program: ``(prog, theta0, unravel, compile seconds)``;
-    ``prog(theta) -> (d cost / d theta, (cost, status, t_fail, events))``, theta the chosen
-    parameters raveled into one vector (``unravel`` gives back ``{path: value}``)."""
+    """The compiled derivative program: ``(prog, theta0, trial, unravel, compile seconds)``;
+    ``prog(theta, trial) -> (d cost / d theta, (cost, status, t_fail, events))``, theta the
+    chosen parameters raveled into one vector (``unravel`` gives back ``{path: value}``).
+
+    The trial is an argument, not a constant, so runs that differ only in data (other gains,
+    masses, initial state) share one program, kept per process: a tuning loop compiles once
+    (the compile seconds are then 0). The key is the cost function itself, the parameters, the
+    scenario's static parts, its step count and the trial's shapes."""
     f = _cost_fn(cost)
     wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
     if not wrt:
         raise ConfigError("wrt: name at least one parameter")
-    fn, tr0 = rollout(scenario, **plugins)
+    fn, tr0, b = _rollout(scenario, plugins)
     paths = {name: _resolve(name) for name in wrt}
     _refuse_kinks(tr0, paths)
     theta0, unravel = ravel_pytree({name: _get(tr0, parts, name) for name, parts in paths.items()})
+    key = (f, wrt, b.static, b.n_steps, jax.tree_util.tree_structure(tr0),
+           tuple((np.shape(x), jnp.result_type(x)) for x in jax.tree_util.tree_leaves(tr0)))
+    if key in _PROGRAMS:
+        _PROGRAMS.move_to_end(key)
+        return _PROGRAMS[key], theta0, tr0, unravel, 0.0
 
-    def objective(theta):
-        tr = tr0
+    def objective(theta, tr):
         for name, value in unravel(theta).items():
             tr = _set(tr, paths[name], value)
         log, flags = fn(tr)
@@ -228,9 +249,12 @@ def _program(cost, scenario, wrt, plugins):
         return v, (v, flags.status, flags.t_fail, jnp.sum(log.events))
 
     t0 = time.perf_counter()
-    prog = jax.jit(jax.jacfwd(objective, has_aux=True)).lower(theta0).compile()
+    prog = jax.jit(jax.jacfwd(objective, has_aux=True)).lower(theta0, tr0).compile()
     compile_time = time.perf_counter() - t0
-    return prog, theta0, unravel, compile_time
+    _PROGRAMS[key] = prog
+    while len(_PROGRAMS) > _PROGRAM_CACHE:
+        _PROGRAMS.popitem(last=False)
+    return prog, theta0, tr0, unravel, compile_time
 
 
 def value_and_grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> Gradient:
@@ -269,9 +293,9 @@ def value_and_grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> Gradi
         ``status``, ``t_fail`` and ``events``, and the compile and run seconds. A run that does
         not end ``"ok"`` has a NaN value and derivative, with its status saying why.
     """
-    prog, theta0, unravel, compile_time = _program(cost, scenario, wrt, plugins)
+    prog, theta0, tr0, unravel, compile_time = _program(cost, scenario, wrt, plugins)
     t0 = time.perf_counter()
-    g, (v, status, t_fail, events) = jax.block_until_ready(prog(theta0))
+    g, (v, status, t_fail, events) = jax.block_until_ready(prog(theta0, tr0))
     run_time = time.perf_counter() - t0
     status = int(status)
     g = np.asarray(g)
