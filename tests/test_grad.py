@@ -162,3 +162,19 @@ def test_runs_that_differ_in_data_share_one_derivative_program():
     assert abs(g_fresh.value - g_b.value) <= 1e-12 * abs(g_b.value)
     for n in g_b.grad:
         np.testing.assert_allclose(g_b.grad[n], g_fresh.grad[n], rtol=1e-12, atol=0)
+
+
+@pytest.mark.slow
+def test_drag_derivatives_are_finite_and_match_central_differences():
+    # The load starts at rest in still air, where its quadratic drag c_L |v| v has the derivative
+    # 0 but a plain sqrt(|v|^2) has none: its forward-mode derivative was NaN, and with it every
+    # other parameter's. Measured against central differences: the UAVs' linear drag within 8e-7,
+    # the load's drag coefficient within 2.6e-4 (|v| v is once, not twice, differentiable at rest,
+    # which slows the central difference).
+    sc = _scenario(0.5).updated(**{"aero.uav_drag": [0.1, 0.1, 0.05], "aero.load_cd": 1.0, "aero.load_area": 0.05})
+    names = ["drag", "load_drag"]
+    g = slung.value_and_grad("rms_load_error", sc, wrt=names)
+    assert g.status == "ok" and g.events == 0
+    assert all(np.isfinite(g.grad[n]).all() for n in names)
+    fd = _central(slung.costs.rms_load_error, sc, names)
+    assert _rel(g.grad["drag"], fd["drag"]) < 1e-6 and _rel(g.grad["load_drag"], fd["load_drag"]) < 1e-3

@@ -64,6 +64,11 @@ ALIASES = {
 }
 
 
+#: :attr:`Gradient.status` of an ``"ok"`` run whose derivative is not finite (a function that
+#: autodiff cannot differentiate at a point the run passed, such as a square root at zero).
+NOT_FINITE = "derivative_not_finite"
+
+
 class Gradient(NamedTuple):
     """What :func:`value_and_grad` returns (a NamedTuple; ``g.value`` and ``g.grad`` are the
     fields most read).
@@ -77,7 +82,9 @@ class Gradient(NamedTuple):
         respect to (a pytree such as :class:`slung.control.Gains` for ``"gains"``); NaN when
         ``status`` is not ``"ok"``
     status : str
-        the run's status (:data:`slung.STATUS`): only an ``"ok"`` run has a cost and derivative
+        the run's status (:data:`slung.STATUS`): only an ``"ok"`` run has a cost and derivative;
+        ``"derivative_not_finite"`` (:data:`NOT_FINITE`) for an ok run whose derivative has a
+        non-finite component (the value is then the run's, the derivative as computed)
     t_fail : float or None
         time of the first failure, s
     events : int
@@ -300,9 +307,12 @@ def value_and_grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> Gradi
     status = int(status)
     g = np.asarray(g)
     value = float(v)
+    name = STATUS[status]
     if status != OK:
         value, g = float("nan"), np.full_like(g, np.nan)
-    return Gradient(value=value, grad=jax.tree_util.tree_map(np.asarray, unravel(g)), status=STATUS[status],
+    elif not np.all(np.isfinite(g)):  # an ok run through a point autodiff cannot differentiate
+        name = NOT_FINITE
+    return Gradient(value=value, grad=jax.tree_util.tree_map(np.asarray, unravel(g)), status=name,
                     t_fail=None if status == OK else float(t_fail), events=int(events),
                     compile_time=compile_time, run_time=run_time)
 
@@ -310,10 +320,10 @@ def value_and_grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> Gradi
 def grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> dict:
     """The derivative of a run's cost, ``{path: derivative}``: :func:`value_and_grad`'s ``grad``.
 
-    Raises a RuntimeError naming the status when the run does not end ``"ok"`` (it then has no
-    derivative); :func:`value_and_grad` returns the status instead.
+    Raises a RuntimeError naming the status when the run does not end ``"ok"`` or its derivative
+    is not finite; :func:`value_and_grad` returns the status instead.
     """
     out = value_and_grad(cost, scenario, wrt, **plugins)
     if out.status != "ok":
-        raise RuntimeError(f"run: ended {out.status!r} at t = {out.t_fail} s, so its cost has no derivative")
+        raise RuntimeError(f"run: ended {out.status!r} (t_fail = {out.t_fail} s): no finite derivative")
     return out.grad

@@ -67,4 +67,8 @@ def load_drag(v_L, w, c_L):
         1/2 rho C_d A, kg/m.
     """
     rel = v_L - w
-    return -c_L * jnp.sqrt(jnp.sum(rel * rel)) * rel
+    # |rel| rel is differentiable at rel = 0 (derivative 0) but sqrt is not: the sqrt of a
+    # stand-in there keeps forward-mode derivatives finite, and the value is the same bits
+    s = jnp.sum(rel * rel)
+    speed = jnp.where(s > 0, jnp.sqrt(jnp.where(s > 0, s, 1.0)), 0.0)
+    return -c_L * speed * rel
