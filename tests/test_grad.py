@@ -178,3 +178,19 @@ def test_drag_derivatives_are_finite_and_match_central_differences():
     assert all(np.isfinite(g.grad[n]).all() for n in names)
     fd = _central(slung.costs.rms_load_error, sc, names)
     assert _rel(g.grad["drag"], fd["drag"]) < 1e-6 and _rel(g.grad["load_drag"], fd["load_drag"]) < 1e-3
+
+
+@pytest.mark.slow
+def test_mean_over_trials_is_the_mean_of_their_derivatives():
+    cost = slung.costs.rms_load_error
+    trials = [_scenario(0.1), _scenario(0.1).updated(**{"load.mass": 0.3})]
+    names = ["gains.kpL", "gains.kdL"]
+    g = slung.value_and_grad(cost, trials, wrt=names)
+    each = [slung.value_and_grad(cost, sc, wrt=names) for sc in trials]
+    assert g.status == "ok" and each[0].value != each[1].value
+    # the batched program is fused apart from the single one: rounding, not bits
+    assert abs(g.value - np.mean([e.value for e in each])) <= 1e-9 * abs(g.value)
+    for n in names:
+        np.testing.assert_allclose(g.grad[n], np.mean([e.grad[n] for e in each], axis=0), rtol=1e-9, atol=1e-15)
+    with pytest.raises(ConfigError, match=r"^wrt: load_mass: differ between the trials"):
+        slung.value_and_grad(cost, trials, wrt="load_mass")

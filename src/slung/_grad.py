@@ -236,35 +236,62 @@ def _program(cost, scenario, wrt, plugins):
     wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
     if not wrt:
         raise ConfigError("wrt: name at least one parameter")
-    fn, tr0, b = _rollout(scenario, plugins)
+    batch = isinstance(scenario, (list, tuple))
+    scenarios = list(scenario) if batch else [scenario]
+    if not scenarios:
+        raise ConfigError("scenario: an empty list of trials")
+    fn, tr0, b = _rollout(scenarios[0], plugins)
     paths = {name: _resolve(name) for name in wrt}
     _refuse_kinks(tr0, paths)
     theta0, unravel = ravel_pytree({name: _get(tr0, parts, name) for name, parts in paths.items()})
-    key = (f, wrt, b.static, b.n_steps, jax.tree_util.tree_structure(tr0),
+    trials = [tr0]
+    for i, sc in enumerate(scenarios[1:], 1):
+        _, tr_i, b_i = _rollout(sc, plugins)
+        if b_i.static != b.static or b_i.n_steps != b.n_steps or \
+                jax.tree_util.tree_structure(tr_i) != jax.tree_util.tree_structure(tr0):
+            raise ConfigError(f"scenario: trial {i} differs from trial 0 in a static part or its duration")
+        _refuse_kinks(tr_i, paths)
+        th_i = ravel_pytree({name: _get(tr_i, parts, name) for name, parts in paths.items()})[0]
+        if not np.array_equal(np.asarray(th_i), np.asarray(theta0)):
+            raise ConfigError(f"wrt: {', '.join(wrt)}: differ between the trials; the derivative of their mean "
+                              "is taken with respect to parameters they share")
+        trials.append(tr_i)
+    tr_in = jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(y) for y in x]), *trials) if batch else tr0
+    key = (f, wrt, b.static, b.n_steps, len(trials) if batch else None, jax.tree_util.tree_structure(tr0),
            tuple((np.shape(x), jnp.result_type(x)) for x in jax.tree_util.tree_leaves(tr0)))
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
-        return _PROGRAMS[key], theta0, tr0, unravel, 0.0
+        return _PROGRAMS[key], theta0, tr_in, unravel, 0.0
 
-    def objective(theta, tr):
+    def one(theta, tr):
         for name, value in unravel(theta).items():
             tr = _set(tr, paths[name], value)
         log, flags = fn(tr)
         v = jnp.asarray(f(log), float)
         if v.shape != ():
             raise ConfigError(f"cost: must return a scalar (got shape {v.shape})")
-        return v, (v, flags.status, flags.t_fail, jnp.sum(log.events))
+        return v, flags.status, flags.t_fail, jnp.sum(log.events)
+
+    def objective(theta, tr):
+        if not batch:
+            v, status, t_fail, events = one(theta, tr)
+            return v, (v, status, t_fail, events)
+        v, status, t_fail, events = jax.vmap(one, in_axes=(None, 0))(theta, tr)
+        # the first failing trial's status and time (all ok: status 0)
+        first = jnp.argmax(status != OK)
+        m = jnp.mean(v)
+        return m, (m, status[first], t_fail[first], jnp.sum(events))
 
     t0 = time.perf_counter()
-    prog = jax.jit(jax.jacfwd(objective, has_aux=True)).lower(theta0, tr0).compile()
+    prog = jax.jit(jax.jacfwd(objective, has_aux=True)).lower(theta0, tr_in).compile()
     compile_time = time.perf_counter() - t0
     _PROGRAMS[key] = prog
     while len(_PROGRAMS) > _PROGRAM_CACHE:
         _PROGRAMS.popitem(last=False)
-    return prog, theta0, tr0, unravel, compile_time
+    return prog, theta0, tr_in, unravel, compile_time
 
 
-def value_and_grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> Gradient:
+def value_and_grad(cost, scenario: "Scenario | list[Scenario]", wrt=("gains",), **plugins) -> Gradient:
     """A run's scalar cost and its exact derivative with respect to chosen parameters.
 
     Forward mode (:func:`jax.jacfwd`): one tangent per scalar parameter, pushed through the run
@@ -278,8 +305,12 @@ def value_and_grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> Gradi
         a leading axis of one row per control period; e.g. ``log.state.x_L``, ``log.x_Ld``,
         ``log.f``), or the name of a built-in cost in :mod:`slung.costs`
         (``"rms_load_error"``, ``"thrust_penalty"``, ...).
-    scenario : Scenario
-        The run (its duration sets the rows' count).
+    scenario : Scenario or list of Scenario
+        The run (its duration sets the rows' count); or trials that share their static parts and
+        duration (wind seeds, mass errors: a Monte Carlo batch), whose mean cost is taken, run
+        together in one ``vmap``-ed program. The named parameters must then be equal in every
+        trial (the derivative is with respect to what they share), and the status is that of the
+        first trial that failed.
     wrt : str or sequence of str
         The parameters: ``"gains"`` (every gain of the controller), a field of them
         (``"gains.kpL"``), the plant's ``"plant.m"``, ``"plant.L"``, ``"plant.m_L"``,
