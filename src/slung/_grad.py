@@ -353,6 +353,18 @@ def grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> dict:
 
     Raises a RuntimeError naming the status when the run does not end ``"ok"`` or its derivative
     is not finite; :func:`value_and_grad` returns the status instead.
+
+    Parameters
+    ----------
+    cost : callable or str
+        ``cost(log) -> scalar``, or a built-in cost's name, as for :func:`value_and_grad`.
+    scenario : Scenario or list of Scenario
+        The run, or trials whose mean cost is taken, as for :func:`value_and_grad`.
+    wrt : str or sequence of str
+        The parameters, as for :func:`value_and_grad`.
+    **plugins
+        ``controller``, ``allocation``, ``reference``, ``cables``, ``attitude``, as for
+        :func:`slung.simulate`.
     """
     out = value_and_grad(cost, scenario, wrt, **plugins)
     if out.status != "ok":
