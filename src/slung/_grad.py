@@ -11,8 +11,10 @@ Forward mode
 The derivative is taken in forward mode (:func:`jax.jacfwd`, one tangent per parameter, all of
 them pushed through the run together). Forward mode suits this case: the parameters are tens
 (the paper's controller with three UAVs has 9 + 7 x 3 x 3 = 72 gains) and the cost is one
-scalar, and forward mode needs no memory proportional to the run's length (reverse mode keeps
-or recomputes every step's state). Reverse mode is not offered yet: the plant's event loop,
+scalar, and forward mode keeps nothing for a backward pass (reverse mode keeps or recomputes
+every step's state); only the rows the cost reads are kept, with one tangent per parameter. Its
+price is one tangent per parameter: 2 s of ``paper-smooth`` with all 72 gains ran about 70 times
+as long as the forward run (``benchmarks/bench_grad.py``). Reverse mode is not offered yet: the plant's event loop,
 the cable LCP (:func:`slung.dynamics._cables.solve_lcp`) and the event bisection are
 ``lax.while_loop`` s, which JAX differentiates in forward mode only; they need fixed-trip or
 custom-derivative forms first.
