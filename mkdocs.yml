@@ -70,6 +70,7 @@ nav:
       - Real-world effects: howto/realworld.md
       - Tension allocations: howto/allocations.md
       - Controllers: howto/controllers.md
+      - Derivatives of a run: howto/gradients.md
   - Reference:
       - Configuration: reference/config.md
       - Commands: reference/cli.md
