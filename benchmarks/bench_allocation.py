@@ -120,10 +120,17 @@ def main():
                 "wall": c["us_per_step"] / base[0]["us_per_step"], "cpu": c["cpu_us_per_step"] / base[0]["cpu_us_per_step"]}
     print("step cost / min-norm:", json.dumps(ratio))
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"closed_loop": rows, "step_cost": cost, "over_min_norm": ratio,
-                                    "duration_s": args.duration, "cost_duration_s": args.cost_duration,
-                                    "machine": platform.platform(), "python": platform.python_version()},
-                                   indent=1) + "\n")
+    out = {"closed_loop": rows, "step_cost": cost, "over_min_norm": ratio,
+           "duration_s": args.duration, "cost_duration_s": args.cost_duration,
+           "machine": platform.platform(), "python": platform.python_version()}
+    # a part that was not run this time (--scenarios "" or --sizes "") keeps its figures from the file
+    old = json.loads(args.out.read_text()) if args.out.is_file() else {}
+    if not rows and "closed_loop" in old:
+        out.update(closed_loop=old["closed_loop"], duration_s=old.get("duration_s"))
+    if not cost and "step_cost" in old:
+        out.update(step_cost=old["step_cost"], over_min_norm=old.get("over_min_norm", {}),
+                   cost_duration_s=old.get("cost_duration_s"))
+    args.out.write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {args.out}")
 
 

@@ -106,7 +106,7 @@ def _allocation(d: dict) -> list[str]:
             "| min separation | infeasible steps | real time | compile |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     rows = [f"| {r['scenario']} | {r['allocation']} | {status(r)} | {length(r['load_error_rms_m'])} | "
-            f"{sig(r['peak_thrust_N'])} N | {sig(r['energy_J'])} J | {sig(r['min_tension_N'])} N | "
+            f"{sig(r['peak_thrust_N'])} N | {sig(r['energy_J'], 4)} J | {sig(r['min_tension_N'])} N | "
             f"{seconds(r['slack_time_s'])} | {length(r['min_uav_separation_m'])} | {r['infeasible_steps']} | "
             f"{factor(r['real_time_factor'])} | {r['compile_time_s']:.1f} s |" for r in d["closed_loop"]]
     return head + rows

@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 
 import slung
-from slung.cli import _parse_set
+from slung.cli._main import _parse_set
 
 GUSTY = "paper-gusty"
 CASES = [
@@ -38,7 +38,7 @@ CASES = [
     ("20 ms lag only (no limits)", "paper-smooth", ["actuators.enabled=true", "actuators.motor_tau=0.02"]),
 ]
 FAILURE = [
-    ("ring-failure, reconfigured after 0.1 s", "ring-failure", []),
+    ("ring-failure, reconfigured after 0.1 s over the default 3 s handover", "ring-failure", []),
     ("ring-failure, never reconfigured", "ring-failure",
      ['faults=[{agent=1, time=8.0, kind="release"}]']),
     ("ring-failure, reconfigured after 0.1 s over a 0.5 s handover", "ring-failure",
