@@ -253,6 +253,8 @@ class Result:
         m["compression"] = {"total_time": float(int(a.push_steps) * dt), "min_tension": float(min(a.T_min, 0.0))}
         m["taut_events"] = {"count": int(a.events), "total_impulse": float(a.impulse)}
         m["thrust"] = {"peak": float(a.f_max), "min": float(a.f_min)}
+        # body torque |tau_i|: max over steps and agents, RMS over steps and agents, per part
+        m["torque"] = _part_stats(a.tau_max, a.tau_ss, np.asarray(a.cnt) * self.n)
         m["tilt_deg"] = {"peak": float(np.degrees(np.arccos(np.clip(a.bz_min, -1, 1))))}
         m["constraint_drift"] = {"max_length_error_taut": float(a.drift_max), "max_projection": float(a.corr_max)}
         m["lcp_failures"] = int(a.lcp_fail)

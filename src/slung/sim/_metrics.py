@@ -20,7 +20,8 @@ def zero_acc(n: int) -> Acc:
                load_ss=np.zeros(2), uav_max=np.zeros(2), uav_ss=np.zeros(2), uav_ss_agent=np.zeros(n),
                T_min=inf, T_max=-inf, Td_min=inf, Td_max=-inf, slack_prev=np.zeros(n, bool), slack_onsets=i0,
                slack_first=inf, slack_any=i0, slack_steps=np.zeros(n, int), push_steps=i0, events=i0,
-               impulse=z, f_max=-inf, f_min=inf, bz_min=inf, drift_max=z, corr_max=z, lcp_fail=i0)
+               impulse=z, f_max=-inf, f_min=inf, bz_min=inf, drift_max=z, corr_max=z, lcp_fail=i0,
+               tau_max=np.zeros(2), tau_ss=np.zeros(2))
 
 
 def accumulate(a: Acc, r: Log, p: Params, sp: SimParams, valid) -> Acc:
@@ -35,6 +36,7 @@ def accumulate(a: Acc, r: Log, p: Params, sp: SimParams, valid) -> Acc:
     taut = ~slack
     le = jnp.abs(jnp.linalg.norm(s.x_L - s.x, axis=-1) - p.L)
     bz = 1 - 2 * (s.q[:, 1] ** 2 + s.q[:, 2] ** 2)
+    tau2 = jnp.sum(r.tau**2, axis=-1)  # (n,) |tau_i|^2
     new = Acc(
         steps=a.steps + 1,
         t_last=r.t,
@@ -62,6 +64,8 @@ def accumulate(a: Acc, r: Log, p: Params, sp: SimParams, valid) -> Acc:
         drift_max=jnp.maximum(a.drift_max, jnp.max(jnp.where(taut, le, 0.0))),
         corr_max=jnp.maximum(a.corr_max, r.correction),
         lcp_fail=a.lcp_fail + (~r.lcp_ok),
+        tau_max=jnp.where(part, jnp.maximum(a.tau_max, jnp.sqrt(jnp.max(tau2))), a.tau_max),
+        tau_ss=a.tau_ss + part * jnp.sum(tau2),
     )
     return jax.tree_util.tree_map(lambda x, y: jnp.where(valid, x, y), new, a)
 

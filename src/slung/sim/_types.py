@@ -141,6 +141,10 @@ class Acc(NamedTuple):
         () largest projection correction, m
     lcp_fail : Any
         () steps with an LCP that did not converge
+    tau_max : Any
+        (2,) max over agents of |tau_i| per part (transient, steady), N m
+    tau_ss : Any
+        (2,) sum over steps and agents of |tau_i|^2 per part, N^2 m^2
     world : Any
         the real-world effects' accumulators (slung.world.World.acc0); None when off
     """
@@ -171,6 +175,8 @@ class Acc(NamedTuple):
     drift_max: Any  # () largest |length error| of a taut cable, m
     corr_max: Any  # () largest projection correction, m
     lcp_fail: Any  # () steps with an LCP that did not converge
+    tau_max: Any  # (2,) max over agents of |tau_i| per part (transient, steady), N m
+    tau_ss: Any  # (2,) sum over steps and agents of |tau_i|^2 per part, N^2 m^2
     world: Any = None  # the real-world effects' accumulators (slung.world.World.acc0); None when off
 
 

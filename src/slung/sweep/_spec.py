@@ -213,19 +213,14 @@ def _size(b: float) -> str:
 def metric_names(sc: Scenario, certify: bool) -> set[str]:
     """The flat metric columns a trial of ``sc`` has in the trial table (:func:`slung.sweep._execute.flatten`
     of :attr:`slung.Result.metrics`), made from zero accumulators, so nothing is compiled."""
-    from types import SimpleNamespace
-
     import numpy as np
 
     from .._result import Result
+    from ..sim._metrics import zero_acc
     from ._columns import flatten
 
-    n = sc.team.n
-    z2, zn = np.ones(2), np.zeros(n)
-    acc = SimpleNamespace(steps=1, load_max=z2, load_ss=z2, cnt=z2, uav_max=z2, uav_ss=z2, uav_ss_agent=zn,
-                          T_min=0.0, T_max=0.0, Td_min=0.0, Td_max=0.0, slack_onsets=0, slack_first=0.0,
-                          slack_any=0, slack_steps=zn, push_steps=0, events=0, impulse=0.0, f_max=0.0, f_min=0.0,
-                          bz_min=1.0, drift_max=0.0, corr_max=0.0, lcp_fail=0, world=None)
+    # one step in each part, so that every part's statistics exist
+    acc = zero_acc(sc.team.n)._replace(steps=np.array(1), cnt=np.ones(2, int))
     m = Result(sc, None, "ok", None, 1.0, 0.0, acc=acc).metrics
     from ..world import _stage
 
