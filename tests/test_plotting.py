@@ -273,6 +273,9 @@ def test_figure_worker_that_died_is_replaced_by_this_process(tmp_path):
 
 
 def test_unused_figure_worker_exits_on_close():
+    import signal
+
     w = plotting.FigureWorker()
     w.close()
-    assert w._proc.returncode == 0
+    # ended on request (a clean exit, or SIGTERM before its handler was set), never killed after a hang
+    assert w._proc.returncode in (0, -signal.SIGTERM), w._proc.returncode

@@ -694,7 +694,8 @@ _WORKER_KEYS = ("uav_quaternions", "tensions", "control_inputs", "trajectories")
 # The worker loads this file by path, not as ``slung.plotting``: importing the package would
 # import jax (most of a second) for nothing. It imports what drawing needs, then waits for one job.
 _BOOT = r"""
-import importlib.util, json, sys
+import importlib.util, json, os, signal, sys
+signal.signal(signal.SIGTERM, lambda *_: os._exit(0))  # an unused worker is ended while it imports
 import numpy, pandas, pyarrow.parquet as pq, matplotlib
 matplotlib.use("Agg")
 import matplotlib.figure, matplotlib.backends.backend_agg
@@ -765,7 +766,9 @@ class FigureWorker:
         return self._proc.returncode == 0 and outs.strip() == "done"
 
     def close(self) -> None:
-        """End the worker (without a job it exits; with one it is stopped)."""
+        """End the worker: an unused one exits when it sees its closed stdin, or, still importing
+        after 2 s (a loaded machine), on SIGTERM, which it takes as a clean exit once its first
+        line has run; a busy one is stopped. It is killed only if neither ends it in 10 s."""
         if self._proc.poll() is None:
             if not self._busy:
                 try:
@@ -773,7 +776,13 @@ class FigureWorker:
                 except OSError:
                     pass
                 try:
-                    self._proc.wait(timeout=5)
+                    self._proc.wait(timeout=2)  # it sees the closed stdin once its imports are done
+                    return
+                except Exception:
+                    pass
+                self._proc.terminate()
+                try:
+                    self._proc.wait(timeout=10)
                     return
                 except Exception:
                     pass
