@@ -32,6 +32,43 @@ def plain_run(tmp_path_factory):
     return d
 
 
+def failed_copy(src, dst, t_fail=0.4, spike=2600.0):
+    """``src`` as a run that ended with ``event_limit`` at ``t_fail``: its rows up to t_fail, cable 1's
+    tension jumping to ``spike`` N in the last 5 ms (as a failing run's does), metrics.json saying so,
+    and a release of UAV 2 at 0.2 s, detected at 0.25 s, in config.toml's [[faults]]."""
+    import json
+
+    shutil.copytree(src, dst)
+    tab = pq.read_table(dst / "trajectory.parquet")
+    t = tab.column("t").to_numpy()
+    tab = tab.filter(pa.array(t <= t_fail + 1e-9))
+    t = tab.column("t").to_numpy()
+    T1 = tab.column("cable1_tension").to_numpy().copy()
+    T1[t > t_fail - 0.005] = spike
+    tab = tab.set_column(tab.column_names.index("cable1_tension"), "cable1_tension", pa.array(T1))
+    pq.write_table(tab, dst / "trajectory.parquet")
+    m = json.loads((dst / "metrics.json").read_text())
+    m.update(status="event_limit", t_fail=t_fail)
+    (dst / "metrics.json").write_text(json.dumps(m))
+    cfg = (dst / "config.toml").read_text().replace("faults = []", "")
+    (dst / "config.toml").write_text(cfg + '\n[[faults]]\nagent = 2\ntime = 0.2\nkind = "release"\n'
+                                           'detect_delay = 0.05\n')
+    return dst
+
+
+@pytest.fixture(scope="module")
+def failed_run(plain_run, tmp_path_factory):
+    return failed_copy(plain_run, tmp_path_factory.mktemp("video") / "failed")
+
+
+@pytest.fixture(scope="module")
+def scenes(failed_run, plain_run):
+    """The figures of the failed run and of the run it came from, built once."""
+    from slung.export import load_run
+
+    return video._Scene(load_run(failed_run)), video._Scene(load_run(plain_run))
+
+
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     if imageio_ffmpeg is None:
@@ -220,3 +257,67 @@ def test_progress_bar_on_a_terminal_and_silent_otherwise(run_dir, tmp_path):
     r = CliRunner().invoke(main, ["video", str(run_dir), "--fps", "10", "--to", "0.3", "--workers", "1", "--out",
                                   str(tmp_path / "c.mp4")], env={"SLUNG_QUIET": None})
     assert r.exit_code == 0 and r.stderr == "" and r.stdout.startswith("wrote")  # not a terminal: no bar
+
+
+def test_failed_run_overlay_names_status_and_t_fail_on_every_frame(scenes):
+    """Before t_fail the overlay already says how the run ended; from t_fail on it says it stopped; a run
+    that ended well says ok."""
+    scene, ok = scenes
+    t = scene.t
+    for k in (0, int(np.searchsorted(t, 0.3))):  # frames before t_fail
+        scene.draw(k, t[k])
+        assert scene.outcome_artist.get_text() == "run: event_limit at t = 0.4 s"
+    k = len(t) - 1  # t = t_fail
+    scene.draw(k, t[k])
+    text = scene.outcome_artist.get_text()
+    assert text.startswith("run: event_limit at t = 0.4 s") and "STOPPED" in text and "0.4 s" in text
+    labels = [f.get_text() for f in scene.fig.texts]
+    assert any("release UAV 2 (0.2 s)" in x and "release UAV 2 detected (0.25 s)" in x for x in labels), labels
+    # the time plots carry the fault lines and the red dashed t_fail line
+    xs = {round(float(ln.get_xdata()[0]), 6) for ln in scene.ax_T.get_lines() if len(ln.get_xdata()) == 2}
+    assert {0.2, 0.25, 0.4} <= xs, xs
+    ok.draw(0, ok.t[0])
+    assert ok.outcome_artist.get_text() == "run: ok"
+
+
+def test_tension_colours_stay_readable_on_a_failed_run(scenes):
+    """A 2.6 kN spike at the end does not set the colour scale: the scale's top is that of the flight's
+    tensions (as the ok run's), the spike takes the top colour, the cables of a flight frame differ in
+    colour, and the bar says values were clipped."""
+    scene, ok = scenes
+    lo, top, peak, clipped = scene.tension_scale
+    assert lo == 0.0 and np.isfinite(top) and 0 < top < 10.0 and peak == 2600.0 and clipped == 5
+    assert scene.norm.vmax == top and abs(top - ok.tension_scale[1]) < 0.5
+    k = int(np.searchsorted(scene.t, 0.3))
+    scene.draw(k, scene.t[k])
+    colors = [c.get_color() for c in scene.cables]
+    assert colors[0] != colors[2], colors  # 0.7 N against 1.1 N: two colours, not one
+    scene.draw(len(scene.t) - 1, scene.t[-1])
+    assert scene.cables[0].get_color() == scene.cmap(1.0)  # the spike is clipped to the top colour
+    scale = scene.scale_text.get_text()
+    assert f"0 to {top:.3g} N" in scale and "5 values above" in scale and "2.6e+03 N" in scale
+    assert "clipped" not in ok.scale_text.get_text()
+
+
+@pytest.mark.slow
+def test_decoded_video_of_a_failed_run_shows_its_outcome_before_t_fail(failed_run, tmp_path):
+    """Decoded frames: the outcome line is drawn on the first frame (long before t_fail), and it differs
+    from the same run's first frame when its metrics say ok."""
+    import json
+
+    if imageio_ffmpeg is None:
+        pytest.skip("the 'video' extra (imageio-ffmpeg) is not installed")
+    good = tmp_path / "good"
+    shutil.copytree(failed_run, good)
+    m = json.loads((good / "metrics.json").read_text())
+    m.update(status="ok", t_fail=None)
+    (good / "metrics.json").write_text(json.dumps(m))
+    a = video.render(failed_run, tmp_path / "a.mp4", fps=5, quiet=True, workers=1)
+    b = video.render(good, tmp_path / "b.mp4", fps=5, quiet=True, workers=1)
+    fa, fb = decode(a.path)[1], decode(b.path)[1]
+    assert len(fa) == len(fb) == 3  # 0, 0.2 and 0.4 s
+    band = (slice(138, 160), slice(0, 620))  # the outcome line (y = 0.80 of the frame, from the top)
+    diff = np.abs(fa[0][band].astype(int) - fb[0][band]).mean()
+    assert diff > 1.0, diff
+    red = fa[0][band]
+    assert ((red[..., 0] > 150) & (red[..., 1] < 110) & (red[..., 2] < 110)).sum() > 50  # the failed run's red

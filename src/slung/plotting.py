@@ -50,7 +50,8 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
     from matplotlib.figure import Figure
 
-__all__ = ["FIGURE_FILES", "FIGURE_FORMATS", "FigureWorker", "figure_file", "figures", "marks", "save_figures"]
+__all__ = ["FIGURE_FILES", "FIGURE_FORMATS", "FigureWorker", "color_scale", "figure_file", "figures", "marks",
+           "outcome_text", "run_marks", "save_figures"]
 
 #: File name of each figure written by :func:`save_figures`, in the paper's order.
 FIGURE_FILES: dict[str, str] = {
@@ -180,6 +181,39 @@ def marks(status: str | None = None, t_fail: float | None = None, faults=()) -> 
     return {"status": status, "t_fail": tf, "events": events}
 
 
+def run_marks(metrics: dict, config: str = "") -> dict:
+    """:func:`marks` of a run directory: the status and ``t_fail`` of its ``metrics.json`` and the
+    fault events of the ``[[faults]]`` in its ``config.toml`` (as text), for the video and the replay.
+
+    A run directory is shared data: a ``t_fail`` that is not a finite number is left out, and so is
+    a ``[[faults]]`` entry without a finite ``time``, an integer ``agent`` and a string ``kind``."""
+    import tomllib
+
+    def num(v):
+        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+    status = metrics.get("status") if isinstance(metrics.get("status"), str) else None
+    t_fail = metrics.get("t_fail") if num(metrics.get("t_fail")) else None
+    try:
+        doc = tomllib.loads(config) if config else {}
+    except tomllib.TOMLDecodeError:
+        doc = {}
+    faults = [f for f in (doc.get("faults") if isinstance(doc.get("faults"), list) else [])
+              if isinstance(f, dict) and num(f.get("time")) and isinstance(f.get("agent"), int)
+              and isinstance(f.get("kind"), str) and (f.get("detect_delay") is None or num(f.get("detect_delay")))]
+    return marks(status, t_fail, faults)
+
+
+def outcome_text(m: dict) -> str:
+    """A run's outcome in words: ``ok``, ``<status> at t = <t_fail> s``, or ``""`` if unknown."""
+    m = _check_marks(m)
+    if not m["status"]:
+        return ""
+    if m["status"] == "ok" or m["t_fail"] is None:
+        return str(m["status"])
+    return f"{m['status']} at t = {m['t_fail']:.4g} s"
+
+
 def _check_marks(m: dict | None) -> dict:
     if m is None:
         return {"status": None, "t_fail": None, "events": []}
@@ -271,6 +305,23 @@ def _robust_limits(y: np.ndarray) -> tuple[float, float] | None:
     if inside.all():
         return None
     return float(y[inside].min()), float(y[inside].max())
+
+
+def color_scale(y) -> tuple[float, float, int]:
+    """A colour scale from 0 for the samples ``y`` (cable tensions, N), robust as the time plots are.
+
+    Returns ``(top, peak, clipped)``: the scale's top (the largest sample that is not an outlier in
+    the sense of the time plots, so a failed run's kN spike does not set it), the largest sample,
+    and how many samples lie above the top (drawn at the top colour). ``top`` is 1 when no sample
+    is positive."""
+    y = np.asarray(y, float).ravel()
+    y = y[np.isfinite(y)]
+    if not y.size or not y.max() > 0:
+        return 1.0, float(y.max()) if y.size else 0.0, 0
+    lim = _robust_limits(y)
+    peak = float(y.max())
+    top = peak if lim is None or not lim[1] > 0 else float(lim[1])
+    return top, peak, int(np.sum(y > top))
 
 
 def _clip_panel(ax) -> object | None:

@@ -10,7 +10,16 @@ Each frame shows, at the run's time t:
   by its rotor's thrust (plasma, 0 to the run's largest) when the run logged ``uav{i}_rotor{j}_thrust``;
 * every cable from UAV to load, coloured by its tension T_i (colour bar, N); a slack cable
   (T_i <= 1e-9 N) is a dashed grey line; a released cable (``cable{i}_attached`` = 0) is not drawn;
-  a UAV whose ``uav{i}_alive`` is 0 is drawn in grey;
+  a UAV whose ``uav{i}_alive`` is 0 is drawn in grey. The colours run from 0 to the robust top of
+  the run's tensions (:func:`slung.plotting.color_scale`, the outlier rule of the figures), so a
+  failed run's kN spike does not turn every cable one colour: tensions above the top take the top
+  colour, the bar gets an arrow, and a line above it gives the range in N and how many values
+  were clipped (and their peak); the tension plot is clipped the same way;
+* on every frame, the run's outcome: ``run: ok`` or ``run: <status> at t = <t_fail> s`` (from
+  ``metrics.json``); from t_fail on, the line turns red and says that the run stopped there. The
+  fault events of ``config.toml``'s ``[[faults]]`` (release, thrust loss, and detection when the
+  fault has a ``detect_delay``) are listed under it, and the time plots mark them with grey lines
+  and t_fail with a red dashed one, as the figures do (:func:`slung.plotting.run_marks`);
 * the load x_L, the trail of its reference x_Ld up to t, and the wind as an arrow when the run
   logged ``wind_x/_y/_z`` (m/s);
 * a clock, the load error |x_L - x_Ld| and the tensions, with a plot of each against time and a
@@ -36,6 +45,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ._config import ConfigError
+from .plotting import color_scale, outcome_text, run_marks
 
 __all__ = ["render", "VideoInfo", "frame_times", "WIDTH", "HEIGHT"]
 
@@ -207,12 +217,21 @@ class _Scene:
         ax.view_init(elev=22, azim=-60)
         self.arm = float(np.clip(0.05 * span, 0.12, 1.0))  # arm half-length drawn, m
 
-        tmax = float(np.nanmax(self.T)) if np.isfinite(self.T).any() else 1.0
-        self.norm = colors.Normalize(vmin=0.0, vmax=max(tmax, 1e-6))
+        # tension colours: 0 .. the robust top of the run's tensions (a failed run's spike does not set
+        # it); tensions above it are clipped to the top colour, and the bar says so
+        top, peak, clipped = color_scale(self.T)
+        self.tension_scale = (0.0, top, peak, clipped)
+        self.norm = colors.Normalize(vmin=0.0, vmax=max(top, 1e-6), clip=True)
         self.cmap = matplotlib.colormaps["viridis"]
         sm = cm.ScalarMappable(norm=self.norm, cmap=self.cmap)
         cax = fig.add_axes((0.6, 0.12, 0.011, 0.5))
-        fig.colorbar(sm, cax=cax, label="cable tension T_i (N)")
+        fig.colorbar(sm, cax=cax, label="cable tension T_i (N)", extend="max" if clipped else "neither")
+        scale = f"T_i colour: 0 to {top:.3g} N"
+        if clipped:
+            scale += f"\n{clipped} values above,\nclipped (peak {peak:.3g} N)"
+        self.scale_text = fig.text(0.615, 0.64 if clipped else 0.635, scale, fontsize=8, ha="right", va="bottom",
+                                   color="#c0392b" if clipped else "#34495e", usetex=False, parse_math=False,
+                                   bbox=dict(facecolor="white", alpha=0.85, lw=0, pad=1.5))
 
         body_color = "#c0392b"
         self.arms = [ax.plot([], [], [], "-", color=body_color, lw=2.2)[0] for _ in range(n)]
@@ -244,11 +263,21 @@ class _Scene:
         self.clock = fig.text(0.015, 0.955, "", fontsize=13, family="monospace", va="top")
         self.status = fig.text(0.015, 0.84, "", fontsize=10, family="monospace", va="top",
                                color="#34495e")
-        title = run.metrics.get("status", "")
         name = getattr(run, "name", "") or run.path.name
         fig.text(0.62, 0.965, f"slung: {name}, n = {n}", fontsize=11, va="top", ha="right",
                  usetex=False, parse_math=False)  # the name is shown as it is, never as TeX
-        self.final_status = title
+        # the run's outcome on every frame, and its fault events (read as the figures read them)
+        self.marks = run_marks(run.metrics, run.config)
+        m = self.marks
+        self.failed = m["t_fail"] is not None and m["status"] not in (None, "ok")
+        self.outcome = outcome_text(m) or "status unknown (no metrics.json)"
+        self.outcome_artist = fig.text(0.015, 0.80, "", fontsize=10, family="monospace", va="top",
+                                       usetex=False, parse_math=False)
+        ev = [label for _, label, _ in m["events"]]
+        if ev:
+            more = f" (and {len(ev) - 4} more)" if len(ev) > 4 else ""
+            fig.text(0.015, 0.765, "faults: " + ", ".join(ev[:4]) + more, fontsize=9, family="monospace",
+                     va="top", color="#555555", usetex=False, parse_math=False)
 
         # time plots on the right, decimated for display; the cursor follows t
         tt = self.t
@@ -268,17 +297,43 @@ class _Scene:
         self.ax_T.set_xlabel("t (s)")
         self.ax_T.set_xlim(tt[0], tt[-1])
         self.ax_T.legend(fontsize=7, ncol=6, loc="best", frameon=False)
+        for a in (self.ax_e, self.ax_T):  # fault lines and t_fail as in the figures
+            for te, _, kind in m["events"]:
+                a.axvline(te, color="0.35", ls=":" if kind == "detect" else "-.", lw=1.0)
+            if self.failed:
+                a.axvline(m["t_fail"], color="red", ls="--", lw=1.3)
+        if self.failed:
+            self.ax_e.set_title(f"stopped at t_fail = {m['t_fail']:.4g} s (red dashed line)", fontsize=8,
+                                color="red", usetex=False, parse_math=False)
+        if clipped:  # the tension plot is scaled as the colours are: a failed run's spike is clipped
+            lo_T = min(0.0, float(np.nanmin(self.T)))
+            self.ax_T.set_ylim(lo_T - 0.05 * top, 1.1 * top)
+            self.ax_T.set_title(f"clipped above {1.1 * top:.3g} N (peak {peak:.3g} N)", fontsize=8,
+                                color="#c0392b", usetex=False, parse_math=False)
         self.cursors = [a.axvline(tt[0], color="#c0392b", lw=1.0) for a in (self.ax_e, self.ax_T)]
 
         # Blitting: the camera is fixed, so axes, ticks, panes and the time plots are drawn once; each
         # frame restores that background and draws only the moving artists over it.
         self.dynamic = [*self.arms, *(r for rs in self.rotors for r in rs), *self.thrust_axis, *self.cables, self.load, self.trail,
                         *([self.wind_arrow] if self.wind_arrow is not None else []), self.clock, self.status,
+                        self.outcome_artist,
                         *self.cursors]
         for a in self.dynamic:
             a.set_animated(True)
         self.canvas.draw()
         self.background = self.canvas.copy_from_bbox(fig.bbox)
+
+    def stopped(self, t_show: float) -> bool:
+        """Whether the frame at t_show is at or after the run's failure (t_fail)."""
+        return self.failed and t_show >= self.marks["t_fail"] - 1e-9
+
+    def overlay(self, t_show: float) -> str:
+        """The outcome line of the frame at t_show: ``run: ok`` or ``run: <status> at t = <t_fail> s``,
+        and from t_fail on the words that the run has stopped there."""
+        text = f"run: {self.outcome}"
+        if self.stopped(t_show):
+            text += f"  -- STOPPED: no rows after t_fail = {self.marks['t_fail']:.4g} s"
+        return text
 
     def _body(self, i, k):
         q0, q1, q2, q3 = self.q[k, i]
@@ -353,9 +408,9 @@ class _Scene:
             extra.append(f"{int((~self.attached[k]).sum())} released")
         if self.alive is not None and (~self.alive[k]).any():
             extra.append(f"{int((~self.alive[k]).sum())} UAV down")
-        if self.final_status and self.final_status != "ok" and k == len(self.t) - 1:
-            extra.append(f"status: {self.final_status}")
         self.status.set_text(f"tensions  {tens}" + ("   [" + ", ".join(extra) + "]" if extra else ""))
+        self.outcome_artist.set_text(self.overlay(t_show))
+        self.outcome_artist.set_color("red" if self.stopped(t_show) else ("#34495e" if not self.failed else "#c0392b"))
         for c in self.cursors:
             c.set_xdata([tk, tk])
         self.canvas.restore_region(self.background)
