@@ -185,3 +185,64 @@ def test_replay_bad_input_and_no_overwrite(short_run, tmp_path):
     assert r.exit_code == 2 and "--out:" in r.stderr and out.read_text() == "mine"
     r = CliRunner().invoke(main, ["replay", str(run_dir), "--out", str(tmp_path / "r.txt")])
     assert r.exit_code == 2 and r.stderr.startswith("error: --out: the replay is an HTML file")
+
+
+def failed_copy(src, dst, t_fail=0.4, spike=2600.0):
+    """``src`` as a run that ended with ``event_limit`` at ``t_fail``: its rows up to t_fail, cable 1's
+    tension jumping to ``spike`` N in the last 5 ms (as a failing run's does), metrics.json saying so,
+    and a release of UAV 2 at 0.2 s, detected at 0.25 s, in config.toml's [[faults]]."""
+    import json
+
+    shutil.copytree(src, dst)
+    tab = pq.read_table(dst / "trajectory.parquet")
+    tab = tab.filter(pa.array(tab.column("t").to_numpy() <= t_fail + 1e-9))
+    t = tab.column("t").to_numpy()
+    T1 = tab.column("cable1_tension").to_numpy().copy()
+    T1[t > t_fail - 0.005] = spike
+    tab = tab.set_column(tab.column_names.index("cable1_tension"), "cable1_tension", pa.array(T1))
+    pq.write_table(tab, dst / "trajectory.parquet")
+    m = json.loads((dst / "metrics.json").read_text())
+    m.update(status="event_limit", t_fail=t_fail)
+    (dst / "metrics.json").write_text(json.dumps(m))
+    cfg = (dst / "config.toml").read_text().replace("faults = []", "")
+    (dst / "config.toml").write_text(cfg + '\n[[faults]]\nagent = 2\ntime = 0.2\nkind = "release"\n'
+                                           'detect_delay = 0.05\n')
+    return dst
+
+
+@pytest.mark.browser
+def test_failed_run_shows_its_outcome_from_row_0_and_a_readable_tension_scale(short_run, browser, tmp_path):
+    """At row 0 the overlay already says how the run ended; from t_fail on it says it stopped; the fault
+    events are listed; the tension colours run from 0 to the flight's tensions, not to the 2.6 kN spike,
+    which is clipped to the top colour, and the legend says so."""
+    failed = failed_copy(short_run, tmp_path / "failed")
+    r = CliRunner().invoke(main, ["replay", str(failed), "--out", str(tmp_path / "f.html")])
+    assert r.exit_code == 0, r.output
+    errors = []
+    page, _ = open_page(browser, tmp_path / "f.html", errors)
+    assert page.evaluate("slungReplay.index()") == 0
+    assert page.inner_text("#outcome") == "run: event_limit at t = 0.4 s"
+    assert page.evaluate("slungReplay.outcome()") == "run: event_limit at t = 0.4 s"
+    assert page.get_attribute("#outcome", "class") == "failed"
+    faults = page.inner_text("#faults")
+    assert "release UAV 2 (0.2 s)" in faults and "release UAV 2 detected (0.25 s)" in faults
+    scale = page.evaluate("slungReplay.tensionScale()")
+    assert scale["lo"] == 0 and np.isfinite(scale["hi"]) and 0 < scale["hi"] < 10 < 2600 == scale["peak"]
+    assert scale["clipped"] == 5
+    assert float(page.inner_text("#tmax")) == pytest.approx(scale["hi"], rel=1e-2)
+    assert "5 values above" in page.inner_text("#tclip") and "(peak 2600 N)" in page.inner_text("#tclip")
+    page.evaluate("slungReplay.setTime(0.3)")
+    colours = page.evaluate("slungReplay.cableColors()")
+    assert colours[0] != colours[2], colours  # 0.7 N against 1.1 N: two colours, not one
+    assert "STOPPED" not in page.inner_text("#outcome")
+    page.evaluate("slungReplay.setTime(0.4)")
+    assert page.evaluate("slungReplay.cableColors()")[0] == 0xFDE725  # the spike: the top colour
+    text = page.inner_text("#outcome")
+    assert text.startswith("run: event_limit at t = 0.4 s") and "STOPPED" in text
+    assert page.get_attribute("#outcome", "class") == "stopped"
+    # a run that ended well says so, and clips nothing
+    CliRunner().invoke(main, ["replay", str(short_run), "--out", str(tmp_path / "ok.html")])
+    ok, _ = open_page(browser, tmp_path / "ok.html", errors)
+    assert ok.inner_text("#outcome") == "run: ok" and ok.inner_text("#faults") == ""
+    assert ok.inner_text("#tclip") == "" and ok.evaluate("slungReplay.tensionScale()")["clipped"] == 0
+    assert errors == []

@@ -8,6 +8,18 @@ play and pause (also the space bar), a speed selector, a time slider, cables col
 logged wind, rotor discs coloured by thrust when it logged ``uav{i}_rotor{j}_thrust``, and a small
 plot of the load error with a cursor at the current time.
 
+Failed runs and faults. On every row the overlay (``#outcome``, under the clock) gives the run's
+outcome from ``metrics.json``: ``run: ok`` or ``run: <status> at t = <t_fail> s``; from t_fail on it
+says, in red, that the run stopped there. The fault events of ``config.toml``'s ``[[faults]]``
+(release, thrust loss, and detection when the fault has a ``detect_delay``; the first 200) are
+listed under it (``#faults``), and the load-error plot marks each with a grey line and t_fail with
+a red dashed one, as the figures do (:func:`slung.plotting.run_marks`).
+
+Tension colours run from 0 to the robust top of the run's tensions
+(:func:`slung.plotting.color_scale`, the outlier rule of the figures), so a failed run's kN spike
+does not turn every cable one colour; tensions above the top take the top colour, and the legend
+gives the range in N and, when values were clipped, how many and their peak.
+
 Why three.js: it is a small (0.67 MB), dependency-free WebGL library with meshes, quaternions and
 lines, so each frame only moves a few objects; plotly's 3-D animation (3.5 MB) redraws whole traces
 per frame and has no per-object quaternions.
@@ -24,7 +36,7 @@ and a Content-Security-Policy allows only the page's own two inline scripts, by 
 
 Scripting and tests use ``window.slungReplay``: ``setTime(t)``, ``time()``, ``index()``,
 ``shownTime()``, ``uavPositions()``, ``uavQuaternions()``, ``loadPosition()``, ``tensions()``,
-``cableVisible()``, ``rotorColors()``, ``play()``, ``pause()``, ``setSpeed(s)``, ``setOrbit(on)``, ``frameCost(k)``.
+``cableVisible()``, ``cableColors()``, ``rotorColors()``, ``outcome()``, ``tensionScale()``, ``play()``, ``pause()``, ``setSpeed(s)``, ``setOrbit(on)``, ``frameCost(k)``.
 """
 
 from __future__ import annotations
@@ -40,10 +52,12 @@ from pathlib import Path
 import numpy as np
 
 from ._config import ConfigError
+from .plotting import color_scale, outcome_text, run_marks
 
 __all__ = ["write_html", "build_html"]
 
 _SLACK = 1e-9  # N, as in metrics.json
+_EVENTS = 200  # fault events carried into the page (a scenario may hold up to 10,000)
 _DRAWN = re.compile(r"load_(ref_)?[xyz]|uav\d+_([xyz]|q[wxyz]|rotor\d+_thrust)|cable\d+_tension|wind_[xyz]")
 
 
@@ -81,8 +95,11 @@ def build_html(run) -> str:
     if has_ref:
         blobs["ref"] = ref.astype("<f4")
         blobs["err"] = np.linalg.norm(xl - ref, axis=1).astype("<f4")
+    marks = run_marks(run.metrics, run.config)  # status, t_fail and fault events, as the figures read them
+    failed = marks["t_fail"] is not None and marks["status"] not in (None, "ok")
     meta = {"n": n, "rows": int(len(t)), "has_ref": has_ref, "slack": _SLACK,
-            "status": str(run.metrics.get("status", "ok"))}
+            "status": marks["status"] or "unknown", "outcome": outcome_text(marks) or "status unknown (no metrics.json)",
+            "t_fail": marks["t_fail"] if failed else None, "events": marks["events"][:_EVENTS]}
     for key, col in (("wind", "wind_x"), ("attached", "cable1_attached"), ("alive", "uav1_alive")):
         meta[f"has_{key}"] = run.has(col)
     if run.has("wind_x"):
@@ -103,9 +120,10 @@ def build_html(run) -> str:
     pts = pts[np.all(np.isfinite(pts), 1)]
     lo, hi = np.percentile(pts, 0.5, 0), np.percentile(pts, 99.5, 0)
     span = max(float(np.max(hi - lo)), 1.0)
+    top, peak, clipped = color_scale(T)  # robust: a failed run's spike does not set the colours
     meta.update(center=((lo + hi) / 2).tolist(), span=span, floor=float(lo[2]) - 0.1 * span,
                 arm=float(np.clip(0.05 * span, 0.12, 1.0)),
-                tension_max=float(np.nanmax(T)) if np.isfinite(T).any() and np.nanmax(T) > 0 else 1.0)
+                tension_max=top, tension_peak=peak, tension_clipped=clipped)
     meta["name"] = run.name or run.path.name
     blob_tags = "\n".join(f'<script id="d-{k}" type="application/octet-stream">{_b64(v)}</script>'
                           for k, v in blobs.items())
