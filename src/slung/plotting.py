@@ -186,7 +186,16 @@ def run_marks(metrics: dict, config: str = "") -> dict:
     fault events of the ``[[faults]]`` in its ``config.toml`` (as text), for the video and the replay.
 
     A run directory is shared data: a ``t_fail`` that is not a finite number is left out, and so is
-    a ``[[faults]]`` entry without a finite ``time``, an integer ``agent`` and a string ``kind``."""
+    a ``[[faults]]`` entry without a finite ``time``, an integer ``agent`` and a string ``kind``.
+
+    Parameters
+    ----------
+    metrics : dict
+        The run's ``metrics.json``, parsed (empty when it has none).
+    config : str
+        The run's ``config.toml`` as text (empty when it has none; text TOML cannot parse gives no
+        fault events).
+    """
     import tomllib
 
     def num(v):
@@ -205,7 +214,13 @@ def run_marks(metrics: dict, config: str = "") -> dict:
 
 
 def outcome_text(m: dict) -> str:
-    """A run's outcome in words: ``ok``, ``<status> at t = <t_fail> s``, or ``""`` if unknown."""
+    """A run's outcome in words: ``ok``, ``<status> at t = <t_fail> s``, or ``""`` if unknown.
+
+    Parameters
+    ----------
+    m : dict
+        The run's marks, from :func:`marks` or :func:`run_marks`.
+    """
     m = _check_marks(m)
     if not m["status"]:
         return ""
@@ -313,7 +328,13 @@ def color_scale(y) -> tuple[float, float, int]:
     Returns ``(top, peak, clipped)``: the scale's top (the largest sample that is not an outlier in
     the sense of the time plots, so a failed run's kN spike does not set it), the largest sample,
     and how many samples lie above the top (drawn at the top colour). ``top`` is 1 when no sample
-    is positive."""
+    is positive.
+
+    Parameters
+    ----------
+    y : array
+        The samples, any shape; non-finite ones are ignored.
+    """
     y = np.asarray(y, float).ravel()
     y = y[np.isfinite(y)]
     if not y.size or not y.max() > 0:
