@@ -321,3 +321,21 @@ def test_decoded_video_of_a_failed_run_shows_its_outcome_before_t_fail(failed_ru
     assert diff > 1.0, diff
     red = fa[0][band]
     assert ((red[..., 0] > 150) & (red[..., 1] < 110) & (red[..., 2] < 110)).sum() > 50  # the failed run's red
+
+
+def test_run_marks_read_a_config_as_the_figures_marks_do():
+    """The video and the replay read status, t_fail and faults from the run directory's files; they get
+    what the figures get from the scenario itself, and a malformed entry is left out, not raised."""
+    from slung import scenarios
+    from slung.plotting import marks, outcome_text, run_marks
+
+    sc = scenarios.get("ring-failure")
+    toml = sc.to_toml()
+    m = run_marks({"status": "diverged", "t_fail": 9.25}, toml)
+    assert m == marks("diverged", 9.25, sc.faults) and len(m["events"]) == 2
+    assert outcome_text(m) == "diverged at t = 9.25 s"
+    assert outcome_text(run_marks({"status": "ok", "t_fail": None}, toml)) == "ok"
+    bad = toml + '\n[[faults]]\nagent = "one"\ntime = 1.0\nkind = "release"\n'
+    assert run_marks({"status": "ok"}, bad)["events"] == m["events"]
+    assert run_marks({"status": 3, "t_fail": "soon"}, "not = [toml") == {"status": None, "t_fail": None, "events": []}
+    assert outcome_text(run_marks({}, "")) == ""
