@@ -11,6 +11,7 @@ theme:
     - navigation.sections
 hooks:
   - docs/_hooks/generate.py
+  - docs/_hooks/gallery.py
 plugins:
   - search
   - mkdocstrings:
@@ -42,6 +43,7 @@ nav:
       - The command line: cli.md
       - What a run writes: outputs.md
       - Scenarios: scenarios.md
+      - Gallery: gallery.md
   - The model:
       - The model and the controller: model.md
       - Departures from the paper: departures.md

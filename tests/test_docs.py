@@ -158,12 +158,33 @@ def test_cli_reference_lists_every_command_and_option():
                 assert opt in ref, (cmd, opt)
 
 
+def _check_gallery(site):
+    """The gallery holds, for every built-in scenario, its fresh outcome and two real PNG images (the
+    video's last frame, 1280 x 720, and the load figure); paper shows its failure."""
+    import struct
+
+    from slung.scenarios import BUILTINS
+
+    page = (site / "gallery/index.html").read_text()
+    for name in BUILTINS:
+        assert f"slung run {name}" in page, name
+        for kind in ("still", "load"):
+            png = (site / "gallery" / f"{name}-{kind}.png").read_bytes()
+            assert png[:8] == b"\x89PNG\r\n\x1a\n" and f"{name}-{kind}.png\"" in page, (name, kind)
+            if kind == "still":
+                assert struct.unpack(">II", png[16:24]) == (1280, 720), name
+    text = re.sub(r"<[^>]+>", "", page)
+    assert re.search(r"slung run paper \(exit 3\): event_limit at t = \d", text), "paper's failure is not shown"
+    assert re.search(r"slung run paper-smooth \(exit 0\): ok", text)
+
+
 def test_mkdocs_build_strict(tmp_path):
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
     p = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(tmp_path / "site")],
-                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=1800)
     assert p.returncode == 0, p.stdout + p.stderr
     site = tmp_path / "site"
+    _check_gallery(site)
     for page in ("reference/config/index.html", "reference/cli/index.html", "reference/api/index.html",
                  "howto/video/index.html", "scenarios/index.html"):
         assert (site / page).is_file(), page
