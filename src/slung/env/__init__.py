@@ -1,0 +1,30 @@
+"""A learning environment: a scenario's closed loop as a vectorised JAX environment.
+
+:func:`make` gives a functional environment (pure ``reset(key, params)`` and ``step(key, state,
+action, params)``, jit- and vmap-able, auto-reset inside ``step``) built from any scenario: the
+team, the payload, the real-world models and faults are the scenario's, and ``params`` is its
+per-trial data (:class:`slung.sim.Trial`), so domain randomisation is another params pytree
+per episode or lane (:meth:`Env.params`). :func:`gymnasium` wraps one environment as a
+``gymnasium.Env`` (numpy in and out).
+
+Action levels: ``residual`` (an addition to the hierarchical controller's thrust and torques),
+``ctbr`` (collective thrust and body rates through the attitude law's rate part), ``rotor``
+(four rotor thrusts). Not built yet: ``attitude`` (thrust and attitude); the JaxMARL, gymnax
+and PettingZoo adapters; drawing params from a sweep's ``[random]`` distributions.
+
+``import slung.env`` does not import gymnasium; :func:`gymnasium` does, when called.
+"""
+
+from ._core import ACTIONS, NOT_BUILT, OBSERVATIONS, WEIGHTS, Env, EnvState, make
+
+
+def gymnasium(scenario, action: str = "residual", obs: str = "global", **kwargs):
+    """One environment as a ``gymnasium.Env`` (numpy in and out; see :mod:`slung.env._gymnasium`).
+
+    Needs ``gymnasium`` (``pip install 'slung[env]'``). Arguments as for :func:`make`."""
+    from ._gymnasium import SlungEnv
+
+    return SlungEnv(scenario, action=action, obs=obs, **kwargs)
+
+
+__all__ = ["ACTIONS", "Env", "EnvState", "NOT_BUILT", "OBSERVATIONS", "WEIGHTS", "gymnasium", "make"]
