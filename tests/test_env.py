@@ -198,3 +198,18 @@ def test_gymnasium_adapter_passes_the_checker():
         obs, r, term, trunc, info = env.step(np.zeros(env.action_space.shape))
         done, steps = term or trunc, steps + 1
     assert steps == 5 and trunc and not term and info["status"] == "ok"
+
+
+@pytest.mark.slow
+def test_observation_reads_the_reference_and_its_rate():
+    e = slung.env.make(_scenario())
+    p = e.default_params
+    s, _ = e.reset(KEY, p)
+    for _ in range(3):
+        s, o, _, _, _ = e.step(KEY, s, jnp.zeros(e.action_shape), p)
+    ref = e._b.reference.derivatives(3 * e.dt, p.ref)
+    st = s.carry.state
+    np.testing.assert_allclose(np.asarray(o[:3]), np.asarray(st.x_L - ref[0]), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(np.asarray(o[3:6]), np.asarray(st.v_L - ref[1]), rtol=0, atol=1e-14)
+    d = np.asarray(st.x_L - st.x[1])
+    np.testing.assert_allclose(np.asarray(o[6 + 17 + 13:6 + 17 + 16]), d / np.linalg.norm(d), atol=1e-14)

@@ -130,7 +130,7 @@ class Env:
 
     def __init__(self, scenario: Scenario, action: str = "residual", obs: str = "global",
                  weights: dict | None = None, episode_length: int | None = None, neighbour_radius: float = 2.0,
-                 **plugins):
+                 lanes: bool = True, **plugins):
         if not isinstance(scenario, Scenario):
             raise ConfigError(f"scenario: expected a slung.Scenario (got {type(scenario).__name__})")
         if action not in ACTIONS:
@@ -159,8 +159,17 @@ class Env:
         self.neighbour_radius = float(neighbour_radius)
         self.dt = float(b.dt)
         self._static, self._plugins = b.static, plugins
-        self._b = b._replace(controller=_ActionController(b.controller, action, M))
-        self._period = control_period(self._b)
+        inner = b.controller
+        if lanes:
+            from ..control import _lanes as control_lanes
+            from ..sim._batching import _lane_last_controller
+
+            if control_lanes.supports(inner):
+                fast = _lane_last_controller(inner)
+                inner = lambda *args: fast(*args)[0]  # noqa: E731  (the row's check runs in control_period)
+        self._b = b._replace(controller=_ActionController(inner, action, M))
+        self._period = control_period(self._b, lanes=bool(lanes))
+        self.lanes = bool(lanes)
         tr = b.trial()
         self.default_params: Trial = tr._replace(sim=tr.sim._replace(n_steps=np.asarray(int(episode_length))))
         self.action_shape = (n, ACTIONS[action])
@@ -230,8 +239,10 @@ class Env:
     def _observe(self, state: EnvState, params: Trial):
         s = state.carry.state
         t = state.k * self.dt
-        ref = self._b.reference.derivatives(t, params.ref)
-        e_L, ev_L = s.x_L - ref[0], s.v_L - ref[1]
+        # the reference and its rate alone (one tangent: its four derivatives cost as much as a step)
+        fn = self._b.reference
+        x_Ld, v_Ld = jax.jvp(lambda tt: fn(tt, params.ref), (jnp.asarray(t, float),), (jnp.ones((), float),))
+        e_L, ev_L = s.x_L - x_Ld, s.v_L - v_Ld
         d = s.x_L[None, :] - s.x
         direction = d / jnp.maximum(jnp.linalg.norm(d, axis=-1, keepdims=True), 1e-12)
         own = jnp.concatenate([s.x - s.x_L[None, :], s.v, s.q, s.w, direction, state.tension[:, None]], -1)
@@ -269,7 +280,8 @@ class Env:
 
 
 def make(scenario, action: str = "residual", obs: str = "global", *, weights: dict | None = None,
-         episode_length: int | None = None, neighbour_radius: float = 2.0, **plugins) -> Env:
+         episode_length: int | None = None, neighbour_radius: float = 2.0, lanes: bool = True,
+         **plugins) -> Env:
     """A functional environment for ``scenario``: pure ``reset`` and ``step``, jit- and vmap-able.
 
     ``env.reset(key, params) -> (state, obs)``;
@@ -304,6 +316,10 @@ def make(scenario, action: str = "residual", obs: str = "global", *, weights: di
         ``event_limit``): ``info["terminated"]``; the time limit is ``info["truncated"]``.
     neighbour_radius : float
         m, for ``obs="local"``.
+    lanes : bool
+        Under ``vmap``, run the plant and the built-in hierarchical controller lane-last, as
+        the simulator's batched programs do (the same equations on contiguous lanes; default).
+        ``False``: the plain ``vmap`` of the unbatched step. Unbatched the two are one program.
     **plugins
         ``controller``, ``allocation``, ``reference``, ``cables``, ``attitude``, as for
         :func:`slung.simulate`.
@@ -312,4 +328,4 @@ def make(scenario, action: str = "residual", obs: str = "global", *, weights: di
         from .. import scenarios as _scenarios
 
         scenario = _scenarios.get(scenario)
-    return Env(scenario, action, obs, weights, episode_length, neighbour_radius, **plugins)
+    return Env(scenario, action, obs, weights, episode_length, neighbour_radius, lanes, **plugins)
