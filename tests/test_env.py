@@ -213,3 +213,22 @@ def test_observation_reads_the_reference_and_its_rate():
     np.testing.assert_allclose(np.asarray(o[3:6]), np.asarray(st.v_L - ref[1]), rtol=0, atol=1e-14)
     d = np.asarray(st.x_L - st.x[1])
     np.testing.assert_allclose(np.asarray(o[6 + 17 + 13:6 + 17 + 16]), d / np.linalg.norm(d), atol=1e-14)
+
+
+def test_params_drawn_from_a_sweeps_random_table():
+    e = slung.env.make(_scenario())
+    rnd = {"load.mass": {"dist": "uniform", "low": 0.8, "high": 1.2, "relative": True}}
+    p = e.sample_params(rnd, 4, seed=3)
+    m = np.asarray(p.plant.m_L)
+    assert m.shape == (4,) and len(set(m.tolist())) == 4
+    base = float(e.default_params.plant.m_L)
+    assert np.all((m >= 0.8 * base) & (m <= 1.2 * base))
+    # the sweep's own draw: trial k of the same spec and seed
+    from slung.sweep._sampling import trial
+    from slung.sweep._spec import load_spec
+
+    spec = load_spec({"base": _scenario().model_dump(exclude_none=True), "random": rnd, "trials": 4, "seed": 3})
+    assert m.tolist() == [trial(spec, k).scenario.load.mass for k in range(4)]
+    assert np.all(np.asarray(p.sim.n_steps) == int(e.default_params.sim.n_steps))
+    with pytest.raises(slung.ConfigError, match="random"):
+        e.sample_params({"load.nope": {"dist": "uniform", "low": 0, "high": 1}}, 2)

@@ -4,13 +4,14 @@
 action, params)``, jit- and vmap-able, auto-reset inside ``step``) built from any scenario: the
 team, the payload, the real-world models and faults are the scenario's, and ``params`` is its
 per-trial data (:class:`slung.sim.Trial`), so domain randomisation is another params pytree
-per episode or lane (:meth:`Env.params`). :func:`gymnasium` wraps one environment as a
+per episode or lane (:meth:`Env.params` from scenarios, :meth:`Env.sample_params` from a sweep's
+``[random]`` table, with the sweep's own per-trial streams). :func:`gymnasium` wraps one environment as a
 ``gymnasium.Env`` (numpy in and out).
 
 Action levels: ``residual`` (an addition to the hierarchical controller's thrust and torques),
 ``ctbr`` (collective thrust and body rates through the attitude law's rate part), ``rotor``
 (four rotor thrusts). Not built yet: ``attitude`` (thrust and attitude); the JaxMARL, gymnax
-and PettingZoo adapters; drawing params from a sweep's ``[random]`` distributions.
+and PettingZoo adapters and a Gymnasium ``VectorEnv``.
 
 ``import slung.env`` does not import gymnasium; :func:`gymnasium` does, when called.
 """

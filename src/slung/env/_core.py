@@ -258,6 +258,30 @@ class Env:
 
     # -- params ------------------------------------------------------------------------------
 
+    def sample_params(self, random: dict, episodes: int, seed: int = 0) -> Trial:
+        """Per-episode params drawn from a sweep's ``[random]`` distributions, stacked.
+
+        ``random`` is the sweep spec's ``[random]`` table as a dict, e.g. ``{"load.mass":
+        {"dist": "uniform", "low": 0.8, "high": 1.2, "relative": True}}``; episode k gets trial k's
+        draw of a sweep of this scenario with that ``seed`` (the same numbers, from
+        ``SeedSequence(seed, spawn_key=(k, 0))``). Drawn on the host, once: pass lane or episode
+        ``k``'s slice to :meth:`reset` and :meth:`step` (a leading axis of ``episodes``).
+        A draw the scenario schema rejects is a ConfigError naming the episode."""
+        from ..sweep._sampling import trial
+        from ..sweep._spec import load_spec
+
+        if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+            raise ConfigError(f"episodes: expected a whole number >= 1 (got {episodes!r})")
+        spec = load_spec({"base": self.scenario.model_dump(exclude_none=True), "random": dict(random),
+                          "trials": int(episodes), "seed": seed})
+        scenarios = []
+        for k in range(int(episodes)):
+            t = trial(spec, k)
+            if t.scenario is None:
+                raise ConfigError(f"random: episode {k}: {t.error}")
+            scenarios.append(t.scenario)
+        return self.params(scenarios)
+
     def params(self, scenarios) -> Trial:
         """Per-trial data of scenarios sharing this environment's static parts, stacked on a
         leading axis (one per episode or lane): domain randomisation as data.
