@@ -112,8 +112,10 @@ def test_failed_status_ends_the_episode(env):
 
 
 @pytest.mark.slow
-def test_zero_residual_is_the_scenarios_closed_loop():
-    sc = _scenario(0.2)
+@pytest.mark.parametrize("name, duration", [("paper-smooth", 0.2), ("paper-gusty", 0.1)])
+def test_zero_residual_is_the_scenarios_closed_loop(name, duration):
+    """paper-gusty: wind, drag and the real-world stage's state carried through the env's steps."""
+    sc = slung.scenarios.get(name).updated(**{"sim.duration": duration})
     e = slung.env.make(sc)
     p = e.default_params
     s, _ = e.reset(KEY, p)
