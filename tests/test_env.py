@@ -234,3 +234,25 @@ def test_params_drawn_from_a_sweeps_random_table():
     assert np.all(np.asarray(p.sim.n_steps) == int(e.default_params.sim.n_steps))
     with pytest.raises(slung.ConfigError, match="random"):
         e.sample_params({"load.nope": {"dist": "uniform", "low": 0, "high": 1}}, 2)
+
+
+@pytest.mark.slow
+def test_gymnasium_vector_env_autoresets_lanes_of_their_own_worlds():
+    gymnasium = pytest.importorskip("gymnasium")
+    sc = _scenario()
+    e = slung.env.make(sc, episode_length=3)  # params carry the episode's length (sim.n_steps)
+    params = e.params([_scenario(**{"load.mass": m}) for m in (0.25, 0.35)])
+    venv = slung.env.gymnasium(sc, num_envs=2, episode_length=3, params=params)
+    assert isinstance(venv, gymnasium.vector.VectorEnv)
+    obs, _ = venv.reset(seed=0)
+    assert obs.shape == (2,) + e.obs_shape and venv.action_space.shape == (2,) + e.action_shape
+    single = slung.env.gymnasium(_scenario(**{"load.mass": 0.35}), episode_length=3)
+    o1, _ = single.reset(seed=0)
+    zero = np.zeros(venv.action_space.shape)
+    for i in range(3):
+        obs, r, term, trunc, info = venv.step(zero)
+        o1, *_ = single.step(zero[1])
+    assert np.all(trunc) and not np.any(term) and np.all(info["_final_obs"])
+    np.testing.assert_allclose(info["final_obs"][1], o1, rtol=0, atol=1e-12)  # lane 1 flies its own load
+    np.testing.assert_array_equal(obs, venv.reset(seed=0)[0])  # same-step autoreset: the next episode's start
+    assert not np.array_equal(info["final_obs"][0], info["final_obs"][1])

@@ -11,21 +11,28 @@ per episode or lane (:meth:`Env.params` from scenarios, :meth:`Env.sample_params
 Action levels: ``residual`` (an addition to the hierarchical controller's thrust and torques),
 ``ctbr`` (collective thrust and body rates through the attitude law's rate part), ``rotor``
 (four rotor thrusts). Not built yet: ``attitude`` (thrust and attitude); the JaxMARL, gymnax
-and PettingZoo adapters and a Gymnasium ``VectorEnv``.
+and PettingZoo adapters.
 
-``import slung.env`` does not import gymnasium; :func:`gymnasium` does, when called.
+``gymnasium(..., num_envs=B)`` is a ``gymnasium.vector.VectorEnv`` over B lanes (same-step
+autoreset). ``import slung.env`` does not import gymnasium; :func:`gymnasium` does, when called.
 """
 
 from ._core import ACTIONS, NOT_BUILT, OBSERVATIONS, WEIGHTS, Env, EnvState, make
 
 
-def gymnasium(scenario, action: str = "residual", obs: str = "global", **kwargs):
-    """One environment as a ``gymnasium.Env`` (numpy in and out; see :mod:`slung.env._gymnasium`).
+def gymnasium(scenario, action: str = "residual", obs: str = "global", *, num_envs: int | None = None, **kwargs):
+    """One environment as a ``gymnasium.Env``, or ``num_envs`` lanes as a
+    ``gymnasium.vector.VectorEnv`` (numpy in and out; see :mod:`slung.env._gymnasium`).
 
-    Needs ``gymnasium`` (``pip install 'slung[env]'``). Arguments as for :func:`make`."""
-    from ._gymnasium import SlungEnv
+    Needs ``gymnasium`` (``pip install 'slung[env]'``). Arguments as for :func:`make`; the
+    vector environment also takes ``params`` (stacked per-trial data, one lane each)."""
+    if num_envs is None:
+        from ._gymnasium import SlungEnv
 
-    return SlungEnv(scenario, action=action, obs=obs, **kwargs)
+        return SlungEnv(scenario, action=action, obs=obs, **kwargs)
+    from ._gymnasium import SlungVectorEnv
+
+    return SlungVectorEnv(scenario, num_envs, action=action, obs=obs, **kwargs)
 
 
 __all__ = ["ACTIONS", "Env", "EnvState", "NOT_BUILT", "OBSERVATIONS", "WEIGHTS", "gymnasium", "make"]
