@@ -73,6 +73,7 @@ nav:
       - Tension allocations: howto/allocations.md
       - Controllers: howto/controllers.md
       - Derivatives of a run: howto/gradients.md
+      - Learning environment: howto/learning.md
   - Reference:
       - Configuration: reference/config.md
       - Commands: reference/cli.md
