@@ -78,3 +78,31 @@ def rows_to_rounding(cols, ref, prefix, n_rows=None):
         assert np.all(np.isfinite(a)) and d <= tol, (k, d, tol)
         worst = max(worst, d / tol)
     return worst
+
+
+def failed_copy(src, dst, t_fail=0.4, spike=2600.0):
+    """``src`` as a run that ended with ``event_limit`` at ``t_fail``: its rows up to t_fail, cable 1's
+    tension jumping to ``spike`` N in the last 5 ms (as a failing run's does), metrics.json saying so,
+    and a release of UAV 2 at 0.2 s, detected at 0.25 s, in config.toml's [[faults]]."""
+    import json
+    import shutil
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    shutil.copytree(src, dst)
+    tab = pq.read_table(dst / "trajectory.parquet")
+    t = tab.column("t").to_numpy()
+    tab = tab.filter(pa.array(t <= t_fail + 1e-9))
+    t = tab.column("t").to_numpy()
+    T1 = tab.column("cable1_tension").to_numpy().copy()
+    T1[t > t_fail - 0.005] = spike
+    tab = tab.set_column(tab.column_names.index("cable1_tension"), "cable1_tension", pa.array(T1))
+    pq.write_table(tab, dst / "trajectory.parquet")
+    m = json.loads((dst / "metrics.json").read_text())
+    m.update(status="event_limit", t_fail=t_fail)
+    (dst / "metrics.json").write_text(json.dumps(m))
+    cfg = (dst / "config.toml").read_text().replace("faults = []", "")
+    (dst / "config.toml").write_text(cfg + '\n[[faults]]\nagent = 2\ntime = 0.2\nkind = "release"\n'
+                                           'detect_delay = 0.05\n')
+    return dst

@@ -14,6 +14,7 @@ import pytest
 from click.testing import CliRunner
 
 from slung.cli import main
+from _fixtures import failed_copy
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -185,29 +186,6 @@ def test_replay_bad_input_and_no_overwrite(short_run, tmp_path):
     assert r.exit_code == 2 and "--out:" in r.stderr and out.read_text() == "mine"
     r = CliRunner().invoke(main, ["replay", str(run_dir), "--out", str(tmp_path / "r.txt")])
     assert r.exit_code == 2 and r.stderr.startswith("error: --out: the replay is an HTML file")
-
-
-def failed_copy(src, dst, t_fail=0.4, spike=2600.0):
-    """``src`` as a run that ended with ``event_limit`` at ``t_fail``: its rows up to t_fail, cable 1's
-    tension jumping to ``spike`` N in the last 5 ms (as a failing run's does), metrics.json saying so,
-    and a release of UAV 2 at 0.2 s, detected at 0.25 s, in config.toml's [[faults]]."""
-    import json
-
-    shutil.copytree(src, dst)
-    tab = pq.read_table(dst / "trajectory.parquet")
-    tab = tab.filter(pa.array(tab.column("t").to_numpy() <= t_fail + 1e-9))
-    t = tab.column("t").to_numpy()
-    T1 = tab.column("cable1_tension").to_numpy().copy()
-    T1[t > t_fail - 0.005] = spike
-    tab = tab.set_column(tab.column_names.index("cable1_tension"), "cable1_tension", pa.array(T1))
-    pq.write_table(tab, dst / "trajectory.parquet")
-    m = json.loads((dst / "metrics.json").read_text())
-    m.update(status="event_limit", t_fail=t_fail)
-    (dst / "metrics.json").write_text(json.dumps(m))
-    cfg = (dst / "config.toml").read_text().replace("faults = []", "")
-    (dst / "config.toml").write_text(cfg + '\n[[faults]]\nagent = 2\ntime = 0.2\nkind = "release"\n'
-                                           'detect_delay = 0.05\n')
-    return dst
 
 
 @pytest.mark.browser
