@@ -283,8 +283,10 @@ def test_an_option_this_xla_does_not_know_is_dropped_not_fatal(monkeypatch):
 @pytest.mark.slow
 def test_a_large_team_with_the_compile_options_matches_one_without(monkeypatch):
     """A ring of 1000 agents, where this XLA would hand reductions to YNNPACK: 0.03 s of rows with
-    slung's compile options equal those without them to 1e-9 relative (only the summation order
-    of the reductions differs). Each setting is its own program."""
+    slung's compile options equal those without them to 1e-9 of each column's largest magnitude
+    (only the summation order of the reductions differs, and its rounding reaches a small entry
+    through the large ones of its column: measured 2.2e-12 N m on a 1.1e-3 N m torque whose column
+    holds 9.2 N m). Each setting is its own program."""
     sc = slung.scenarios.get("ring", 1000).updated(**{"sim.duration": 0.03})
     cols, ynn = {}, {}
     for on in ("1", "0"):
@@ -298,7 +300,8 @@ def test_a_large_team_with_the_compile_options_matches_one_without(monkeypatch):
         pytest.skip("not on this host: this XLA makes no YNNPACK fusions")
     assert cols["1"].keys() == cols["0"].keys()
     for k in cols["1"]:
-        np.testing.assert_allclose(cols["1"][k], cols["0"][k], rtol=1e-9, atol=1e-12, err_msg=k)
+        scale = float(np.max(np.abs(cols["0"][k]), initial=0.0))
+        np.testing.assert_allclose(cols["1"][k], cols["0"][k], rtol=0, atol=1e-9 * max(scale, 1e-3), err_msg=k)
 
 
 # ------------------------------------------------------------------------------ one trace per program
