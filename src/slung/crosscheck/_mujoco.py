@@ -1,0 +1,466 @@
+"""The team and its load as a MuJoCo model, and slung's runs replayed in it.
+
+The model (:func:`mjcf`) is built from the scenario alone, with none of slung's plant code:
+
+* one free body per UAV: its mass and diagonal inertia (``team.mass``, ``team.inertia``), the
+  inertia axes along the body axes, a site at the centre of mass whose z axis is the thrust axis;
+* one free body for the load: a sphere of ``load.mass``; MuJoCo needs a positive inertia, so it
+  gets a tiny isotropic one (:data:`LOAD_INERTIA`, 1e-9 kg m^2). Its attachment sites sit at its
+  centre (``attach=None``), so the cables exert no torque on it and its rotation is decoupled; a
+  rigid-body payload is the same model with a real inertia and ``attach`` offsets;
+* one spatial tendon per cable from the UAV's site to the load's, ``limited`` with range
+  [0, L_i]: a unilateral constraint that only pulls, active once the cable reaches L_i;
+* per UAV four actuators on its site: the thrust f_i along the site's z axis and the body
+  torques tau_i about its x, y and z axes (gear in the site frame, so the thrust follows the
+  body at every integrator stage);
+* gravity -z of ``sim.gravity``; contacts disabled (no body touches another), no air, no damping.
+
+Cable stiffness: MuJoCo's constraints are soft. The tendon limits use ``solreflimit =
+(2 h, 1)`` with h the MuJoCo time step (the stiffest time constant MuJoCo accepts, critically
+damped, so a taut event dissipates the extension rate in about 2 h and does not bounce: the
+inelastic impulse of slung's plant, spread over a fraction of a millisecond) and ``solimplimit =
+(0.9999, 0.9999, 0.001, 0.5, 2)`` (the largest impedance MuJoCo allows). With the default
+h = control_dt / 10 = 0.1 ms and RK4, a cable under 0.7 N stretches by about 1e-11 m.
+
+Two checks run on that model:
+
+* :func:`replay` (open loop): slung's recorded thrusts and torques, held over each control
+  period (zero-order hold), drive the MuJoCo team from the run's first row, and the MuJoCo
+  state after every period is compared with the run's next row;
+* :func:`closed_loop`: slung's own controller (and reference) is evaluated on MuJoCo's state
+  every control period and its inputs drive MuJoCo, and the flight is compared with slung's
+  run of the same scenario. Here each model is closed by the same feedback, so the comparison
+  holds over the whole flight, while an open-loop replay drifts (the attitude under fixed torques
+  is a double integrator, and any attitude difference turns into a position one through the
+  thrust).
+
+Scenarios with real-world effects (``[world]``: wind, drag, rotor models, noise) or with
+another cable model than ``pull-only`` are refused: the MuJoCo model has none of them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from .._config import Scenario
+from ..errors import ConfigError
+
+#: The load's inertia in the MuJoCo model, kg m^2 (isotropic); a point mass has none, MuJoCo needs one.
+LOAD_INERTIA = 1e-9
+#: MuJoCo time steps per control period.
+STEPS_PER_PERIOD = 10
+#: ``solimplimit`` of the cables: the largest impedance MuJoCo allows (0.9999), at every extension.
+SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+#: ``solreflimit`` damping ratio of the cables. MuJoCo's limit is a spring-damper that can only pull,
+#: so a taut event rebounds with the extension rate it has when the force would turn to a push:
+#: e^-2 = 13.5 % of the impact speed at critical damping (1), about 1 / (4 dampratio^2) overdamped
+#: (1 % at 5). slung's taut event is inelastic (0 %).
+DAMPRATIO = 5.0
+#: Tensions are not compared this many control periods either side of a taut event.
+EVENT_WINDOW = 2
+
+
+def _mujoco():
+    try:
+        import mujoco
+    except ImportError:
+        raise ConfigError("mujoco: not installed; the cross-check needs it (pip install 'slung[crosscheck]')") from None
+    return mujoco
+
+
+def _check(sc: Scenario) -> None:
+    if not isinstance(sc, Scenario):
+        raise ConfigError(f"sc: expected a slung.Scenario, got {type(sc).__name__}")
+    from .. import world
+
+    if world.enabled(sc):
+        raise ConfigError("sc: has real-world effects ([world]), which the MuJoCo model does not have")
+    if sc.sim.cables != "pull-only":
+        raise ConfigError(f"sim.cables: the MuJoCo model has pull-only cables only (got {sc.sim.cables!r})")
+
+
+def _f(v) -> str:
+    return " ".join(repr(float(x)) for x in np.ravel(v))
+
+
+def mjcf(sc: Scenario, *, steps_per_period: int = STEPS_PER_PERIOD, timeconst: float | None = None,
+         dampratio: float = DAMPRATIO, load_inertia=LOAD_INERTIA, attach=None) -> str:
+    """The MJCF text of the team and its load (see the module docstring for what it holds).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario whose masses, inertias, cable lengths, initial positions and gravity are used.
+    steps_per_period : int
+        MuJoCo time steps per control period: h = ``sim.control_dt`` / ``steps_per_period``.
+    timeconst : float, optional
+        The cables' ``solreflimit`` time constant, s; default 2 h, the stiffest MuJoCo accepts.
+    dampratio : float
+        The cables' ``solreflimit`` damping ratio; default :data:`DAMPRATIO`.
+    load_inertia : float or array_like
+        The load's inertia diagonal, kg m^2 (one value: isotropic); default :data:`LOAD_INERTIA`.
+    attach : array_like, optional
+        (n, 3) cable attachment points on the load in its body frame, m; default all at its centre
+        (a point-mass load).
+    """
+    _check(sc)
+    if not (isinstance(steps_per_period, (int, np.integer)) and steps_per_period >= 1):
+        raise ConfigError(f"steps_per_period: must be a positive integer (got {steps_per_period!r})")
+    n = sc.team.n
+    h = sc.sim.control_dt / steps_per_period
+    tc = 2 * h if timeconst is None else float(timeconst)
+    J_L = np.broadcast_to(np.asarray(load_inertia, float), (3,))
+    attach = np.zeros((n, 3)) if attach is None else np.asarray(attach, float).reshape(n, 3)
+    g = sc.sim.gravity
+    m, J, L = np.asarray(sc.team.mass, float), np.asarray(sc.team.inertia, float), np.asarray(sc.team.cable_length, float)
+    x0 = np.asarray(sc.team.position, float)
+    size = 0.05
+    lines = [
+        '<mujoco model="slung-team">',
+        '  <compiler inertiafromgeom="false" angle="radian"/>',
+        f'  <option timestep="{h!r}" integrator="RK4" gravity="0 0 {-g!r}" solver="Newton" iterations="100" '
+        'tolerance="1e-12" density="0" viscosity="0">',
+        '    <flag contact="disable"/>',
+        '  </option>',
+        '  <worldbody>',
+    ]
+    for i in range(n):
+        lines += [
+            f'    <body name="uav{i + 1}" pos="{_f(x0[i])}">',
+            '      <freejoint/>',
+            f'      <inertial pos="0 0 0" mass="{float(m[i])!r}" diaginertia="{_f(J[i])}"/>',
+            f'      <geom type="box" size="{size} {size} {size / 4}" contype="0" conaffinity="0" mass="0"/>',
+            f'      <site name="uav{i + 1}"/>',
+            '    </body>',
+        ]
+    lines += [
+        f'    <body name="load" pos="{_f(sc.load.position)}">',
+        '      <freejoint/>',
+        f'      <inertial pos="0 0 0" mass="{float(sc.load.mass)!r}" diaginertia="{_f(J_L)}"/>',
+        f'      <geom type="sphere" size="{size / 2}" contype="0" conaffinity="0" mass="0"/>',
+    ]
+    lines += [f'      <site name="load{i + 1}" pos="{_f(attach[i])}"/>' for i in range(n)]
+    lines += ['    </body>', '  </worldbody>', '  <tendon>']
+    for i in range(n):
+        lines += [
+            f'    <spatial name="cable{i + 1}" limited="true" range="0 {float(L[i])!r}" '
+            f'solreflimit="{tc!r} {float(dampratio)!r}" solimplimit="{_f(SOLIMP)}">',
+            f'      <site site="uav{i + 1}"/>',
+            f'      <site site="load{i + 1}"/>',
+            '    </spatial>',
+        ]
+    lines += ['  </tendon>', '  <actuator>']
+    for i in range(n):
+        for j, gear in enumerate(("0 0 1 0 0 0", "0 0 0 1 0 0", "0 0 0 0 1 0", "0 0 0 0 0 1")):
+            name = ("thrust", "tau_x", "tau_y", "tau_z")[j]
+            lines.append(f'    <general name="uav{i + 1}_{name}" site="uav{i + 1}" gear="{gear}"/>')
+    lines += ['  </actuator>', '</mujoco>', '']
+    return "\n".join(lines)
+
+
+class Team:
+    """A scenario's team as a compiled MuJoCo model, with the state's addresses in it.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario (see :func:`mjcf`).
+    steps_per_period : int
+        MuJoCo time steps per control period.
+    kw : dict
+        Further keywords of :func:`mjcf` (``timeconst``, ``load_inertia``, ``attach``).
+
+    Attributes
+    ----------
+    xml : str
+        The MJCF text.
+    model : mujoco.MjModel
+        The compiled model.
+    data : mujoco.MjData
+        Its state.
+    """
+
+    def __init__(self, sc: Scenario, *, steps_per_period: int = STEPS_PER_PERIOD, **kw):
+        mj = _mujoco()
+        self.mj = mj
+        self.scenario = sc
+        self.n = sc.team.n
+        self.steps_per_period = int(steps_per_period)
+        self.xml = mjcf(sc, steps_per_period=steps_per_period, **kw)
+        self.model = mj.MjModel.from_xml_string(self.xml)
+        self.data = mj.MjData(self.model)
+        bid = [mj.mj_name2id(self.model, mj.mjtObj.mjOBJ_BODY, f"uav{i + 1}") for i in range(self.n)]
+        bid.append(mj.mj_name2id(self.model, mj.mjtObj.mjOBJ_BODY, "load"))
+        jnt = [int(self.model.body_jntadr[b]) for b in bid]
+        self._qadr = np.array([self.model.jnt_qposadr[j] for j in jnt])
+        self._vadr = np.array([self.model.jnt_dofadr[j] for j in jnt])
+
+    def set_state(self, x, v, q, w, x_L, v_L, w_L=None, q_L=None) -> None:
+        """Put slung's state (SI; ``q`` scalar first, body to world; ``w`` in the body frame) into
+        the MuJoCo data, the load level and not rotating unless ``q_L``/``w_L`` are given."""
+        d, mj = self.data, self.mj
+        mj.mj_resetData(self.model, d)
+        x, v, q, w = (np.asarray(a, float) for a in (x, v, q, w))
+        for i in range(self.n):
+            a, b = self._qadr[i], self._vadr[i]
+            d.qpos[a:a + 3], d.qpos[a + 3:a + 7] = x[i], q[i] / np.linalg.norm(q[i])
+            d.qvel[b:b + 3], d.qvel[b + 3:b + 6] = v[i], w[i]  # free joint: world linear, body angular
+        a, b = self._qadr[-1], self._vadr[-1]
+        d.qpos[a:a + 3] = x_L
+        d.qpos[a + 3:a + 7] = [1.0, 0, 0, 0] if q_L is None else q_L
+        d.qvel[b:b + 3] = v_L
+        d.qvel[b + 3:b + 6] = 0.0 if w_L is None else w_L
+        mj.mj_forward(self.model, d)
+
+    def state(self) -> dict:
+        """The MuJoCo state as slung's fields (numpy): ``x, v, q, w, x_L, v_L``."""
+        d = self.data
+        qa = np.stack([d.qpos[a:a + 7] for a in self._qadr[:-1]])
+        va = np.stack([d.qvel[b:b + 6] for b in self._vadr[:-1]])
+        a, b = self._qadr[-1], self._vadr[-1]
+        return {"x": qa[:, :3].copy(), "v": va[:, :3].copy(), "q": qa[:, 3:].copy(), "w": va[:, 3:].copy(),
+                "x_L": d.qpos[a:a + 3].copy(), "v_L": d.qvel[b:b + 3].copy()}
+
+    def set_inputs(self, f, tau) -> np.ndarray:
+        """Hold the thrusts ``f`` (n,) N and body torques ``tau`` (n, 3) N m from now on; returns the
+        cable tensions (n,) N at the current state with these inputs (slung's row tension)."""
+        ctrl = np.concatenate([np.asarray(f, float)[:, None], np.asarray(tau, float)], axis=1)
+        self.data.ctrl[:] = ctrl.ravel()
+        self.mj.mj_forward(self.model, self.data)
+        return self.tensions()
+
+    def advance(self) -> None:
+        """Advance one control period with the inputs held."""
+        self.mj.mj_step(self.model, self.data, nstep=self.steps_per_period)
+
+    def period(self, f, tau) -> None:
+        """Advance one control period with the thrusts ``f`` (n,) N and body torques ``tau``
+        (n, 3) N m held."""
+        self.set_inputs(f, tau)
+        self.advance()
+
+    def tensions(self) -> np.ndarray:
+        """(n,) cable tensions of the last evaluation: each tendon limit's constraint force, N (0 if slack)."""
+        d, m = self.data, self.model
+        T = np.zeros(self.n)
+        for k in range(d.nefc):
+            if d.efc_type[k] == self.mj.mjtConstraint.mjCNSTR_LIMIT_TENDON:
+                T[d.efc_id[k]] += d.efc_force[k]
+        return T
+
+    def cable_lengths(self) -> np.ndarray:
+        """(n,) distances |x_L - x_i| (the tendons' lengths), m."""
+        return self.data.ten_length[: self.n].copy()
+
+
+def _angle_deg(q1, q2):
+    """Rotation angle between unit quaternions (..., 4), degrees."""
+    dot = np.abs(np.sum(q1 * q2, axis=-1) / (np.linalg.norm(q1, axis=-1) * np.linalg.norm(q2, axis=-1)))
+    return np.degrees(2 * np.arccos(np.clip(dot, -1.0, 1.0)))
+
+
+class Deviation(NamedTuple):
+    """MuJoCo against slung over a flight, per logged row.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        (T,) times, s.
+    load : numpy.ndarray
+        (T,) |x_L(MuJoCo) - x_L(slung)|, m.
+    uav : numpy.ndarray
+        (T,) the largest over the UAVs of |x_i(MuJoCo) - x_i(slung)|, m.
+    attitude : numpy.ndarray
+        (T,) the largest over the UAVs of the rotation angle between the two attitudes, degrees.
+    tension : numpy.ndarray
+        (T,) the largest over the cables of the tension difference, N, at the row's state and
+        inputs (MuJoCo's constraint force, which includes its soft-constraint reaction); 0 within
+        :data:`EVENT_WINDOW` control periods of a taut event (see :func:`replay`).
+    stretch : numpy.ndarray
+        (T,) the largest cable length excess in MuJoCo, max(|x_L - x_i| - L_i, 0), m.
+    """
+
+    t: np.ndarray
+    load: np.ndarray
+    uav: np.ndarray
+    attitude: np.ndarray
+    tension: np.ndarray
+    stretch: np.ndarray
+
+    def upto(self, t_end: float) -> "Deviation":
+        """The rows with t <= ``t_end`` (s)."""
+        k = self.t <= t_end + 1e-12
+        return Deviation(*(a[k] for a in self))
+
+    def summary(self) -> dict:
+        """The largest deviations: ``load_mm``, ``uav_mm``, ``position_mm`` (both), ``attitude_deg``,
+        ``tension_N``, ``stretch_mm``, and ``horizon_s``."""
+        load, uav = float(self.load.max()) * 1e3, float(self.uav.max()) * 1e3
+        return {"horizon_s": float(self.t[-1]), "load_mm": load, "uav_mm": uav, "position_mm": max(load, uav),
+                "attitude_deg": float(self.attitude.max()), "tension_N": float(self.tension.max()),
+                "stretch_mm": float(self.stretch.max()) * 1e3}
+
+
+def _rows(result):
+    """The run's rows as arrays: t, x, v, q, w, x_L, v_L, f, tau, T."""
+    log = result.log
+    if log is None:
+        raise ConfigError("result: keeps no rows (run it with keep_rows=True)")
+    s = log["state"]
+    a = lambda v: np.asarray(v, float)  # noqa: E731
+    return dict(t=a(log["t"]), x=a(s.x), v=a(s.v), q=a(s.q), w=a(s.w), x_L=a(s.x_L), v_L=a(s.v_L),
+                f=a(log["f"]), tau=a(log["tau"]), T=a(log["T"]), impulse=a(log["impulse"]))
+
+
+def _deviation(t, got, rows, T_mj, L, N):
+    """Rows 1..N of the run against MuJoCo's states after periods 0..N-1. The tensions are compared
+    at the same states and inputs (MuJoCo's constraint force at the row's state with the inputs of
+    the period it starts, as slung's row tension is), away from taut events: rows within :data:`EVENT_WINDOW` control
+    periods of a period with a taut impulse in slung are left out (an impulse is an instant in
+    slung and a force over about 2 h in MuJoCo, so their forces cannot be compared there)."""
+    x, x_L, q = np.stack([g["x"] for g in got]), np.stack([g["x_L"] for g in got]), np.stack([g["q"] for g in got])
+    r = np.linalg.norm(x_L[:, None, :] - x, axis=-1)
+    ev = rows["impulse"][: N + 1].max(axis=-1) > 0
+    near = np.convolve(ev.astype(float), np.ones(2 * EVENT_WINDOW + 1), mode="same")[1: N + 1] > 0
+    dT = np.abs(np.asarray(T_mj) - rows["T"][1: N + 1]).max(axis=-1)
+    return Deviation(
+        t=np.asarray(t),
+        load=np.linalg.norm(x_L - rows["x_L"][1: N + 1], axis=-1),
+        uav=np.linalg.norm(x - rows["x"][1: N + 1], axis=-1).max(axis=-1),
+        attitude=_angle_deg(q, rows["q"][1: N + 1]).max(axis=-1),
+        tension=np.where(near, 0.0, dT),
+        stretch=np.maximum(r - L, 0.0).max(axis=-1),
+    )
+
+
+def _periods(rows, horizon, dt) -> int:
+    """Control periods to run: the run's rows less the first, or fewer for a ``horizon`` (s)."""
+    N = len(rows["t"]) - 1
+    if horizon is not None:
+        if not (math.isfinite(horizon) and horizon > 0):
+            raise ConfigError(f"horizon: must be a positive number of seconds (got {horizon!r})")
+        N = min(N, int(round(horizon / dt)))
+    if N < 1:
+        raise ConfigError("result: has fewer than two rows, nothing to compare")
+    return N
+
+
+def _start(team: Team, rows, k=0):
+    team.set_state(rows["x"][k], rows["v"][k], rows["q"][k], rows["w"][k], rows["x_L"][k], rows["v_L"][k])
+
+
+def replay(result, *, horizon: float | None = None, steps_per_period: int = STEPS_PER_PERIOD,
+           model: Scenario | None = None, **kw) -> Deviation:
+    """Open-loop replay of a slung run in MuJoCo.
+
+    From the run's first row, every control period the row's thrusts and body torques drive the
+    MuJoCo team (held over the period), and its state at the period's end is compared with the
+    next row. The deviation's rows are rows 1.. of the run (the first is the common start).
+
+    Parameters
+    ----------
+    result : slung.Result
+        A run with its rows (``keep_rows``), of a scenario :func:`mjcf` accepts.
+    horizon : float, optional
+        Replay only this long, s (default the whole run).
+    steps_per_period : int
+        MuJoCo time steps per control period.
+    model : Scenario, optional
+        The scenario the MuJoCo model is built from (default the run's own): another one measures
+        what a model error does to the replay.
+    kw : dict
+        Further keywords of :func:`mjcf`.
+    """
+    sc = result.scenario
+    team = Team(sc if model is None else model, steps_per_period=steps_per_period, **kw)
+    if sc.sim.log_every != 1:
+        raise ConfigError("result: a replay needs every control period's row (sim.log_every = 1)")
+    rows = _rows(result)
+    N = _periods(rows, horizon, sc.sim.control_dt)
+    _start(team, rows)
+    team.set_inputs(rows["f"][0], rows["tau"][0])
+    got, T_mj = [], []
+    for k in range(N):
+        team.advance()
+        got.append(team.state())
+        T_mj.append(team.set_inputs(rows["f"][k + 1], rows["tau"][k + 1]))
+    return _deviation(rows["t"][1:N + 1], got, rows, T_mj, np.asarray(sc.team.cable_length), N)
+
+
+def closed_loop(result, *, horizon: float | None = None, steps_per_period: int = STEPS_PER_PERIOD,
+                **kw) -> Deviation:
+    """slung's controller flying the MuJoCo team, against slung's own run of the scenario.
+
+    Every control period the scenario's reference and controller (the same plug-ins and memory
+    that slung's run uses, evaluated on MuJoCo's state) give the inputs, held over the period in
+    MuJoCo. The deviation compares MuJoCo's state at row k's time with row k, for rows 1..
+
+    Parameters
+    ----------
+    result : slung.Result
+        slung's run of the scenario, with its rows.
+    horizon : float, optional
+        Fly only this long, s (default the whole run).
+    steps_per_period : int
+        MuJoCo time steps per control period.
+    kw : dict
+        Further keywords of :func:`mjcf`.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from ..dynamics import State
+    from ..sim._build import build
+
+    sc = result.scenario
+    if sc.sim.log_every != 1:
+        raise ConfigError("result: the comparison needs every control period's row (sim.log_every = 1)")
+    team = Team(sc, steps_per_period=steps_per_period, **kw)
+    b = build(sc)
+    rows = _rows(result)
+    dt = b.dt
+
+    @jax.jit
+    def control(t, s, mem):
+        ref = b.reference.derivatives(t, b.ref)
+        u, mem2, _ = b.controller(t, s, ref, b.control, mem)
+        return u.f, u.tau, mem2
+
+    _start(team, rows)
+    mem = b.memory0
+    N = _periods(rows, horizon, dt)
+
+    def inputs(k):
+        nonlocal mem
+        st = team.state()
+        s = State(*(jnp.asarray(st[key]) for key in ("x", "v", "q", "w", "x_L", "v_L")))
+        f, tau, mem = control(jnp.asarray(k * dt), s, mem)
+        return team.set_inputs(np.asarray(f), np.asarray(tau))
+
+    inputs(0)
+    got, T_mj = [], []
+    for k in range(N):
+        team.advance()
+        got.append(team.state())
+        T_mj.append(inputs(k + 1))
+    return _deviation(rows["t"][1:N + 1], got, rows, T_mj, np.asarray(sc.team.cable_length), N)
+
+
+def first_divergence(dev: Deviation, *, position: float, attitude: float) -> float:
+    """The first time (s) at which the position deviation exceeds ``position`` (m) or the attitude one
+    ``attitude`` (deg); ``inf`` when it never does.
+
+    Parameters
+    ----------
+    dev : Deviation
+        A comparison.
+    position : float
+        Position threshold, m.
+    attitude : float
+        Attitude threshold, degrees.
+    """
+    bad = (np.maximum(dev.load, dev.uav) > position) | (dev.attitude > attitude)
+    return float(dev.t[np.argmax(bad)]) if bad.any() else math.inf
