@@ -1,0 +1,138 @@
+"""slung's pull-only plant against an independent simulator: the same team built in MuJoCo.
+
+:mod:`slung.crosscheck` writes the scenario as MJCF (free bodies, spatial tendons limited to
+[0, L_i], thrust and torque actuators on each UAV's site) and drives it with slung's recorded
+inputs (open loop) or with slung's controller evaluated on MuJoCo's state (closed loop). The
+tolerances are the measured deviations (``benchmarks/crosscheck_mujoco.py``) with a margin of
+about ten; where the residual comes from is said at each one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import slung
+
+mujoco = pytest.importorskip("mujoco")
+
+from slung import crosscheck as cc  # noqa: E402
+
+#: The drop's first taut event, replayed at a 10 us MuJoCo step: measured 0.023 mm.
+TAUT_MM = 0.2
+
+
+def _smooth(duration=1.0):
+    return slung.scenarios.get("paper-smooth").updated(**{"sim.duration": duration})
+
+
+def _drop(duration):
+    """paper-smooth with the load 5 cm above its place: every cable starts slack, and the load falls
+    onto them (slung's taut events: cable 3 at 0.058 s and 0.251 s, cables 1 and 2 6 us apart at 0.267 s)."""
+    return _smooth(duration).updated(**{"load.position": [0.0, 0.0, 0.05]})
+
+
+def test_the_model_is_the_scenario():
+    """Masses, inertias, cable lengths, gravity, time step, actuators and constraint settings of the
+    MJCF are the scenario's and the stated ones; nothing touches anything."""
+    sc = _smooth()
+    team = cc.Team(sc)
+    m = team.model
+    n = sc.team.n
+    assert (m.nbody, m.nu, m.ntendon) == (n + 2, 4 * n, n)
+    np.testing.assert_array_equal(m.body_mass[1:], [*sc.team.mass, sc.load.mass])
+    np.testing.assert_array_equal(m.body_inertia[1:n + 1], sc.team.inertia)
+    np.testing.assert_array_equal(m.body_inertia[n + 1], [cc.LOAD_INERTIA] * 3)
+    np.testing.assert_array_equal(m.tendon_range, [[0.0, L] for L in sc.team.cable_length])
+    assert m.tendon_limited.all()
+    np.testing.assert_array_equal(m.tendon_solref_lim, [[2 * m.opt.timestep, cc.DAMPRATIO]] * n)
+    np.testing.assert_array_equal(m.opt.gravity, [0.0, 0.0, -sc.sim.gravity])
+    assert m.opt.timestep == sc.sim.control_dt / cc.STEPS_PER_PERIOD
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+    # thrust along the site's z axis, torques about its axes (the site is the body frame)
+    np.testing.assert_array_equal(m.actuator_gear[:4, :6], np.hstack([np.zeros((4, 2)), np.eye(4)]))
+    np.testing.assert_array_equal(m.site_quat[:n], [[1.0, 0, 0, 0]] * n)
+
+
+def test_a_hanging_load_stretches_its_cable_by_nanometres():
+    """The soft tendon limit as an inextensible cable: UAV 1 held still by its thrust carries the
+    load at rest on its cable, UAVs 2 and 3 hover beside the load on slack cables. The tension is
+    m_L g, and the extension is MuJoCo's constraint softness alone: at rest its soft constraint
+    balances d k r = (1 - d) a0, with the impedance d = 0.9999, the stiffness
+    k = 1 / (d tc zeta)^2 and a0 = g (1 + m_L / m_1) the extension's acceleration without the
+    cable, so r = (1 - d) d a0 (tc zeta)^2 = 1.42e-9 m at tc = 0.2 ms, zeta = 5 (measured
+    1.42e-9 m)."""
+    sc = _smooth()
+    team = cc.Team(sc)
+    L = sc.team.cable_length[0]
+    x = np.array([[0.0, 0, L], [0.3, 0, 0], [-0.3, 0, 0]])
+    team.set_state(x, np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)), np.zeros((3, 3)), np.zeros(3), np.zeros(3))
+    m, m_L, g = np.asarray(sc.team.mass), sc.load.mass, sc.sim.gravity
+    f = m * g
+    f[0] += m_L * g
+    for _ in range(200):
+        team.period(f, np.zeros((3, 3)))
+    T = team.set_inputs(f, np.zeros((3, 3)))
+    assert abs(T[0] - m_L * g) < 1e-9 * m_L * g and (T[1:] == 0).all()
+    stretch = team.cable_lengths()[0] - L
+    d, tc, zeta = cc.SOLIMP[0], 2 * team.model.opt.timestep, cc.DAMPRATIO
+    assert stretch == pytest.approx((1 - d) * d * g * (1 + m_L / m[0]) * (tc * zeta) ** 2, rel=1e-3)
+    np.testing.assert_allclose(team.state()["x_L"], 0.0, atol=1e-9)
+    np.testing.assert_allclose(team.state()["x"], x, atol=1e-9)
+
+
+@pytest.mark.slow
+def test_open_loop_replay_of_paper_smooth_agrees_to_a_micrometre():
+    """1 s of paper-smooth (every cable taut): the recorded inputs replayed open loop in MuJoCo.
+
+    Measured: load 6.0e-5 mm, UAV 1.4e-5 mm, attitude 2.4e-6 deg, tension 4.6e-5 N, MuJoCo's cable
+    stretch 6.7e-5 mm. The positions' residual is MuJoCo's constraint softness (it shrinks with the
+    stretch as MuJoCo's step is refined: 2.8e-6 mm at 25 us); the attitude's is slung's own RK4 step
+    (slung at ten plant sub-steps per period moves its attitude by the same 2.4e-6 deg). A model 1 %
+    off in the load mass parts by 8 mm, so the check can tell."""
+    r = slung.simulate(_smooth())
+    s = cc.replay(r).summary()
+    assert s["horizon_s"] == pytest.approx(0.999)
+    assert s["load_mm"] < 1e-3 and s["uav_mm"] < 1e-3
+    assert s["attitude_deg"] < 3e-5
+    assert s["tension_N"] < 5e-4
+    assert s["stretch_mm"] < 1e-3
+    off = cc.replay(r, model=r.scenario.updated(**{"load.mass": 1.01 * r.scenario.load.mass})).summary()
+    assert off["load_mm"] > 1.0
+
+
+@pytest.mark.slow
+def test_slungs_controller_flies_the_mujoco_team_as_it_flies_slungs():
+    """The closed loop: slung's controller on MuJoCo's state each control period, against slung's own
+    run, over 1 s of paper-smooth. Measured: load 6.0e-5 mm, UAV 8.7e-5 mm, attitude 5.6e-5 deg
+    (the attitude loop's gain turns the plants' micrometre differences into these torques)."""
+    r = slung.simulate(_smooth())
+    s = cc.closed_loop(r).summary()
+    assert s["load_mm"] < 1e-3 and s["uav_mm"] < 1e-3
+    assert s["attitude_deg"] < 1e-3
+    assert s["tension_N"] < 5e-4
+
+
+@pytest.mark.slow
+def test_a_taut_event_agrees_to_micrometres():
+    """The drop's first taut event (cable 3 at 0.058 s, 0.17 N s) and the 0.14 s after it, replayed
+    open loop with MuJoCo's step at 10 us (the cable's time constant 20 us). Measured over the first
+    0.2 s: load 0.023 mm, UAV 0.009 mm (0.11 and 0.05 mm at MuJoCo's default 100 us step). The
+    residual is the soft limit's impact, spread over about 2 time constants and rebounding with
+    about 1 % of the impact speed, where slung's impulse is instant and inelastic; slung against
+    itself at ten plant sub-steps moves the load by 0.04 mm over 0.3 s of the same drop."""
+    r = slung.simulate(_drop(0.2))
+    assert np.asarray(r.log["impulse"]).max() > 0.1  # the event happened in slung
+    s = cc.replay(r, steps_per_period=100).summary()
+    assert s["load_mm"] < TAUT_MM and s["uav_mm"] < TAUT_MM
+    assert s["attitude_deg"] < 3e-5
+
+
+def test_effects_mujoco_does_not_model_are_refused():
+    with pytest.raises(slung.ConfigError, match=r"^sc: has real-world effects"):
+        cc.mjcf(slung.scenarios.get("paper-gusty"))
+    with pytest.raises(slung.ConfigError, match=r"^sim.cables: the MuJoCo model has pull-only cables only"):
+        cc.mjcf(_smooth().updated(**{"sim.cables": "rigid"}))
+    with pytest.raises(slung.ConfigError, match=r"^steps_per_period: must be a positive integer"):
+        cc.mjcf(_smooth(), steps_per_period=0)
