@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
+import os
+import sys
 import time
 from pathlib import Path
 
@@ -32,6 +33,9 @@ import numpy as np
 import slung
 from slung import crosscheck as cc
 from slung.crosscheck._mujoco import _angle_deg
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _machine import machine  # noqa: E402
 
 
 def drop():
@@ -92,8 +96,7 @@ def main():
                  (10, 100, 400))
     out = {"command": "python benchmarks/crosscheck_mujoco.py" + (f" --duration {args.duration:g}" if args.duration != 5 else "")
            + (f" --event-horizon {H:g}" if H != 0.3 else ""),
-           "mujoco": mujoco.__version__, "slung": slung.__version__, "python": platform.python_version(),
-           "cpu": platform.processor() or platform.machine(), "rows": rows}
+           "mujoco": mujoco.__version__, "slung": slung.__version__, "machine": machine(), "rows": rows}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=2) + "\n")
     print(f"\nwrote {args.out}")

@@ -82,6 +82,28 @@ def test_a_hanging_load_stretches_its_cable_by_nanometres():
     np.testing.assert_allclose(team.state()["x"], x, atol=1e-9)
 
 
+def test_a_taut_event_in_mujoco_rebounds_with_one_percent_of_its_speed():
+    """Where the two models differ by construction: slung's taut event is inelastic, MuJoCo's soft
+    limit (a spring and a damper that may only pull) lets go with part of the impact speed. Without
+    gravity, the load reaching its cable's length at 1 m/s away from UAV 1 leaves at 1.08 % of that
+    with the damping ratio of 5 (15.9 % at MuJoCo's usual 1); measured, bound 1.5 %."""
+    sc = _smooth()
+    rebound = {}
+    for zeta in (1.0, cc.DAMPRATIO):
+        team = cc.Team(sc, dampratio=zeta)
+        team.model.opt.gravity[:] = 0.0
+        L = sc.team.cable_length[0]
+        x = np.array([[0.0, 0, L - 1e-3], [0.3, 0, 0], [-0.3, 0, 0]])
+        v_L = np.array([0.0, 0.0, -1.0])
+        team.set_state(x, np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)), np.zeros((3, 3)), np.zeros(3), v_L)
+        for _ in range(20):
+            team.period(np.zeros(3), np.zeros((3, 3)))
+        st = team.state()
+        rebound[zeta] = st["v_L"][2] - st["v"][0, 2]  # > 0: the load comes back towards UAV 1
+    assert 0 < rebound[cc.DAMPRATIO] < 0.015
+    assert rebound[1.0] > 0.1
+
+
 @pytest.mark.slow
 def test_open_loop_replay_of_paper_smooth_agrees_to_a_micrometre():
     """1 s of paper-smooth (every cable taut): the recorded inputs replayed open loop in MuJoCo.

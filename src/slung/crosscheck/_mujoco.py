@@ -16,11 +16,16 @@ The model (:func:`mjcf`) is built from the scenario alone, with none of slung's 
 * gravity -z of ``sim.gravity``; contacts disabled (no body touches another), no air, no damping.
 
 Cable stiffness: MuJoCo's constraints are soft. The tendon limits use ``solreflimit =
-(2 h, 1)`` with h the MuJoCo time step (the stiffest time constant MuJoCo accepts, critically
-damped, so a taut event dissipates the extension rate in about 2 h and does not bounce: the
-inelastic impulse of slung's plant, spread over a fraction of a millisecond) and ``solimplimit =
-(0.9999, 0.9999, 0.001, 0.5, 2)`` (the largest impedance MuJoCo allows). With the default
-h = control_dt / 10 = 0.1 ms and RK4, a cable under 0.7 N stretches by about 1e-11 m.
+(2 h, 5)`` with h the MuJoCo time step: the smallest time constant MuJoCo accepts, and a damping
+ratio of 5 (:data:`DAMPRATIO`), so that a taut event rebounds with about 1 % of its impact speed
+(e^-2 = 13.5 % at MuJoCo's usual critical damping) where slung's is inelastic; and ``solimplimit =
+(0.9999, 0.9999, 0.001, 0.5, 2)``, the largest impedance d MuJoCo allows. At rest the limit then
+balances d k r = (1 - d) a0 with k = 1 / (d 2h 5)^2: a cable stretches by
+r = (1 - d) d a0 (2h 5)^2, 1.4e-9 m for the paper's load under one UAV at h = 0.1 ms (the default,
+``sim.control_dt`` / :data:`STEPS_PER_PERIOD`), a0 being the extension's acceleration without
+the cable. A taut event is spread over a few time constants, so events closer together than
+that are resolved as one simultaneous impact; refining h (``steps_per_period``) brings MuJoCo
+towards slung's exact, time-ordered events.
 
 Two checks run on that model:
 
@@ -29,10 +34,10 @@ Two checks run on that model:
   state after every period is compared with the run's next row;
 * :func:`closed_loop`: slung's own controller (and reference) is evaluated on MuJoCo's state
   every control period and its inputs drive MuJoCo, and the flight is compared with slung's
-  run of the same scenario. Here each model is closed by the same feedback, so the comparison
-  holds over the whole flight, while an open-loop replay drifts (the attitude under fixed torques
-  is a double integrator, and any attitude difference turns into a position one through the
-  thrust).
+  run of the same scenario: the stronger check, in which each plant is closed by the same
+  feedback. An open-loop replay could drift (the attitude under held torques is not stabilised,
+  and an attitude difference turns into a position one through the thrust); on paper-smooth it
+  does not measurably (3.7e-4 mm over 20 s, ``docs/crosscheck.md``).
 
 Scenarios with real-world effects (``[world]``: wind, drag, rotor models, noise) or with
 another cable model than ``pull-only`` are refused: the MuJoCo model has none of them.
@@ -171,7 +176,7 @@ class Team:
     steps_per_period : int
         MuJoCo time steps per control period.
     kw : dict
-        Further keywords of :func:`mjcf` (``timeconst``, ``load_inertia``, ``attach``).
+        Further keywords of :func:`mjcf` (``timeconst``, ``dampratio``, ``load_inertia``, ``attach``).
 
     Attributes
     ----------
@@ -244,7 +249,7 @@ class Team:
 
     def tensions(self) -> np.ndarray:
         """(n,) cable tensions of the last evaluation: each tendon limit's constraint force, N (0 if slack)."""
-        d, m = self.data, self.model
+        d = self.data
         T = np.zeros(self.n)
         for k in range(d.nefc):
             if d.efc_type[k] == self.mj.mjtConstraint.mjCNSTR_LIMIT_TENDON:
