@@ -66,8 +66,12 @@ def case(name, sc, horizon, modes, spps):
         for spp in spps:
             t0 = time.perf_counter()
             fn = cc.replay if mode == "open-loop" else cc.closed_loop
-            s = fn(result, horizon=horizon, steps_per_period=spp).summary()
+            dev = fn(result, horizon=horizon, steps_per_period=spp)
             wall = time.perf_counter() - t0
+            s = dev.summary()
+            # the first time the positions part by more than 1 mm (None: never within the horizon)
+            apart = cc.first_divergence(dev, position=1e-3, attitude=180.0)
+            s["apart_1mm_at_s"] = None if apart == float("inf") else apart
             h = sc.sim.control_dt / spp
             row = {"case": name, "mode": mode, "horizon_s": horizon, "steps_per_period": spp, "timestep_s": h,
                    "timeconst_s": 2 * h, "dampratio": cc.DAMPRATIO, "wall_s": round(wall, 2), **s,
@@ -75,7 +79,8 @@ def case(name, sc, horizon, modes, spps):
             rows.append(row)
             print(f"  {mode:11s} h = {h * 1e6:6.1f} us: load {s['load_mm']:9.3g} mm  UAV {s['uav_mm']:9.3g} mm  "
                   f"attitude {s['attitude_deg']:9.3g} deg  tension {s['tension_N']:9.3g} N  "
-                  f"stretch {s['stretch_mm']:9.3g} mm  ({wall:.1f} s)", flush=True)
+                  f"stretch {s['stretch_mm']:9.3g} mm" + (f"  (1 mm apart at {apart:.3f} s)" if s["apart_1mm_at_s"] else "")
+                  + f"  ({wall:.1f} s)", flush=True)
     return rows
 
 

@@ -36,7 +36,7 @@ def test_the_model_is_the_scenario():
     """Masses, inertias, cable lengths, gravity, time step, actuators and constraint settings of the
     MJCF are the scenario's and the stated ones; nothing touches anything."""
     sc = _smooth()
-    team = cc.Team(sc)
+    team = cc.MujocoTeam(sc)
     m = team.model
     n = sc.team.n
     assert (m.nbody, m.nu, m.ntendon) == (n + 2, 4 * n, n)
@@ -55,6 +55,19 @@ def test_the_model_is_the_scenario():
     np.testing.assert_array_equal(m.site_quat[:n], [[1.0, 0, 0, 0]] * n)
 
 
+def test_a_rigid_payload_is_the_same_model_with_attachment_points():
+    """The load as a rigid body: its inertia and the cables' attachment points in its frame are the
+    only changes; a cable then pulls on the load off its centre (a torque), which a point mass never
+    feels."""
+    sc = _smooth()
+    attach = np.array([[0.1, 0.0, 0.0], [-0.05, 0.08, 0.0], [-0.05, -0.08, 0.0]])
+    team = cc.MujocoTeam(sc, load_inertia=[1e-3, 2e-3, 3e-3], attach=attach)
+    m = team.model
+    np.testing.assert_array_equal(m.body_inertia[-1], [1e-3, 2e-3, 3e-3])
+    np.testing.assert_array_equal(m.site_pos[-3:], attach)
+    assert (m.site_bodyid[-3:] == m.nbody - 1).all()
+
+
 def test_a_hanging_load_stretches_its_cable_by_nanometres():
     """The soft tendon limit as an inextensible cable: UAV 1 held still by its thrust carries the
     load at rest on its cable, UAVs 2 and 3 hover beside the load on slack cables. The tension is
@@ -64,7 +77,7 @@ def test_a_hanging_load_stretches_its_cable_by_nanometres():
     cable, so r = (1 - d) d a0 (tc zeta)^2 = 1.42e-9 m at tc = 0.2 ms, zeta = 5 (measured
     1.42e-9 m)."""
     sc = _smooth()
-    team = cc.Team(sc)
+    team = cc.MujocoTeam(sc)
     L = sc.team.cable_length[0]
     x = np.array([[0.0, 0, L], [0.3, 0, 0], [-0.3, 0, 0]])
     team.set_state(x, np.zeros((3, 3)), np.tile([1.0, 0, 0, 0], (3, 1)), np.zeros((3, 3)), np.zeros(3), np.zeros(3))
@@ -90,7 +103,7 @@ def test_a_taut_event_in_mujoco_rebounds_with_one_percent_of_its_speed():
     sc = _smooth()
     rebound = {}
     for zeta in (1.0, cc.DAMPRATIO):
-        team = cc.Team(sc, dampratio=zeta)
+        team = cc.MujocoTeam(sc, dampratio=zeta)
         team.model.opt.gravity[:] = 0.0
         L = sc.team.cable_length[0]
         x = np.array([[0.0, 0, L - 1e-3], [0.3, 0, 0], [-0.3, 0, 0]])
@@ -149,6 +162,17 @@ def test_a_taut_event_agrees_to_micrometres():
     s = cc.replay(r, steps_per_period=100).summary()
     assert s["load_mm"] < TAUT_MM and s["uav_mm"] < TAUT_MM
     assert s["attitude_deg"] < 3e-5
+
+
+def test_first_divergence_is_the_first_row_past_either_bound():
+    t = np.array([0.1, 0.2, 0.3, 0.4])
+    z = np.zeros(4)
+    dev = cc.Deviation(t=t, load=np.array([0, 2e-3, 0, 0]), uav=z, attitude=np.array([0, 0, 0, 5.0]), tension=z,
+                       stretch=z)
+    assert cc.first_divergence(dev, position=1e-3, attitude=1.0) == 0.2
+    assert cc.first_divergence(dev, position=1.0, attitude=1.0) == 0.4
+    assert cc.first_divergence(dev, position=1.0, attitude=10.0) == float("inf")
+    assert dev.upto(0.25).summary()["load_mm"] == 2.0
 
 
 def test_effects_mujoco_does_not_model_are_refused():

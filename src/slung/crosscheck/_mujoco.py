@@ -166,7 +166,7 @@ def mjcf(sc: Scenario, *, steps_per_period: int = STEPS_PER_PERIOD, timeconst: f
     return "\n".join(lines)
 
 
-class Team:
+class MujocoTeam:
     """A scenario's team as a compiled MuJoCo model, with the state's addresses in it.
 
     Parameters
@@ -353,7 +353,7 @@ def _periods(rows, horizon, dt) -> int:
     return N
 
 
-def _start(team: Team, rows, k=0):
+def _start(team: MujocoTeam, rows, k=0):
     team.set_state(rows["x"][k], rows["v"][k], rows["q"][k], rows["w"][k], rows["x_L"][k], rows["v_L"][k])
 
 
@@ -380,7 +380,7 @@ def replay(result, *, horizon: float | None = None, steps_per_period: int = STEP
         Further keywords of :func:`mjcf`.
     """
     sc = result.scenario
-    team = Team(sc if model is None else model, steps_per_period=steps_per_period, **kw)
+    team = MujocoTeam(sc if model is None else model, steps_per_period=steps_per_period, **kw)
     if sc.sim.log_every != 1:
         raise ConfigError("result: a replay needs every control period's row (sim.log_every = 1)")
     rows = _rows(result)
@@ -423,7 +423,7 @@ def closed_loop(result, *, horizon: float | None = None, steps_per_period: int =
     sc = result.scenario
     if sc.sim.log_every != 1:
         raise ConfigError("result: the comparison needs every control period's row (sim.log_every = 1)")
-    team = Team(sc, steps_per_period=steps_per_period, **kw)
+    team = MujocoTeam(sc, steps_per_period=steps_per_period, **kw)
     b = build(sc)
     rows = _rows(result)
     dt = b.dt
