@@ -399,9 +399,9 @@ def closed_loop(result, *, horizon: float | None = None, steps_per_period: int =
                 **kw) -> Deviation:
     """slung's controller flying the MuJoCo team, against slung's own run of the scenario.
 
-    Every control period the scenario's reference and controller (the same plug-ins and memory
-    that slung's run uses, evaluated on MuJoCo's state) give the inputs, held over the period in
-    MuJoCo. The deviation compares MuJoCo's state at row k's time with row k, for rows 1..
+    Every control period the run's reference and controller (the same plug-ins, parameters and
+    initial memory that slung's run used, evaluated on MuJoCo's state) give the inputs, held over
+    the period in MuJoCo. The deviation compares MuJoCo's state at row k's time with row k, for rows 1..
 
     Parameters
     ----------
@@ -424,7 +424,8 @@ def closed_loop(result, *, horizon: float | None = None, steps_per_period: int =
     if sc.sim.log_every != 1:
         raise ConfigError("result: the comparison needs every control period's row (sim.log_every = 1)")
     team = MujocoTeam(sc, steps_per_period=steps_per_period, **kw)
-    b = build(sc)
+    # the run's own plug-ins (a controller or reference passed to simulate), else the scenario's
+    b = result.built if result.built is not None else build(sc)
     rows = _rows(result)
     dt = b.dt
 
