@@ -63,6 +63,7 @@ nav:
       - Robustness: robustness.md
       - Certification and tuning: certification.md
       - Sweeps: sweeps.md
+      - Cross-check against MuJoCo: crosscheck.md
       - Speed: speed.md
   - How-to:
       - Render a video: howto/video.md
