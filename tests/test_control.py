@@ -79,15 +79,17 @@ def test_spiral_closed_form_derivatives_match_forward_mode(warp):
     p = spiral_params((0.3, -0.2, 1.0), 1.3, 5.0, 0.1, warp)
     ts = np.concatenate([np.linspace(0.0, 12.0, 241), [warp, warp - 1e-9, warp + 1e-9]])
     ts = ts[ts >= 0]
-    closed = np.stack([np.asarray(reference_derivatives(spiral, t, p)) for t in ts])
-    auto = np.stack([np.asarray(derivatives(lambda tt: spiral(tt, p), t, 4)) for t in ts])
+    # each side compiled once and mapped over the grid (point by point, op by op, it took a minute)
+    on_grid = lambda f: np.asarray(jax.jit(jax.vmap(f))(jnp.asarray(ts)))  # noqa: E731
+    closed = on_grid(lambda t: reference_derivatives(spiral, t, p))
+    auto = on_grid(lambda t: derivatives(lambda tt: spiral(tt, p), t, 4))
     scale = np.max(np.abs(auto), axis=(0, 2), keepdims=True)
     assert np.all(scale > 1e-3)
     np.testing.assert_allclose(closed / scale, auto / scale, rtol=0, atol=1e-12)
     # a reference without its own closed form goes by forward mode: it agrees with the closed
     # form (an independent computation), on the grid, to the same 1e-12 of each order's scale
     plain = lambda t, q: spiral(t, q)  # noqa: E731
-    fwd = np.stack([np.asarray(reference_derivatives(plain, t, p)) for t in ts[::12]])
+    fwd = np.asarray(jax.jit(jax.vmap(lambda t: reference_derivatives(plain, t, p)))(jnp.asarray(ts[::12])))
     np.testing.assert_allclose(fwd / scale, closed[::12] / scale, rtol=0, atol=1e-12)
 
 
