@@ -16,6 +16,7 @@ from slung.control._hierarchical import Gains, attitude_torque
 from slung.control._so3 import (SO3Gains, attitude_errors, error_function, hat, quat_from_rotmat, so3_attitude_torque,
                                 so3_torque)
 from slung.dynamics import step
+from slung.sim import build
 from slung.reference import derivatives, spiral, spiral_params
 
 from _fixtures import cone
@@ -246,3 +247,19 @@ def test_geometric_gains_are_validated():
         sc.updated(**{"gains.geometric.feedforward": "some"})
     with pytest.raises(slung.ConfigError, match=r"^gains\.attitude\.k_R: "):
         sc.updated(**{"gains.attitude.k_R": [1.0, float("nan"), 1.0]})
+
+
+@pytest.mark.slow
+def test_geometric_law_with_a_constrained_allocation_solves_one_qp_per_period():
+    """The geometric law differentiates its split up to three times; with ``qp`` the active set
+    is found once per period (``Allocation.freeze``) and every derivative holds it fixed, so the
+    lowered control step holds the dual active-set method's two loops once, plus the polishes'
+    Cholesky loops: 47 ``while`` ops in all, against 84 when each derivative ran the method."""
+    import re
+
+    sc = slung.scenarios.get("paper-smooth").updated(**{"controller.law": "geometric", "allocation.method": "qp",
+                                                        "sim.duration": 0.2})
+    b = build(sc)
+    f = lambda s, p, m: b.controller(jnp.asarray(0.0), s, jnp.zeros((5, 3)), p, m)  # noqa: E731
+    text = jax.jit(f).lower(b.state0, b.control, b.memory0).as_text()
+    assert len(re.findall("stablehlo.while", text)) <= 50

@@ -403,3 +403,51 @@ def test_certify_cli_million_agent_ring(tmp_path):
     data = json.loads(out.read_text())
     assert data["status"] == "optimal" and data["verified"] is True
 
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind,case", [("qp", "unconstrained"), ("qp", "active"), ("min-thrust", "active"),
+                                       ("qp", "infeasible")])
+def test_frozen_split_equals_the_allocation_and_its_derivatives(kind, case):
+    """``ConstrainedAllocation.freeze`` (the active sets found once, then held fixed) gives the
+    split of ``allocate`` at that point (to rounding: 1e-11 of its largest entry; a wrong set
+    moves it by far more), and first and nested second derivatives
+    (as the geometric law takes them) that match central differences of ``allocate`` (rtol 1e-6,
+    where the active set is the same at F +- h dF): on the equality-only path, at an active set,
+    and on the least-violation path of an infeasible team (flagged the same)."""
+    n = 5
+    if case == "active":
+        p, F, a_Ld, tm, ctx = _pick_instance(3 if kind == "qp" else 4, n, kind)
+    else:
+        p, F, a_Ld = _instance(np.random.default_rng(21), n)
+        if case == "unconstrained":
+            p.update(T_min=0.0, T_max=1e3, theta_max=np.radians(85), f_max=1e3, d_min=0.0)
+        else:
+            p["f_max"] = 1.0  # the team cannot lift the load
+        tm, ctx = _team(p), aq.AllocationContext(jnp.asarray(a_Ld))
+    F = jnp.asarray(F)
+    split = jax.jit(lambda F: aq.allocate(F, tm, ctx, kind).t)
+    status = int(aq.allocate(F, tm, ctx, kind).status)
+    assert status == {"unconstrained": 0, "active": 0, "infeasible": 1}[case], status
+    sets = aq.working_sets(F, tm, ctx, kind)
+    assert bool(sets.fast) == (case == "unconstrained")
+    frozen = jax.jit(lambda F: aq.allocate_at(F, tm, ctx, kind, sets))
+    assert int(frozen(F).status) == status and bool(frozen(F).infeasible) == (case == "infeasible")
+    close = lambda a, b: np.testing.assert_allclose(a, b, rtol=0, atol=1e-11 * float(jnp.max(jnp.abs(b))))  # noqa: E731
+    close(frozen(F).t, split(F))
+    rng = np.random.default_rng(12)
+    dF, ddF = (jnp.asarray(rng.normal(size=3)) * 0.05 * float(jnp.linalg.norm(F)) for _ in range(2))
+    split_d = lambda F, dF: jax.jvp(lambda F: frozen(F).t, (F,), (dF,))  # noqa: E731
+    (t, dt), (_, ddt) = jax.jit(lambda F, a, b: jax.jvp(split_d, (F, a), (a, b)))(F, dF, ddF)
+    close(t, split(F))
+    h = 1e-4
+    act = lambda F: np.asarray(aq.working_sets(F, tm, ctx, kind)[1:3])  # noqa: E731
+    assert all(np.array_equal(act(F), act(F + s * h * dF)) for s in (1, -1)), "the active set moves"
+    fd = (split(F + h * dF) - split(F - h * dF)) / (2 * h)
+    np.testing.assert_allclose(dt, fd, rtol=1e-6, atol=1e-6 * float(jnp.max(jnp.abs(dt))))
+    d1 = jax.jit(lambda F, d: split_d(F, d)[1])
+    fd2 = (d1(F + h * dF, dF) - d1(F - h * dF, dF)) / (2 * h) + d1(F, ddF)
+    np.testing.assert_allclose(ddt, fd2, rtol=1e-6, atol=1e-6 * float(jnp.max(jnp.abs(ddt))))
+    # through the plug-in hook the controllers call, with the reference's feed-forward
+    ref5 = jnp.zeros((5, 3)).at[2].set(ctx.a_Ld)
+    close(aq.ConstrainedAllocation(kind).freeze(F, tm, ref5)(F, ref5), split(F))

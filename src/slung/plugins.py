@@ -87,7 +87,7 @@ class Allocation(abc.ABC):
     """A force allocation: ``allocate(F (3,) N, team) -> t (n, 3) N`` with rows summing to F,
     smooth in F (the controller differentiates it twice in forward mode)."""
 
-    HOOKS = ("team", "with_context", "start")
+    HOOKS = ("team", "with_context", "start", "freeze")
 
     @abc.abstractmethod
     def __call__(self, F, team):
@@ -109,6 +109,14 @@ class Allocation(abc.ABC):
         import jax.numpy as jnp
 
         return self(F, team), jnp.zeros((), F.dtype)
+
+    def freeze(self, F, team, ref):
+        """A function ``split(F', ref') -> t`` equal to ``with_context(F', team, ref')[0]`` at
+        ``(F, ref)``, with its derivatives there, for a controller that differentiates one split
+        several times at one point (the geometric law's nested ``jvp``). A constrained allocation
+        finds its active set once, at ``(F, ref)``, and ``split`` holds it fixed (default:
+        ``with_context`` itself, for an allocation that has no set to choose)."""
+        return lambda F_, ref_: self.with_context(F_, team, ref_)[0]
 
 
 class AttitudeLaw(abc.ABC):

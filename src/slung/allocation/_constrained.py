@@ -417,6 +417,28 @@ def allocate(F, team: QPTeam, ctx: AllocationContext, objective: str = "qp") -> 
     return QPAllocated(t, sol.status == _qp.INFEASIBLE, sol.status, sol.violation)
 
 
+def _build(objective):
+    return lambda args: problem(*args, objective)[:6]
+
+
+def _check(args, x):
+    return residual(*args, x)
+
+
+def working_sets(F, team: QPTeam, ctx: AllocationContext, objective: str = "qp") -> _qp.WorkingSets:
+    """The active sets :func:`allocate` chooses for F, with no derivatives (see
+    :func:`slung.allocation._solver.working_sets`); :func:`allocate_at` holds them fixed."""
+    return _qp.working_sets(_build(objective), (F, team, ctx), check=_check)
+
+
+def allocate_at(F, team: QPTeam, ctx: AllocationContext, objective: str, sets: _qp.WorkingSets) -> QPAllocated:
+    """:func:`allocate` with the active sets ``sets`` held fixed: the same split at the point
+    they were found for, and the implicit derivatives there (of any order, with no loop)."""
+    sol = _qp.solve_at(_build(objective), (F, team, ctx), sets, check=_check)
+    t = sol.x.reshape(-1, 3)
+    return QPAllocated(t, sol.status == _qp.INFEASIBLE, sol.status, sol.violation)
+
+
 def qp(F, team: QPTeam, ctx: AllocationContext) -> QPAllocated:
     """``qp``: the min-norm split projected (weights w_i) onto the constraints.
 
@@ -519,6 +541,14 @@ class ConstrainedAllocation(Allocation):
 
     def __call__(self, F, team: QPTeam):
         return self.with_context(F, team, jnp.zeros((5, 3)))[0]
+
+    def freeze(self, F, team: QPTeam, ref):
+        """The split with the active sets chosen once at ``(F, ref)`` (:func:`working_sets`) and
+        held fixed, so that each derivative of it is the polish's, with no active-set loop."""
+        if team.a.shape[0] == 1:
+            return lambda F_, ref_: F_[None, :]
+        sets = working_sets(F, team, AllocationContext(ref[2]), self.objective)
+        return lambda F_, ref_: allocate_at(F_, team, AllocationContext(ref_[2]), self.objective, sets).t
 
     def start(self, sc):
         """The scenario the run starts from (the simulator's hook, called once per run).

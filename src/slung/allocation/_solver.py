@@ -296,17 +296,24 @@ def _active_qp(H, c, A, b, G, h, x0):
     return xp, act, flag, (flag == 1) & _accept(G, h, xp, lam)
 
 
-def _elastic(H, c, A, b, G, h):
-    """The least-violation problem: (QP) with one penalised slack s >= 0 on every row scaled by
-    1 + |h|, G x - (1 + |h|) s <= h, and the objective plus rho s + s^2 / 2: the point of least
-    largest relative violation (an exact penalty: with rho above the multipliers it is the QP's
-    solution whenever one exists). Solved by the same active-set method; returns (x, accepted)."""
+def _elastic_problem(H, c, A, b, G, h):
+    """The data (H, c, A, b, G, h) of the least-violation problem of :func:`_elastic`."""
     P, N = G.shape
     Ha = jnp.concatenate([H, jnp.full(1, SLACK_REG)])
     ca = jnp.concatenate([c, jnp.full(1, PENALTY)])
     Aa = jnp.concatenate([A, jnp.zeros((A.shape[0], 1))], 1)
     Ga = jnp.concatenate([jnp.concatenate([G, -(1.0 + jnp.abs(h))[:, None]], 1), -jnp.eye(1, N + 1, N)])
     ha = jnp.concatenate([h, jnp.zeros(1)])
+    return Ha, ca, Aa, b, Ga, ha
+
+
+def _elastic(H, c, A, b, G, h):
+    """The least-violation problem: (QP) with one penalised slack s >= 0 on every row scaled by
+    1 + |h|, G x - (1 + |h|) s <= h, and the objective plus rho s + s^2 / 2: the point of least
+    largest relative violation (an exact penalty: with rho above the multipliers it is the QP's
+    solution whenever one exists). Solved by the same active-set method; returns (x, accepted)."""
+    N = G.shape[1]
+    Ha, ca, Aa, b, Ga, ha = _elastic_problem(H, c, A, b, G, h)
     xa0 = _eq_only(Ha, ca, Aa, b)
     xa, _, _, ok = _active_qp(Ha, ca, Aa, b, Ga, ha, xa0)
     return xa[:N], ok
@@ -379,3 +386,103 @@ def _constrained(H, c, A, b, G, h):
         return xe, act, status
 
     return jax.lax.cond(ok, lambda _: (xp, act, jnp.asarray(OPTIMAL)), fallback, None)
+
+
+class WorkingSets(NamedTuple):
+    """What one solve of (QP) chose, with no derivatives: the branch and the active sets that
+    :func:`solve_at` holds fixed. From :func:`working_sets`.
+
+    fast : () bool, the equality-only point was feasible
+    idx, used : (K,) the dual active-set method's slots and which hold an active row
+    ok : () bool, its polished point was accepted (else the least-violation point is used)
+    elastic_idx, elastic_used : (K + 1,) the same for the least-violation problem
+    status : () int, the status of the solve
+    """
+
+    fast: jax.Array
+    idx: jax.Array
+    used: jax.Array
+    ok: jax.Array
+    elastic_idx: jax.Array
+    elastic_used: jax.Array
+    status: jax.Array
+
+
+def working_sets(build, args, check=None) -> WorkingSets:
+    """The choices :func:`solve_built` makes for ``build(args)``, computed once and with no
+    derivatives (every input under ``stop_gradient``).
+
+    :func:`solve_at` with these sets gives :func:`solve_built`'s solution at ``args``, and its
+    derivatives at ``args`` are the implicit ones at that active set, of any order, with no
+    loop in them. A controller that differentiates one split several times (the geometric law's
+    nested ``jvp``) then runs the active-set method once per period instead of once per
+    derivative, and its program holds one copy of the method's loops instead of one per call.
+    """
+    sg = jax.lax.stop_gradient
+    args = jax.tree_util.tree_map(sg, args)
+    H, c, A, b, G, h = map(jnp.asarray, build(args))
+    M, N = A.shape
+    K = min(N - M, G.shape[0])
+    Ke = min(N + 1 - M, G.shape[0] + 1)
+    x0 = _eq_only(H, c, A, b)
+    if check is None:
+        check = lambda args, x: (_av(G, x) - h, h)
+    r, hh = check(args, x0)
+    fast = jnp.max(r / (1.0 + jnp.abs(hh))) <= FEAS_TOL
+    none_e = (jnp.zeros(Ke, int), jnp.zeros(Ke, bool))
+
+    def easy(_):
+        return jnp.zeros(K, int), jnp.zeros(K, bool), jnp.asarray(False), *none_e, jnp.asarray(OPTIMAL)
+
+    def hard(args):
+        H, c, A, b, G, h = map(jnp.asarray, build(args))
+        x0 = _eq_only(H, c, A, b)
+        _x, idx, used, _lam, flag, _it = _dual_active_set(H, c, A, b, G, h, x0, max_iter=das_iter(H, A, G))
+        xp, lam = _kkt(H, c, A, b, G, h, idx, used)
+        ok = (flag == 1) & _accept(G, h, xp, lam)
+
+        def fallback(_):
+            Ha, ca, Aa, ba, Ga, ha = _elastic_problem(H, c, A, b, G, h)
+            xa0 = _eq_only(Ha, ca, Aa, ba)
+            _xa, e_idx, e_used, _, _, _ = _dual_active_set(Ha, ca, Aa, ba, Ga, ha, xa0, max_iter=das_iter(Ha, Aa, Ga))
+            xe = _kkt(Ha, ca, Aa, ba, Ga, ha, e_idx, e_used)[0][:N]
+            xe = jnp.where(jnp.all(jnp.isfinite(xe)), xe, x0)
+            status = jnp.where((flag != 2) & (_violation(G, h, xe) <= FEAS_TOL), INACCURATE, INFEASIBLE)
+            return e_idx, e_used, status
+
+        e = jax.lax.cond(ok, lambda _: (*none_e, jnp.asarray(OPTIMAL)), fallback, None)
+        return idx, used, ok, *e
+
+    return WorkingSets(fast, *jax.lax.cond(fast, easy, hard, args))
+
+
+def solve_at(build, args, sets: WorkingSets, check=None) -> QPSolution:
+    """:func:`solve_built`'s solution of ``build(args)`` with the choices ``sets`` (from
+    :func:`working_sets`) held fixed: the same values at the point the sets were found, and the
+    polish's implicit derivatives there (see the module docstring), with no loop to trace."""
+    sg = jax.lax.stop_gradient
+    H, c, A, b, G, h = map(jnp.asarray, build(args))
+    P, N = G.shape
+    x0 = _eq_only(H, c, A, b)
+    if check is None:
+        check = lambda args, x: (_av(sg(G), x) - sg(h), sg(h))
+
+    def easy(_):
+        return x0, jnp.zeros(P, bool), jnp.asarray(OPTIMAL)
+
+    def hard(args):
+        H, c, A, b, G, h = map(jnp.asarray, build(args))
+        x0 = _eq_only(H, c, A, b)
+        xp, _lam = _kkt(H, c, A, b, G, h, sets.idx, sets.used)
+        act = _members(sets.idx, sets.used, P)
+
+        def fallback(_):
+            xa, _ = _kkt(*_elastic_problem(H, c, A, b, G, h), sets.elastic_idx, sets.elastic_used)
+            xe = xa[:N]
+            return jnp.where(jnp.all(jnp.isfinite(xe)), xe, x0), act, sets.status
+
+        return jax.lax.cond(sets.ok, lambda _: (xp, act, jnp.asarray(OPTIMAL)), fallback, None)
+
+    x, act, status = jax.lax.cond(sets.fast, easy, hard, args)
+    r = check(sg(args), sg(x))[0]
+    return QPSolution(x, status, jnp.max(jnp.maximum(r, 0.0)), act)

@@ -271,21 +271,30 @@ class Geometric(Controller):
         return p, GeometricMemory(jnp.zeros(3))
 
     # -- the law --------------------------------------------------------------------------
-    def _law(self, z: Reduced, tau, ref, p: GeometricParams):
-        """u_i and the closed-loop flow dz/dt at (z, t + tau), with the signals worth logging."""
+    @staticmethod
+    def _demand(z: Reduced, tau, ref, p: GeometricParams):
+        """F_d (`Lee:F_d`, the load's desired force) and the reference at t + tau."""
         g = p.gains
-        x_Ld, v_Ld, a_Ld, j_Ld, s_Ld = (_taylor(ref, tau, d) for d in range(5))
+        ref_tau = jnp.stack([_taylor(ref, tau, d) for d in range(5)])
+        x_Ld, v_Ld, a_Ld = ref_tau[0], ref_tau[1], ref_tau[2]
+        e, de = z.x_L - x_Ld, z.v_L - v_Ld
+        return p.m_L * (a_Ld + p.g * E3 - g.k_x * e - g.k_v * de - g.k_i * z.int_eL), ref_tau
+
+    def _law(self, z: Reduced, tau, ref, p: GeometricParams, frozen):
+        """u_i and the closed-loop flow dz/dt at (z, t + tau), with the signals worth logging.
+        ``frozen(F, ref) -> t`` is the allocation frozen at this period's demand
+        (:meth:`slung.plugins.Allocation.freeze`): every derivative below differentiates it at
+        that one point, so a constrained allocation solves its QP once per period."""
+        g = p.gains
         q, w = z.q, z.w
         dq = jnp.cross(w, q)
-        # a constrained allocation also takes the reference (its feed-forward); the others ignore it
-        ref_tau = jnp.stack([x_Ld, v_Ld, a_Ld, j_Ld, s_Ld])
-        allocate = adapt(self.allocate, Allocation, "allocation")
-        split = lambda F: allocate.with_context(F, p.team, ref_tau)[0]
-
         # 1. Load position: F_d = sum mu_id, and its derivatives along the closed loop, where the
         # load's acceleration is a - g e3 with a = sum_i q_i q_i' mu_id / m_L.
+        F_d, ref_tau = self._demand(z, tau, ref, p)
+        x_Ld, v_Ld, a_Ld, j_Ld, s_Ld = ref_tau
+        # a constrained allocation also takes the reference (its feed-forward); the others ignore it
+        split = lambda F: frozen(F, ref_tau)
         e, de = z.x_L - x_Ld, z.v_L - v_Ld
-        F_d = p.m_L * (a_Ld + p.g * E3 - g.k_x * e - g.k_v * de - g.k_i * z.int_eL)
         t_d = split(-F_d)  # 2. allocation: t_i = T_id alpha_id = -mu_id
         mu = -q * _dot(q, t_d)
         a = jnp.sum(mu, 0) / p.m_L
@@ -311,12 +320,12 @@ class Geometric(Controller):
         flow = Reduced(z.v_L, a - p.g * E3, e, dq, X)
         return u, flow, (t_d, q_d, dq_d, e_q, e, de)
 
-    def _attitude_ref(self, z, tau, ref, p, law_out=None):
+    def _attitude_ref(self, z, tau, ref, p, frozen, law_out=None):
         """R_d and W_d = vee(R_d' dR_d/dt), dR_d/dt along the closed loop (zero for "none")."""
-        u, flow, _ = self._law(z, tau, ref, p) if law_out is None else law_out
+        u, flow, _ = self._law(z, tau, ref, p, frozen) if law_out is None else law_out
         if self.feedforward == "none":
             return desired_rotation(u), jnp.zeros_like(u)
-        _, du = jax.jvp(lambda zz, tt: self._law(zz, tt, ref, p)[0], (z, tau), (flow, jnp.ones_like(tau)))
+        _, du = jax.jvp(lambda zz, tt: self._law(zz, tt, ref, p, frozen)[0], (z, tau), (flow, jnp.ones_like(tau)))
         R_d, dR_d = jax.jvp(desired_rotation, (u,), (du,))
         return R_d, vee(jnp.swapaxes(R_d, -1, -2) @ dR_d)
 
@@ -325,13 +334,15 @@ class Geometric(Controller):
             raise ValueError("Geometric: call specialise(scenario) first, or give allocate= and feedforward=")
         tau0 = jnp.zeros_like(jnp.asarray(t, dtype=float))
         z = reduced_state(s, mem)
-        law_out = self._law(z, tau0, ref, p)
+        F_d, ref_tau = self._demand(z, tau0, ref, p)
+        frozen = adapt(self.allocate, Allocation, "allocation").freeze(-F_d, p.team, ref_tau)
+        law_out = self._law(z, tau0, ref, p, frozen)
         u, flow, (t_d, q_d, dq_d, e_q, e, de) = law_out
         if self.feedforward == "full":
-            (R_d, W_d), (_, dW_d) = jax.jvp(lambda zz, tt: self._attitude_ref(zz, tt, ref, p), (z, tau0),
+            (R_d, W_d), (_, dW_d) = jax.jvp(lambda zz, tt: self._attitude_ref(zz, tt, ref, p, frozen), (z, tau0),
                                             (flow, jnp.ones_like(tau0)))
         else:
-            R_d, W_d = self._attitude_ref(z, tau0, ref, p, law_out)
+            R_d, W_d = self._attitude_ref(z, tau0, ref, p, frozen, law_out)
             dW_d = jnp.zeros_like(W_d)
 
         R = rotmat(s.q)
