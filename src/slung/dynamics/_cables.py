@@ -116,16 +116,40 @@ def solve_lcp(m, m_L, alpha, b, K, max_iter=None, bilateral: bool = False):
     bilateral : bool
         Rigid rods: drop the sign constraint and solve the equations.
     """
-    n = b.shape[0]
     Kf = K.astype(b.dtype)
     if bilateral:
         return solve_active(m, m_L, alpha, b, Kf), jnp.array(True)
+    return pivot_lcp(lambda z: apply_M(m, m_L, alpha, z), lambda s: solve_active(m, m_L, alpha, b, s), b, K,
+                     max_iter)
+
+
+def pivot_lcp(apply, solve, b, K, max_iter=None):
+    """Block principal pivoting (Judice & Pires, then Murty's rule) for the LCP
+    ``z >= 0, w = M z - b >= 0, z . w = 0`` over the candidate set K, for any P-matrix M given
+    as ``apply(z) = M z`` and ``solve(s)``, the solution of ``M_SS z_S = b_S`` with z = 0
+    outside the 0/1 mask s. Returns ``(z, converged)``; z is zero outside K.
+
+    Parameters
+    ----------
+    apply : callable
+        (n,) -> (n,): z -> M z.
+    solve : callable
+        (n,) 0/1 mask -> (n,): the solution on that active set.
+    b : jax.Array
+        (n,) right-hand side.
+    K : jax.Array
+        (n,) bool: the candidate set.
+    max_iter : int, optional
+        Pivoting steps before it gives up (default: enough for n cables).
+    """
+    n = b.shape[0]
+    Kf = K.astype(b.dtype)
     tol = 1e-12 * (1.0 + jnp.max(jnp.abs(b * Kf)))
     if max_iter is None:
         max_iter = _BLOCK_ITERS + 2 * n + 2
 
     def infeasible(s, z):
-        w = apply_M(m, m_L, alpha, z) - b
+        w = apply(z) - b
         bad_in = (s > 0) & (z < -tol)
         bad_out = (s == 0) & K & (w < -tol)
         return bad_in | bad_out
@@ -140,7 +164,7 @@ def solve_lcp(m, m_L, alpha, b, K, max_iter=None, bilateral: bool = False):
         last = jnp.max(jnp.where(bad, jnp.arange(n), -1))
         murty = jnp.where(jnp.arange(n) == last, 1.0 - s, s)
         s = jnp.where(it == 0, s0, jnp.where(it <= _BLOCK_ITERS, block, murty) * Kf)
-        z = solve_active(m, m_L, alpha, b, s)
+        z = solve(s)
         return s, z, infeasible(s, z), it + 1
 
     def cond(carry):
