@@ -82,11 +82,20 @@ GainVec = Annotated[list, AfterValidator(_gain_shape)]
 
 
 class Load(_Strict):
-    """The point-mass payload."""
+    """The payload: a point mass (``kind = "point"``, the default) or a rigid body (``"rigid"``)
+    with an inertia tensor and one cable attachment point per UAV, both in its body frame."""
 
+    kind: Literal["point", "rigid"] = Field("point", description="payload model: point mass or rigid body")
     mass: float = Field(0.225, description="load mass m_L, kg")
-    position: Vec3 = Field([0.0, 0.0, 0.0], description="initial load position x_L, m")
+    position: Vec3 = Field([0.0, 0.0, 0.0], description="initial load position x_L (rigid: its centre of mass), m")
     velocity: Vec3 = Field([0.0, 0.0, 0.0], description="initial load velocity, m/s")
+    inertia: list[Vec3] | None = Field(
+        None, description="rigid: 3 x 3 inertia tensor about the centre of mass, body frame, kg m^2")
+    attachments: list[Vec3] | None = Field(
+        None, description="rigid: cable attachment points r_i in the body frame, one per UAV, m (default the centre)")
+    quaternion: list[float] | None = Field(
+        None, description="rigid: initial attitude [q0,q1,q2,q3], body to world, scalar first (default level)")
+    body_rate: Vec3 | None = Field(None, description="rigid: initial body rate, rad/s (default 0)")
 
     @field_validator("mass")
     @classmethod
@@ -96,6 +105,76 @@ class Load(_Strict):
         return v
 
     _v3 = field_validator("position", "velocity")(lambda cls, v: _vec3(v))
+
+    @field_validator("body_rate")
+    @classmethod
+    def _rate(cls, v):
+        return None if v is None else _vec3(v)
+
+    @field_validator("inertia")
+    @classmethod
+    def _inertia(cls, v):
+        if v is None:
+            return v
+        J = np.asarray(v, dtype=float)
+        if J.shape != (3, 3):
+            raise ValueError(f"must be a 3 x 3 tensor (3 rows of 3), got shape {J.shape}")
+        if not np.all(np.isfinite(J)):
+            raise ValueError("must be finite (got NaN or inf)")
+        if np.max(np.abs(J - J.T)) > 1e-9 * max(1e-300, np.max(np.abs(J))):
+            raise ValueError("must be symmetric")
+        ev = np.linalg.eigvalsh(J)
+        if ev[0] <= 0:
+            raise ValueError(f"must be positive definite (smallest principal moment {ev[0]:.3g} kg m^2)")
+        if ev[2] > (ev[0] + ev[1]) * (1 + 1e-9):
+            raise ValueError(f"principal moments {ev[0]:.3g}, {ev[1]:.3g}, {ev[2]:.3g} kg m^2 break the triangle "
+                             f"inequality (no rigid body has them)")
+        return v
+
+    @field_validator("attachments")
+    @classmethod
+    def _att(cls, v):
+        if v is None:
+            return v
+        for i, r in enumerate(v):
+            if len(r) != 3 or not np.all(np.isfinite(np.asarray(r, dtype=float))):
+                raise ValueError(f"entry {i}: must be a finite 3-vector")
+        return v
+
+    @field_validator("quaternion")
+    @classmethod
+    def _quat(cls, v):
+        if v is None:
+            return v
+        q = np.asarray(v, dtype=float)
+        if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1) > 1e-6:
+            raise ValueError("must be a finite unit quaternion [q0, q1, q2, q3] (norm 1 within 1e-6)")
+        return v
+
+    @model_validator(mode="after")
+    def _kind(self):
+        if self.kind == "point":
+            for name in ("inertia", "attachments", "quaternion", "body_rate"):
+                if getattr(self, name) is not None:
+                    raise ValueError(f"load.{name}: only applies to load.kind = \"rigid\"")
+        elif self.inertia is None:
+            raise ValueError("load.inertia: required when load.kind = \"rigid\" (3 x 3, kg m^2)")
+        return self
+
+    def attachment_points(self, n: int) -> np.ndarray:
+        """The attachment points r_i (n, 3), m, body frame (the centre where not given)."""
+        return np.zeros((n, 3)) if self.attachments is None else np.asarray(self.attachments, dtype=float)
+
+    def rotation(self) -> np.ndarray:
+        """R(q_L) at the start, (3, 3); the identity for a point mass."""
+        if self.quaternion is None:
+            return np.eye(3)
+        q0, q1, q2, q3 = np.asarray(self.quaternion, float) / np.linalg.norm(self.quaternion)
+        return np.array([
+            [1 - 2 * (q2**2 + q3**2), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)],
+            [2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1**2 + q3**2), 2 * (q2 * q3 - q0 * q1)],
+            [2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1**2 + q2**2)],
+        ])
 
 
 class TeamConfig(_Strict):
@@ -484,6 +563,12 @@ class Scenario(_Strict):
         """Every cable within its length at the start; no two bodies at one point; no UAV below the load."""
         x = np.asarray(self.team.position, float)
         xL = np.asarray(self.load.position, float)
+        if self.load.kind == "rigid":
+            att = self.load.attachments
+            if att is not None and len(att) != self.team.n:
+                raise ValueError(f"load.attachments: has {len(att)} entries but team.n = {self.team.n}")
+            # each cable's far end is its attachment point x_L + R_L r_i
+            xL = xL + self.load.attachment_points(self.team.n) @ self.load.rotation().T
         L = np.asarray(self.team.cable_length, float)
         r = np.linalg.norm(x - xL, axis=1)
         over = np.flatnonzero(r - L > STRETCH_RTOL * L)
@@ -496,8 +581,9 @@ class Scenario(_Strict):
             if r[i] < 1e-6:
                 raise ValueError(f"team.position[{i}]: UAV {i + 1} is at the load's position (cable direction "
                                  f"undefined)")
-            if x[i, 2] < xL[2]:
-                raise ValueError(f"team.position[{i}]: UAV {i + 1} starts {xL[2] - x[i, 2]:.3g} m below the load "
+            zL = xL[2] if xL.ndim == 1 else xL[i, 2]
+            if x[i, 2] < zL:
+                raise ValueError(f"team.position[{i}]: UAV {i + 1} starts {zL - x[i, 2]:.3g} m below the load "
                                  f"(a cable cannot hold the load up from below)")
         # pairs closer than 1 um, O(n log n): sort along x, compare neighbours within 1 um in x
         order = np.argsort(x[:, 0], kind="stable")

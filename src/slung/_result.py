@@ -24,6 +24,12 @@ def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
         cols[f"load_v{ax}"] = s.v_L[:, k]
     for k, ax in enumerate("xyz"):
         cols[f"load_ref_{ax}"] = lg.x_Ld[:, k]
+    rigid = getattr(sc.load, "kind", "point") == "rigid"
+    if rigid:  # the rigid-body load's attitude (body to world) and body rate
+        for k, c in enumerate("wxyz"):
+            cols[f"load_q{c}"] = s.q_L[:, k]
+        for k, ax in enumerate("xyz"):
+            cols[f"load_w{ax}"] = s.w_L[:, k]
     for i in range(n):
         p = f"uav{i + 1}_"
         for k, ax in enumerate("xyz"):
@@ -39,7 +45,14 @@ def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
         cols[p + "thrust"] = lg.f[:, i]
         for k, ax in enumerate("xyz"):
             cols[p + "tau_" + ax] = lg.tau[:, i, k]
-    d = s.x_L[:, None, :] - s.x
+    if rigid:  # each cable ends at its attachment point x_L + R_L r_i
+        from ._quaternion import rotmat
+
+        R = np.asarray(rotmat(np.asarray(s.q_L)))
+        ends = s.x_L[:, None, :] + np.einsum("tij,nj->tni", R, sc.load.attachment_points(n))
+        d = ends - s.x
+    else:
+        d = s.x_L[:, None, :] - s.x
     dist = np.linalg.norm(d, axis=-1)
     alpha = d / dist[..., None]
     length_error = dist - np.asarray(sc.team.cable_length)
@@ -82,12 +95,14 @@ def arrow_table(cols: dict):
     return pa.Table.from_arrays(arrays, names=list(cols))
 
 
-def _empty_log(n: int):
+def _empty_log(n: int, rigid: bool = False):
     from .sim._types import Log
-    from .dynamics import State
+    from .dynamics import BodyState, State
 
     z = lambda *shape: np.zeros((0,) + shape)
     st = State(z(n, 3), z(n, 3), z(n, 4), z(n, 3), z(3), z(3))
+    if rigid:
+        st = BodyState(*st, z(4), z(3))
     return Log(z(), st, z(n), z(n, 3), z(n), z(n), z(), z(), z(), z(3), z(n, 3), z(n, 3), z(n), ())
 
 
@@ -135,7 +150,7 @@ class TrajectoryWriter:
         if self._writer is None:
             import pyarrow.parquet as pq
 
-            pq.write_table(arrow_table(columns(_empty_log(self.scenario.team.n), self.scenario)), self.path,
+            pq.write_table(arrow_table(columns(_empty_log(self.scenario.team.n, self.scenario.load.kind == "rigid"), self.scenario)), self.path,
                            **PARQUET_OPTIONS)
         else:
             self._writer.close()

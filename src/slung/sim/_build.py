@@ -8,7 +8,7 @@ from .. import world as _world
 from .._jaxsetup import establish
 from .._config import Scenario
 from .._registry import ALLOCATIONS, ATTITUDE_LAWS, CABLE_MODELS, CONTROLLERS
-from ..dynamics import Params, State
+from ..dynamics import BodyParams, BodyState, Params, State
 from ..errors import ConfigError
 from ..plugins import Allocation, AttitudeLaw, CableModel, Controller, Reference, adapt
 from ..reference import from_scenario as _reference_from_scenario
@@ -61,6 +61,12 @@ def build(sc: Scenario, *, controller=None, allocation=None, reference=None, cab
     cable = _lookup(CABLE_MODELS, cables, sc.sim.cables, CableModel, "cables")
     plant = Params(f(sc.team.mass), f(sc.team.inertia), f(sc.team.cable_length), f(sc.load.mass), f(sc.sim.gravity),
                    cable)
+    if sc.load.kind == "rigid":  # the load's pose joins the state, its inertia and attachments the parameters
+        qL = np.array([1.0, 0, 0, 0]) if sc.load.quaternion is None else np.asarray(sc.load.quaternion, float)
+        state0 = BodyState(*state0, f(qL / np.linalg.norm(qL)),
+                           f(np.zeros(3) if sc.load.body_rate is None else sc.load.body_rate))
+        plant = BodyParams(plant.m, plant.J, plant.L, plant.m_L, plant.g, f(sc.load.inertia),
+                           f(sc.load.attachment_points(n)), cable)
 
     ref_fn, ref_params = _reference_from_scenario(sc)
     if reference is not None:

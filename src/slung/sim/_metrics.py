@@ -6,7 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..dynamics import Params
+from ..dynamics import BodyParams, Params
+from ..dynamics import _rigid
 from ._types import Acc, Log, SimParams
 
 SLACK_TOL = 1e-9  # N: a tension at or below this counts as slack
@@ -34,7 +35,10 @@ def accumulate(a: Acc, r: Log, p: Params, sp: SimParams, valid) -> Acc:
     slack = r.T <= SLACK_TOL
     onsets = slack & ~a.slack_prev
     taut = ~slack
-    le = jnp.abs(jnp.linalg.norm(s.x_L - s.x, axis=-1) - p.L)
+    if isinstance(p, BodyParams):  # a rigid body: each cable ends at its attachment point
+        le = jnp.abs(_rigid.geometry(s, p)[0] - p.L)
+    else:
+        le = jnp.abs(jnp.linalg.norm(s.x_L - s.x, axis=-1) - p.L)
     bz = 1 - 2 * (s.q[:, 1] ** 2 + s.q[:, 2] ** 2)
     tau2 = jnp.sum(r.tau**2, axis=-1)  # (n,) |tau_i|^2
     new = Acc(

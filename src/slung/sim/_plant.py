@@ -7,7 +7,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..dynamics import step
+from ..dynamics import BodyParams, step
+from ..dynamics import _rigid
 
 
 class Period(NamedTuple):
@@ -26,10 +27,12 @@ def plant_period(s, u, pp, h, sub, stepper=None) -> Period:
     """The plant over one control period: ``sub`` steps of h s with the inputs held.
 
     Every sub-step runs in one loop, so the plant is compiled once whatever the number of
-    sub-steps. ``stepper`` is :func:`slung.dynamics.step` (default) or the lane-last step, whose
+    sub-steps. ``stepper`` is :func:`slung.dynamics.step` (default; the rigid-body load's step for
+    :class:`slung.dynamics.BodyParams`) or the lane-last step, whose
     every field has a last lane axis (``lead`` below).
     """
-    stepper = step if stepper is None else stepper
+    if stepper is None:  # the plant of the load's kind: a point mass, or a rigid body (BodyParams)
+        stepper = _rigid.step if isinstance(pp, BodyParams) else step
     if sub == 1:
         s2, info = stepper(s, u, pp, h)
         return Period(s2, info.tension, info.impulse, info.events, info.correction, info.lcp_ok, info.event_limit)

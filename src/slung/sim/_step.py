@@ -21,6 +21,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from ..dynamics import BodyParams
 from ..dynamics import _lanes as plant_lanes
 from ._batching import _controller_with_check, _finite, _lane_last_plant
 from ._metrics import accumulate
@@ -68,7 +69,7 @@ def control_period(b: Built, on_row=None, lanes: bool = False):
     h = dt / sub
     controller, reference = b.controller, b.reference
     world = b.world
-    if lanes and plant_lanes.supports(b.plant.cable):
+    if lanes and plant_lanes.supports(b.plant.cable) and not isinstance(b.plant, BodyParams):
         plant = _lane_last_plant(h, sub)
     else:
         plant = lambda s, u, pp: plant_period(s, u, pp, h, sub)  # noqa: E731

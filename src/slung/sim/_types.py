@@ -245,6 +245,6 @@ class Built(NamedTuple):
     @property
     def static(self) -> tuple:
         """What the compiled program depends on beyond array shapes (its cache key)."""
-        return (self.plant.L.shape[0], self.plant.cable, self.controller, self.reference, self.dt,
+        return (self.plant.L.shape[0], self.plant.cable, type(self.plant).__name__, self.controller, self.reference, self.dt,
                 self.substeps, self.log_every, self.world, self.log_signals)
 
