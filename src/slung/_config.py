@@ -81,6 +81,38 @@ def _gain_shape(v: list) -> list:
 GainVec = Annotated[list, AfterValidator(_gain_shape)]
 
 
+class LoadPose(_Strict):
+    """The rigid-body load's attitude reference and gains for ``controller.law = "pose"``."""
+
+    k_R: Vec3 = Field([9.0, 9.0, 9.0], description="attitude gain, 1/s^2 (times the inertia's diagonal)")
+    k_W: Vec3 = Field([6.0, 6.0, 6.0], description="body-rate gain, 1/s (times the inertia's diagonal)")
+    yaw: float = Field(0.0, description="yaw turn of the desired attitude, deg")
+    yaw_start: float = Field(0.0, description="time the yaw turn starts, s")
+    yaw_duration: float = Field(1.0, description="length of the yaw turn (a minimum-jerk blend), s")
+
+    @field_validator("k_R", "k_W")
+    @classmethod
+    def _gain(cls, v):
+        _vec3(v)
+        if any(x < 0 for x in v):
+            raise ValueError("must be non-negative")
+        return v
+
+    @field_validator("yaw", "yaw_start")
+    @classmethod
+    def _fin(cls, v):
+        if not math.isfinite(v):
+            raise ValueError("must be finite")
+        return v
+
+    @field_validator("yaw_duration")
+    @classmethod
+    def _dur(cls, v):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError("must be a positive finite number")
+        return v
+
+
 class Load(_Strict):
     """The payload: a point mass (``kind = "point"``, the default) or a rigid body (``"rigid"``)
     with an inertia tensor and one cable attachment point per UAV, both in its body frame."""
@@ -96,6 +128,7 @@ class Load(_Strict):
     quaternion: list[float] | None = Field(
         None, description="rigid: initial attitude [q0,q1,q2,q3], body to world, scalar first (default level)")
     body_rate: Vec3 | None = Field(None, description="rigid: initial body rate, rad/s (default 0)")
+    pose: LoadPose | None = Field(None, description="rigid: attitude reference and gains of controller.law = pose")
 
     @field_validator("mass")
     @classmethod
@@ -154,12 +187,16 @@ class Load(_Strict):
     @model_validator(mode="after")
     def _kind(self):
         if self.kind == "point":
-            for name in ("inertia", "attachments", "quaternion", "body_rate"):
+            for name in ("inertia", "attachments", "quaternion", "body_rate", "pose"):
                 if getattr(self, name) is not None:
                     raise ValueError(f"load.{name}: only applies to load.kind = \"rigid\"")
         elif self.inertia is None:
             raise ValueError("load.inertia: required when load.kind = \"rigid\" (3 x 3, kg m^2)")
         return self
+
+    def pose_gains(self) -> LoadPose:
+        """``load.pose``, or its defaults."""
+        return LoadPose() if self.pose is None else self.pose
 
     def attachment_points(self, n: int) -> np.ndarray:
         """The attachment points r_i (n, 3), m, body frame (the centre where not given)."""

@@ -70,6 +70,10 @@ def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
         from .world import columns as _world_columns
 
         cols.update(_world_columns(lg.world, n))
+    if rigid:  # the attitude error against the controller's desired attitude (level, no yaw without one)
+        from .sim._metrics import load_attitude_error
+
+        cols["load_att_error"] = np.asarray(load_attitude_error(np.asarray(s.q_L), getattr(lg.extra, "q_Ld", None)))
     if hasattr(lg.extra, "alloc_infeasible"):  # 1.0 where the allocation fell back to least violation
         cols["alloc_infeasible"] = np.asarray(lg.extra.alloc_infeasible, float)
     return cols
@@ -273,6 +277,8 @@ class Result:
         m["tilt_deg"] = {"peak": float(np.degrees(np.arccos(np.clip(a.bz_min, -1, 1))))}
         m["constraint_drift"] = {"max_length_error_taut": float(a.drift_max), "max_projection": float(a.corr_max)}
         m["lcp_failures"] = int(a.lcp_fail)
+        if getattr(a, "pose", None) is not None:  # the rigid-body load's attitude error, deg
+            m["load_att_error"] = _part_stats(np.asarray(a.pose[0]), np.asarray(a.pose[1]), a.cnt)
         if getattr(a, "world", None) is not None and getattr(self.built, "world", None) is not None:
             m["world"] = self.built.world.metrics(a.world, sc, float(a.t_last))
         if self.log is not None and hasattr(self.log.extra, "alloc_infeasible"):

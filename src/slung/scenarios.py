@@ -447,8 +447,38 @@ def crazyflie_trio() -> Scenario:
     return validate_scenario(d)
 
 
+def plank() -> Scenario:
+    """4 UAVs carry a 1 kg, 1.0 x 0.3 x 0.05 m plank (a rigid body) by cables at its corners along
+    a smooth circle, with a 45 deg yaw turn of the plank, flown by the pose controller."""
+    a, b, c, m_L, L = 1.0, 0.3, 0.05, 1.0, 1.0
+    corners = np.array([[a / 2, b / 2, 0.0], [-a / 2, b / 2, 0.0], [-a / 2, -b / 2, 0.0], [a / 2, -b / 2, 0.0]])
+    out = corners / np.linalg.norm(corners, axis=1, keepdims=True)
+    tilt = np.radians(20.0)  # each cable leans outwards from its corner
+    x = corners + L * (np.sin(tilt) * out + np.cos(tilt) * np.array([0.0, 0.0, 1.0]))
+    J = m_L / 12 * np.diag([b**2 + c**2, a**2 + c**2, a**2 + b**2])
+    d = {
+        "name": "plank",
+        "description": "4 UAVs carry a 1 kg, 1.0 x 0.3 x 0.05 m plank by its corners around a smooth circle, "
+                       "turning it 45 deg in yaw.",
+        "load": {"kind": "rigid", "mass": m_L, "position": [0.0, 0.0, 0.0], "velocity": [0.0, 0.0, 0.0],
+                 "inertia": J.tolist(), "attachments": corners.tolist(),
+                 "pose": {"yaw": 45.0, "yaw_start": 6.0, "yaw_duration": 4.0}},
+        "team": {
+            "n": 4,
+            "mass": [0.5] * 4,
+            "inertia": [[0.0232, 0.0232, 0.04]] * 4,
+            "cable_length": [L] * 4,
+            "position": [list(map(float, xi)) for xi in x],
+        },
+        "reference": {"kind": "circle", "radius": 0.5, "period": 10.0, "warp": 4.0},
+        "controller": {"law": "pose"},
+        "sim": {"duration": 14.0, "settle_time": 4.0},
+    }
+    return validate_scenario(d)
+
+
 BUILTINS = {"paper": paper, "paper-smooth": paper_smooth, "ring": ring, "paper-gusty": paper_gusty,
-            "ring-failure": ring_failure, "crazyflie-trio": crazyflie_trio}
+            "ring-failure": ring_failure, "crazyflie-trio": crazyflie_trio, "plank": plank}
 
 
 DESCRIPTIONS = {
@@ -458,6 +488,8 @@ DESCRIPTIONS = {
     "ring": "n UAVs on a cone (a disc of rings above 12) around a slow circle (--n N, default 12)",
     "paper-gusty": "paper-smooth with wind, turbulence, drag, rotor limits, motor lag, sensor noise and latency",
     "ring-failure": "ring of 6 (--n N) with agent 1's cable released at 8 s, detected 0.1 s later",
+    "plank": "4 UAVs carry a 1 kg plank (a rigid body) by its corners around a smooth circle with a 45 deg "
+             "yaw turn, flown by the pose controller (14 s)",
     "crazyflie-trio": "three Crazyflie 2.1s (preset, rotor limits on, hardware gains) carrying a 10 g "
                       "payload around a slow circle (12 s)",
 }

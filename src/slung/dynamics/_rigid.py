@@ -44,7 +44,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._quaternion import body_z, qdot, qmul, rotmat
-from ._cables import PULL_ONLY, CableModel, colsum, pivot_lcp, rowdot
+from ._cables import PULL_ONLY, CableModel, _solve3, adjugate, colsum, pivot_lcp, rowdot
 from ._plant import _BISECT, _MAX_EVENTS, Inputs, StepInfo, _hermite, _segment_done, _segments_left
 
 Array = jax.Array
@@ -162,7 +162,34 @@ def at_length(s: BodyState, p: BodyParams):
 
 
 def _inv_JL(p: BodyParams):
-    return jnp.linalg.inv(p.J_L)
+    adj, det = adjugate(p.J_L)
+    return jnp.array(adj) / det
+
+
+def _solve_J(p: BodyParams, y):
+    """J_L^-1 y by the adjugate (no LAPACK call: it fuses, and a compiled program that holds
+    one does not survive the program cache's serialisation)."""
+    return _solve3(p.J_L, y)
+
+
+def solve_spd(C, y):
+    """Solve C z = y for a small symmetric positive-definite C (k x k, k static) by an unrolled
+    Cholesky factorisation, in plain arithmetic (no LAPACK call)."""
+    k = C.shape[0]
+    Lm = [[None] * k for _ in range(k)]
+    for j in range(k):
+        d = C[j, j] - sum(Lm[j][i] ** 2 for i in range(j)) if j else C[j, j]
+        Lm[j][j] = jnp.sqrt(d)
+        for r_ in range(j + 1, k):
+            v = C[r_, j] - sum(Lm[r_][i] * Lm[j][i] for i in range(j)) if j else C[r_, j]
+            Lm[r_][j] = v / Lm[j][j]
+    z = [None] * k
+    for r_ in range(k):  # L z = y
+        z[r_] = (y[r_] - sum(Lm[r_][i] * z[i] for i in range(r_))) / Lm[r_][r_] if r_ else y[0] / Lm[0][0]
+    x = [None] * k
+    for r_ in reversed(range(k)):  # L' x = z
+        x[r_] = (z[r_] - sum(Lm[i][r_] * x[i] for i in range(r_ + 1, k))) / Lm[r_][r_]
+    return jnp.stack(x)
 
 
 def apply_M(p: BodyParams, alpha, c, z):
@@ -178,7 +205,7 @@ def solve_active(p: BodyParams, alpha, c, b, s):
     y = ms * b
     ML = jnp.zeros((6, 6)).at[:3, :3].set(p.m_L * jnp.eye(3)).at[3:, 3:].set(p.J_L)
     C = ML + jnp.sum(ms[:, None, None] * G[:, :, None] * G[:, None, :], axis=0)
-    k = jnp.linalg.solve(C, colsum(y, G))
+    k = solve_spd(C, colsum(y, G))
     return y - ms * rowdot(G, k)
 
 
@@ -195,7 +222,7 @@ def free_accelerations(s: BodyState, u: Inputs, p: BodyParams):
     """UAV (n, 3), load (3,) accelerations and load angular acceleration (3,, body) without cables."""
     a0 = (u.f[:, None] * body_z(s.q) + u.F) / p.m[:, None] - p.g * E3
     aL0 = u.F_L / p.m_L - p.g * E3
-    wdot0 = jnp.linalg.solve(p.J_L, -jnp.cross(s.w_L, p.J_L @ s.w_L))
+    wdot0 = _solve_J(p, -jnp.cross(s.w_L, p.J_L @ s.w_L))
     return a0, aL0, wdot0
 
 
@@ -225,7 +252,7 @@ def _field(s: BodyState, u: Inputs, p: BodyParams, K):
     T, ok, a0, aL0, wdot0 = _tensions(s, u, p, K, geo)
     a = a0 + (T / p.m)[:, None] * alpha
     a_L = aL0 - colsum(T, alpha) / p.m_L
-    wdot_L = wdot0 - jnp.linalg.solve(p.J_L, colsum(T, c))
+    wdot_L = wdot0 - _solve_J(p, colsum(T, c))
     Jw = p.J * s.w
     wdot = (u.tau - jnp.cross(s.w, Jw)) / p.J
     return BodyState(s.v, a, qdot(s.q, s.w), wdot, s.v_L, a_L, qdot(s.q_L, s.w_L), wdot_L), T, ok
@@ -261,7 +288,7 @@ def rk4(s: BodyState, u: Inputs, p: BodyParams, K, h, *, with_tension: bool = Fa
 def _spread(z, alpha, c, p: BodyParams):
     """What cable quantities z (n,) do: to the UAVs z_i alpha_i / m_i (n, 3); to the load, with
     the opposite sign, sum z_i alpha_i / m_L (3,) and J_L^-1 sum z_i c_i (3,, body)."""
-    return (z / p.m)[:, None] * alpha, colsum(z, alpha) / p.m_L, jnp.linalg.solve(p.J_L, colsum(z, c))
+    return (z / p.m)[:, None] * alpha, colsum(z, alpha) / p.m_L, _solve_J(p, colsum(z, c))
 
 
 def _turn(q, dth):

@@ -102,6 +102,8 @@ def carry0(b: Built) -> Carry:
     """The carry at the run's start: the initial state and memory, status ok, empty metrics."""
     flags = Flags(np.asarray(OK), np.asarray(np.nan), np.asarray(False))
     acc = zero_acc(b.plant.L.shape[0])
+    if isinstance(b.plant, BodyParams):
+        acc = acc._replace(pose=(np.zeros(2), np.zeros(2)))
     if b.world is None:
         return Carry(b.state0, b.memory0, flags, acc)
     return Carry(b.state0, b.memory0, flags, acc._replace(world=b.world.acc0()), b.world.init(b.state0))

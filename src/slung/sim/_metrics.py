@@ -71,6 +71,22 @@ def accumulate(a: Acc, r: Log, p: Params, sp: SimParams, valid) -> Acc:
         tau_max=jnp.where(part, jnp.maximum(a.tau_max, jnp.sqrt(jnp.max(tau2))), a.tau_max),
         tau_ss=a.tau_ss + part * jnp.sum(tau2),
     )
+    if a.pose is not None:  # the rigid-body load's attitude error (deg) against its desired attitude
+        err = load_attitude_error(s.q_L, getattr(r.extra, "q_Ld", None))
+        new = new._replace(pose=(jnp.where(part, jnp.maximum(a.pose[0], err), a.pose[0]), a.pose[1] + part * err**2))
     return jax.tree_util.tree_map(lambda x, y: jnp.where(valid, x, y), new, a)
+
+
+def load_attitude_error(q_L, q_Ld=None):
+    """The rigid-body load's attitude error, deg: the angle of R_d' R_L, with R_d the
+    controller's desired attitude (its ``q_Ld`` signal) or, for a controller without one, level
+    with zero yaw (the identity). Works on numpy and jax arrays, with leading axes."""
+    from .._quaternion import qconj, qmul
+
+    if q_Ld is None:
+        w = q_L[..., 0]
+    else:
+        w = qmul(qconj(q_Ld), q_L)[..., 0]
+    return jnp.degrees(2 * jnp.arccos(jnp.clip(jnp.abs(w), 0.0, 1.0)))
 
 

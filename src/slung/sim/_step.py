@@ -135,8 +135,9 @@ def _lean(extra):
     with zeros to the full size cost as much as the full row, and without the hierarchical
     controller's 93 signal floats (of 185) the 3-UAV program took 2.53 against 2.88 us of CPU per
     step at best, 3.19 against 3.83 median (``benchmarks/bench_sim.py --rows-cost``)."""
+    keep = ("alloc_infeasible", "q_Ld", "load_att_error")  # the last two: the rigid-body load's pose controller
     if "alloc_infeasible" in getattr(extra, "_fields", ()):
-        return type(extra)(**{k: (getattr(extra, k) if k == "alloc_infeasible" else None) for k in extra._fields})
+        return type(extra)(**{k: (getattr(extra, k) if k in keep else None) for k in extra._fields})
     return None
 
 

@@ -147,6 +147,9 @@ class Acc(NamedTuple):
         (2,) sum over steps and agents of |tau_i|^2 per part, N^2 m^2
     world : Any
         the real-world effects' accumulators (slung.world.World.acc0); None when off
+    pose : Any
+        rigid-body load: ((2,) max attitude error per part, deg; (2,) sum of its squares, deg^2);
+        None for a point mass
     """
 
     steps: Any  # () valid steps
@@ -178,6 +181,7 @@ class Acc(NamedTuple):
     tau_max: Any  # (2,) max over agents of |tau_i| per part (transient, steady), N m
     tau_ss: Any  # (2,) sum over steps and agents of |tau_i|^2 per part, N^2 m^2
     world: Any = None  # the real-world effects' accumulators (slung.world.World.acc0); None when off
+    pose: Any = None  # rigid-body load: ((2,) max attitude error per part, deg; (2,) sum of its squares); None for a point mass
 
 
 class Flags(NamedTuple):
