@@ -72,9 +72,11 @@ def test_paper_smooth_with_a_centred_rigid_body_flies_as_the_point_mass():
     rig = base.updated(**{"load.kind": "rigid", "load.inertia": J})
     a, b = slung.simulate(base).columns(), slung.simulate(rig).columns()
     assert set(a) < set(b)
-    assert set(b) - set(a) == {"load_qw", "load_qx", "load_qy", "load_qz", "load_wx", "load_wy", "load_wz"}
+    assert set(b) - set(a) == {"load_qw", "load_qx", "load_qy", "load_qz", "load_wx", "load_wy", "load_wz",
+                               "load_att_error"}
     for k in a:
         np.testing.assert_allclose(np.asarray(b[k], float), np.asarray(a[k], float), rtol=0, atol=1e-9, err_msg=k)
     np.testing.assert_allclose(b["load_qw"], 1.0, atol=1e-12)
+    np.testing.assert_allclose(b["load_att_error"], 0.0, atol=1e-4)  # deg (arccos near 1: ~1e-6 deg resolution)
     for k in ("load_wx", "load_wy", "load_wz"):
         np.testing.assert_allclose(b[k], 0.0, atol=1e-12)

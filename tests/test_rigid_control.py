@@ -89,3 +89,15 @@ def test_slung_run_plank_tracks_position_and_attitude(tmp_path):
     t = pq.read_table(out / "trajectory.parquet", columns=["t", "load_qw", "load_qz"]).to_pandas()
     yaw = np.degrees(2 * np.arctan2(t["load_qz"].to_numpy(), t["load_qw"].to_numpy()))
     assert abs(yaw[-1] - 45.0) < 2.0  # the plank did turn
+
+
+@pytest.mark.slow
+def test_certify_on_a_rigid_scenario_says_it_is_for_the_point_mass(tmp_path):
+    """``slung certify plank`` certifies and says, in one line, that the certificate is the
+    point-mass model's."""
+    p = subprocess.run([sys.executable, "-m", "slung.cli", "certify", "plank", "--json", str(tmp_path / "c.json")],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    notes = [ln for ln in p.stderr.splitlines() if "point-mass model" in ln]
+    assert notes == ['note: load.kind = "rigid": the certificate is for the point-mass model (the same mass at '
+                     'the centre, no attitude)']

@@ -64,6 +64,9 @@ def certify_cmd(scenario, n, bounds, bounds_from_sim, settle, method, json_path,
     from ..certify._certify import certify_scenario
 
     sc = resolve(scenario, n=n)
+    if sc.load.kind == "rigid":
+        click.echo('note: load.kind = "rigid": the certificate is for the point-mass model (the same mass at the '
+                   'centre, no attitude)', err=True)
     if bounds is not None and bounds_from_sim:
         raise CertifyError("--bounds and --bounds-from-sim: give one of them")
     if bounds is not None and not bounds.strip():
