@@ -151,7 +151,7 @@ def geometry(s: BodyState, p: BodyParams):
     alpha = d / dist[:, None]
     dv = Pdot - s.v
     rdot = jnp.sum(alpha * dv, axis=-1)
-    beta = alpha @ R  # R' alpha_i, rows
+    beta = jnp.sum(alpha[:, :, None] * R[None, :, :], axis=1)  # R' alpha_i, rows (broadcast: fuses, unlike a dot)
     c = jnp.cross(p.r, beta)
     return dist, alpha, dv, rdot, c, R
 
@@ -195,7 +195,7 @@ def solve_spd(C, y):
 def apply_M(p: BodyParams, alpha, c, z):
     """M z with M = diag(1/m) + G W G' (see the module docstring)."""
     Jinv = _inv_JL(p)
-    return z / p.m + rowdot(alpha, colsum(z, alpha)) / p.m_L + rowdot(c, Jinv @ colsum(z, c))
+    return z / p.m + rowdot(alpha, colsum(z, alpha)) / p.m_L + rowdot(c, jnp.sum(Jinv * colsum(z, c), axis=-1))
 
 
 def solve_active(p: BodyParams, alpha, c, b, s):
@@ -222,7 +222,7 @@ def free_accelerations(s: BodyState, u: Inputs, p: BodyParams):
     """UAV (n, 3), load (3,) accelerations and load angular acceleration (3,, body) without cables."""
     a0 = (u.f[:, None] * body_z(s.q) + u.F) / p.m[:, None] - p.g * E3
     aL0 = u.F_L / p.m_L - p.g * E3
-    wdot0 = _solve_J(p, -jnp.cross(s.w_L, p.J_L @ s.w_L))
+    wdot0 = _solve_J(p, -jnp.cross(s.w_L, jnp.sum(p.J_L * s.w_L, axis=-1)))
     return a0, aL0, wdot0
 
 
@@ -239,7 +239,7 @@ def _tensions(s, u, p, K, geo):
     dist, alpha, dv, rdot, c, R = geo
     a0, aL0, wdot0 = free_accelerations(s, u, p)
     wwr = jnp.cross(jnp.broadcast_to(s.w_L, p.r.shape), jnp.cross(jnp.broadcast_to(s.w_L, p.r.shape), p.r))
-    centripetal = jnp.sum((alpha @ R) * wwr, axis=-1)
+    centripetal = jnp.sum(jnp.sum(alpha[:, :, None] * R[None, :, :], axis=1) * wwr, axis=-1)
     b = (jnp.sum(alpha * (aL0 - a0), -1) + rowdot(c, wdot0) + centripetal
          + (jnp.sum(dv * dv, -1) - rdot**2) / dist)
     T, ok = solve_lcp(p, alpha, c, b, K)
