@@ -89,6 +89,15 @@ def test_slung_run_plank_tracks_position_and_attitude(tmp_path):
     t = pq.read_table(out / "trajectory.parquet", columns=["t", "load_qw", "load_qz"]).to_pandas()
     yaw = np.degrees(2 * np.arctan2(t["load_qz"].to_numpy(), t["load_qw"].to_numpy()))
     assert abs(yaw[-1] - 45.0) < 2.0  # the plank did turn
+    # the video draws each cable to its attachment point: every drawn cable is 1 m long (1e-6)
+    from slung._rundir import load_run
+    from slung.video import _attachment_ends
+
+    run = load_run(out)
+    xL = np.stack([run.table[f"load_{c}"] for c in "xyz"], -1)
+    ends = _attachment_ends(run, xL)
+    x = np.stack([np.stack([run.table[f"uav{i}_{c}"] for c in "xyz"], -1) for i in range(1, 5)], 1)
+    np.testing.assert_allclose(np.linalg.norm(ends - x, axis=-1), 1.0, atol=1e-6)
 
 
 @pytest.mark.slow

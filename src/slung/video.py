@@ -20,7 +20,8 @@ Each frame shows, at the run's time t:
   fault events of ``config.toml``'s ``[[faults]]`` (release, thrust loss, and detection when the
   fault has a ``detect_delay``) are listed under it, and the time plots mark them with grey lines
   and t_fail with a red dashed one, as the figures do (:func:`slung.plotting.run_marks`);
-* the load x_L, the trail of its reference x_Ld up to t, and the wind as an arrow when the run
+* the load x_L (a rigid-body load, with ``load_q*`` columns, also as the outline through its
+  cables' attachment points, which the cables then end at), the trail of its reference x_Ld up to t, and the wind as an arrow when the run
   logged ``wind_x/_y/_z`` (m/s);
 * a clock, the load error |x_L - x_Ld| and the tensions, with a plot of each against time and a
   cursor at t.
@@ -195,6 +196,7 @@ class _Scene:
             if run.has("uav1_alive") else None
         self.wind = np.stack([tab[f"wind_{c}"] for c in "xyz"], -1) if run.has("wind_x") else None
         self.err = np.linalg.norm(self.xL - self.ref, axis=1) if self.ref is not None else None
+        self.ends = _attachment_ends(run, self.xL)  # a rigid-body load: (rows, n, 3), else None
 
         fig = Figure(figsize=(WIDTH / _DPI, HEIGHT / _DPI), dpi=_DPI)
         self.canvas = FigureCanvasAgg(fig)
@@ -246,6 +248,8 @@ class _Scene:
         self.thrust_axis = [ax.plot([], [], [], "-", color="#e67e22", lw=1.2)[0] for _ in range(n)]
         self.cables = [ax.plot([], [], [], "-", lw=1.6)[0] for _ in range(n)]
         self.load = ax.plot([], [], [], "o", color="#2c3e50", ms=8)[0]
+        # a rigid-body load: its outline through the attachment points, and its body x axis
+        self.body = ax.plot([], [], [], "-", color="#2c3e50", lw=2.5)[0]
         self.trail = ax.plot([], [], [], "-", color="#2980b9", lw=1.0, alpha=0.8,
                              label="reference x_Ld (trail)")[0]
         ax.legend(loc="lower left", fontsize=8, frameon=False)
@@ -314,7 +318,7 @@ class _Scene:
 
         # Blitting: the camera is fixed, so axes, ticks, panes and the time plots are drawn once; each
         # frame restores that background and draws only the moving artists over it.
-        self.dynamic = [*self.arms, *(r for rs in self.rotors for r in rs), *self.thrust_axis, *self.cables, self.load, self.trail,
+        self.dynamic = [*self.arms, *(r for rs in self.rotors for r in rs), *self.thrust_axis, *self.cables, self.load, self.body, self.trail,
                         *([self.wind_arrow] if self.wind_arrow is not None else []), self.clock, self.status,
                         self.outcome_artist,
                         *self.cursors]
@@ -372,7 +376,7 @@ class _Scene:
                 cab.set_visible(False)
                 continue
             cab.set_visible(True)
-            seg = np.stack([self.x[k, i], xL])
+            seg = np.stack([self.x[k, i], xL if self.ends is None else self.ends[k, i]])
             cab.set_data_3d(seg[:, 0], seg[:, 1], seg[:, 2])
             Ti = self.T[k, i]
             if not Ti > _SLACK:
@@ -382,6 +386,9 @@ class _Scene:
                 cab.set_color(self.cmap(self.norm(Ti)))
                 cab.set_linestyle("-")
         self.load.set_data_3d([xL[0]], [xL[1]], [xL[2]])
+        if self.ends is not None and n >= 2:
+            ring = np.concatenate([self.ends[k], self.ends[k, :1]])
+            self.body.set_data_3d(ring[:, 0], ring[:, 1], ring[:, 2])
         if self.ref is not None:
             dec = max(1, k // 400)
             tr = np.concatenate([self.ref[: k + 1: dec], self.ref[k: k + 1]])
@@ -421,6 +428,31 @@ class _Scene:
 
 
 _WORKER_SCENE = {}
+
+
+def _attachment_ends(run, xL):
+    """The cables' ends on a rigid-body load, x_L + R(q_L) r_i, (rows, n, 3) m, from the run's
+    ``load_q*`` columns and ``config.toml``'s ``load.attachments``; None for a point mass."""
+    if not run.has("load_qw"):
+        return None
+    import tomllib
+
+    try:
+        att = tomllib.loads(run.config or "").get("load", {}).get("attachments")
+    except tomllib.TOMLDecodeError:
+        att = None
+    r = np.zeros((run.n, 3)) if att is None else np.asarray(att, float)
+    if r.shape != (run.n, 3):
+        return None
+    q = np.stack([run.table[f"load_q{c}"] for c in "wxyz"], -1)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q0, q1, q2, q3 = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    R = np.stack([
+        np.stack([1 - 2 * (q2**2 + q3**2), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)], -1),
+        np.stack([2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1**2 + q3**2), 2 * (q2 * q3 - q0 * q1)], -1),
+        np.stack([2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1**2 + q2**2)], -1),
+    ], -2)
+    return xL[:, None, :] + np.einsum("tij,nj->tni", R, r)
 
 
 def _scene_for(run_dir):
