@@ -110,3 +110,24 @@ def test_certify_on_a_rigid_scenario_says_it_is_for_the_point_mass(tmp_path):
     notes = [ln for ln in p.stderr.splitlines() if "point-mass model" in ln]
     assert notes == ['note: load.kind = "rigid": the certificate is for the point-mass model (the same mass at '
                      'the centre, no attitude)']
+
+
+@pytest.mark.slow
+def test_box_failure_survivors_keep_the_pose():
+    """``box-failure``: a 6-cable box loses cable 1 at 8 s (detected at 8.1 s). Measured on the
+    development host: before the release 0.1 mm and 0.01 deg; after it a transient of 5.2 cm and
+    9.3 deg; over the last 3 s 1.2 cm and 2.2 deg; the allocation never flags the pose as
+    infeasible. Asserted: status ok; before the release under 1 mm and 0.1 deg; the released
+    cable carries nothing after 8 s; the last 3 s under 2 cm and 3 deg; no infeasible step."""
+    from slung.sim import simulate
+
+    r = simulate(scenarios.get("box-failure"))
+    assert r.status == "ok"
+    c = r.columns()
+    t = c["t"]
+    e = np.linalg.norm(np.stack([c[f"load_{a}"] - c[f"load_ref_{a}"] for a in "xyz"], -1), axis=-1)
+    before, late = (t >= 4) & (t < 8), t >= 13
+    assert e[before].max() < 1e-3 and c["load_att_error"][before].max() < 0.1
+    assert np.all(c["cable1_tension"][t > 8.0] == 0.0)
+    assert e[late].max() < 0.02 and c["load_att_error"][late].max() < 3.0
+    assert not np.any(c["alloc_infeasible"] > 0.5)

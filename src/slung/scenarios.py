@@ -477,8 +477,43 @@ def plank() -> Scenario:
     return validate_scenario(d)
 
 
+def box_failure() -> Scenario:
+    """6 UAVs carry a 1.5 kg, 0.6 x 0.4 x 0.3 m box (a rigid body) by cables at the four top
+    corners and the middles of the two long top edges around a slow circle, flown by the pose
+    controller; agent 1's cable is released at 8 s and the controller knows 0.1 s later, when the
+    wrench allocation hands its share over to the five survivors (``faults.handover``)."""
+    a, b, c, m_L, L = 0.6, 0.4, 0.3, 1.5, 1.0
+    top = c / 2
+    r = np.array([[a / 2, b / 2, top], [0.0, b / 2, top], [-a / 2, b / 2, top],
+                  [-a / 2, -b / 2, top], [0.0, -b / 2, top], [a / 2, -b / 2, top]])
+    out = r * np.array([1.0, 1.0, 0.0])
+    out = out / np.linalg.norm(out, axis=1, keepdims=True)
+    tilt = np.radians(25.0)
+    x = r + L * (np.sin(tilt) * out + np.cos(tilt) * np.array([0.0, 0.0, 1.0]))
+    J = m_L / 12 * np.diag([b**2 + c**2, a**2 + c**2, a**2 + b**2])
+    d = {
+        "name": "box-failure",
+        "description": "6 UAVs carry a 1.5 kg box around a slow circle; agent 1's cable is released at 8 s.",
+        "load": {"kind": "rigid", "mass": m_L, "position": [0.0, 0.0, 0.0], "velocity": [0.0, 0.0, 0.0],
+                 "inertia": J.tolist(), "attachments": r.tolist()},
+        "team": {
+            "n": 6,
+            "mass": [0.5] * 6,
+            "inertia": [[0.0232, 0.0232, 0.04]] * 6,
+            "cable_length": [L] * 6,
+            "position": [list(map(float, xi)) for xi in x],
+        },
+        "reference": {"kind": "circle", "radius": 0.3, "period": 10.0, "warp": 4.0},
+        "controller": {"law": "pose"},
+        "faults": [{"agent": 1, "time": 8.0, "kind": "release", "detect_delay": 0.1}],
+        "sim": {"duration": 16.0, "settle_time": 4.0},
+    }
+    return validate_scenario(d)
+
+
 BUILTINS = {"paper": paper, "paper-smooth": paper_smooth, "ring": ring, "paper-gusty": paper_gusty,
-            "ring-failure": ring_failure, "crazyflie-trio": crazyflie_trio, "plank": plank}
+            "ring-failure": ring_failure, "crazyflie-trio": crazyflie_trio, "plank": plank,
+            "box-failure": box_failure}
 
 
 DESCRIPTIONS = {
@@ -490,6 +525,8 @@ DESCRIPTIONS = {
     "ring-failure": "ring of 6 (--n N) with agent 1's cable released at 8 s, detected 0.1 s later",
     "plank": "4 UAVs carry a 1 kg plank (a rigid body) by its corners around a smooth circle with a 45 deg "
              "yaw turn, flown by the pose controller (14 s)",
+    "box-failure": "6 UAVs carry a 1.5 kg box (a rigid body) around a slow circle; agent 1's cable is released "
+                   "at 8 s and the pose controller's wrench allocation hands its share to the survivors (16 s)",
     "crazyflie-trio": "three Crazyflie 2.1s (preset, rotor limits on, hardware gains) carrying a 10 g "
                       "payload around a slow circle (12 s)",
 }

@@ -52,6 +52,9 @@ class PoseParams(NamedTuple):
 
     Attributes
     ----------
+    team : slung.allocation.Team
+        the allocation's team data; its ``live`` weights (set by a detected fault) take a cable
+        out of the wrench allocation
     base : ControlParams
         the hierarchical controller's parameters (gains, masses, lengths, control period)
     J_L : jax.Array
@@ -69,6 +72,7 @@ class PoseParams(NamedTuple):
         (3,) the yaw profile: [turn angle rad, start s, duration s]
     """
 
+    team: Any
     base: ControlParams
     J_L: Any
     r: Any
@@ -94,7 +98,8 @@ class PoseSignals(NamedTuple):
     u_d : jax.Array
         (n, 3) UAV virtual controls, N
     alloc_infeasible : Any
-        () 1.0 when a desired tension is not positive (the wrench needs a cable to push)
+        () 1.0 when a live cable's desired tension is not positive: the wrench (pose) needs a
+        cable to push, which no cable can
     """
 
     q_Ld: Any
@@ -143,9 +148,11 @@ def hat(v):
                       jnp.stack([-v[..., 1], v[..., 0], z], -1)], -2)
 
 
-def wrench_allocation(F, M_w, rho, f0):
+def wrench_allocation(F, M_w, rho, f0, w=None):
     """Cable forces on the load f (n, 3), world, N, with sum f_i = F and sum rho_i x f_i = M_w,
-    nearest to ``f0`` (n, 3) in the sum of squares (one 6 x 6 solve through G G').
+    nearest to ``f0`` (n, 3) in the sum of squares weighted by 1 / w_i (one 6 x 6 solve through
+    G D G', D = diag(w)): f = f0 + D G' (G D G')^-1 (W - G f0). A cable with w_i = 0 keeps
+    f_i = f0_i (give it f0_i = 0 to leave it out).
 
     Parameters
     ----------
@@ -157,17 +164,19 @@ def wrench_allocation(F, M_w, rho, f0):
         (n, 3) lever arms R_L r_i, m.
     f0 : jax.Array
         (n, 3) nominal forces, N.
+    w : jax.Array, optional
+        (n,) weights in [0, 1] (default 1: the plain min-norm deviation).
     """
     H = hat(rho)  # (n, 3, 3)
-    n = rho.shape[0]
-    # G G' = [[n I, sum H'], [sum H, sum H H']]
-    sH = jnp.sum(H, 0)
-    GG = jnp.block([[n * jnp.eye(3), -sH], [sH, -jnp.einsum("nij,njk->ik", H, H)]])
+    w = jnp.ones(rho.shape[0]) if w is None else w
+    # G D G' = [[sum w I, -sum w H], [sum w H, -sum w H H]]
+    sH = jnp.sum(w[:, None, None] * H, 0)
+    GG = jnp.block([[jnp.sum(w) * jnp.eye(3), -sH], [sH, -jnp.einsum("n,nij,njk->ik", w, H, H)]])
     W = jnp.concatenate([F, M_w])
     r = W - jnp.concatenate([jnp.sum(f0, 0), jnp.sum(jnp.cross(rho, f0), 0)])
     y = solve_spd(GG, r)
     # G' y: for cable i, y_F + hat(rho_i)' y_M = y_F - rho_i x y_M
-    return f0 + y[:3] - jnp.cross(rho, y[3:])
+    return f0 + w[:, None] * (y[:3] - jnp.cross(rho, y[3:]))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -206,7 +215,7 @@ class Pose(Controller):
         a0 = a0 / np.linalg.norm(a0, axis=1, keepdims=True) @ sc.load.rotation()  # in the load's body frame
         pose = sc.load.pose_gains()
         f = lambda v: np.asarray(v, dtype=float)  # noqa: E731
-        p = PoseParams(base, f(sc.load.inertia), f(r), f(a0), f(pose.k_R), f(pose.k_W),
+        p = PoseParams(base.team, base, f(sc.load.inertia), f(r), f(a0), f(pose.k_R), f(pose.k_W),
                        f([np.radians(pose.yaw), pose.yaw_start, pose.yaw_duration]))
         return p, zero_memory(sc.team.n)
 
@@ -227,6 +236,7 @@ class Pose(Controller):
         rho = pp.r @ R.T
         M_w = R @ M
         a_w = pp.a0 @ R.T  # the nominal directions, turned with the load
+        live = jnp.ones(n) if pp.team.live is None else jnp.asarray(pp.team.live, float)
 
         t = jnp.asarray(t, float)
 
@@ -234,23 +244,25 @@ class Pose(Controller):
             # the design model turns the load with the desired rate: R(tau) = Rz(psi_d(tau) - psi_d(t)) R
             Rt = _rz(yaw_profile(tau, pp.yaw) - psi)
             a_t, rho_t = a_w @ Rt.T, rho @ Rt.T
-            f0 = -a_t * (F[2] / jnp.sum(-a_t[:, 2]))
-            return -wrench_allocation(F, Rt @ M_w, rho_t, f0)  # t_d = T_id alpha_id = -f_i
+            f0 = -a_t * live[:, None] * (F[2] / jnp.sum(-a_t[:, 2] * live))  # live cables share F_z
+            return -wrench_allocation(F, Rt @ M_w, rho_t, f0, live)  # t_d = T_id alpha_id = -f_i
 
         def split_d(F, tau, dF):
             return jax.jvp(split, (F, tau), (dF, jnp.ones_like(tau)))
 
         (t_d, dt_d), (_, ddt_d) = jax.jvp(split_d, (ld.u_L, t, ld.du_L), (ld.du_L, jnp.ones_like(t), ld.ddu_L))
 
-        def direction(tt):
-            return tt / jnp.linalg.norm(tt, axis=-1, keepdims=True)
+        def direction(tt):  # a cable the allocation leaves out (t_d = 0) keeps its nominal direction
+            nrm = jnp.linalg.norm(tt, axis=-1, keepdims=True)
+            big = nrm > 1e-9
+            return jnp.where(big, tt / jnp.where(big, nrm, 1.0), a_w)
 
         def direction_d(tt, dtt):
             return jax.jvp(direction, (tt,), (dtt,))
 
         (alpha_d, dalpha_d), (_, ddalpha_d) = jax.jvp(direction_d, (t_d, dt_d), (dt_d, ddt_d))
         # a tension that is not positive asks the cable to push: t_d . a0 <= 0
-        infeasible = jnp.any(jnp.sum(t_d * a_w, -1) <= 0).astype(float)
+        infeasible = jnp.any((live > 0) & (jnp.sum(t_d * a_w, -1) <= 0)).astype(float)
         from ._hierarchical import Allocated
 
         al = Allocated(t_d, dt_d, alpha_d, dalpha_d, ddalpha_d, infeasible)
