@@ -80,3 +80,20 @@ def test_paper_smooth_with_a_centred_rigid_body_flies_as_the_point_mass():
     np.testing.assert_allclose(b["load_att_error"], 0.0, atol=1e-4)  # deg (arccos near 1: ~1e-6 deg resolution)
     for k in ("load_wx", "load_wy", "load_wz"):
         np.testing.assert_allclose(b[k], 0.0, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_a_batch_of_rigid_trials_agrees_with_single_runs():
+    """Three plank trials of different load masses in one batched (vmap-ed) program: each agrees
+    with its own single run to 1e-9 in every column (measured 3.8e-13), as point-mass batches do."""
+    from slung.sim import Runner, simulate
+
+    sc = scenarios.get("plank").updated(**{"sim.duration": 2.0})
+    trials = [sc, sc.updated(**{"load.mass": 1.1}), sc.updated(**{"load.mass": 0.9})]
+    res = Runner(sc).run_batch(trials, keep_rows=True)
+    for tr, r in zip(trials, res):
+        assert r.status == "ok"
+        a, b = r.columns(), simulate(tr).columns()
+        for k in b:
+            np.testing.assert_allclose(a[k], b[k], rtol=0, atol=1e-9, err_msg=k)
+    assert res[1].metrics["load_att_error"]["all"]["max"] != res[2].metrics["load_att_error"]["all"]["max"]
