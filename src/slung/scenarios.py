@@ -523,12 +523,12 @@ DESCRIPTIONS = {
     "ring": "n UAVs on a cone (a disc of rings above 12) around a slow circle (--n N, default 12)",
     "paper-gusty": "paper-smooth with wind, turbulence, drag, rotor limits, motor lag, sensor noise and latency",
     "ring-failure": "ring of 6 (--n N) with agent 1's cable released at 8 s, detected 0.1 s later",
+    "crazyflie-trio": "three Crazyflie 2.1s (preset, rotor limits on, hardware gains) carrying a 10 g "
+                      "payload around a slow circle (12 s)",
     "plank": "4 UAVs carry a 1 kg plank (a rigid body) by its corners around a smooth circle with a 45 deg "
              "yaw turn, flown by the pose controller (14 s)",
     "box-failure": "6 UAVs carry a 1.5 kg box (a rigid body) around a slow circle; agent 1's cable is released "
                    "at 8 s and the pose controller's wrench allocation hands its share to the survivors (16 s)",
-    "crazyflie-trio": "three Crazyflie 2.1s (preset, rotor limits on, hardware gains) carrying a 10 g "
-                      "payload around a slow circle (12 s)",
 }
 
 
