@@ -241,11 +241,15 @@ class Pose(Controller):
         t = jnp.asarray(t, float)
 
         def split(F, tau):
-            # the design model turns the load with the desired rate: R(tau) = Rz(psi_d(tau) - psi_d(t)) R
+            # the design model turns the load with the desired rate, R(tau) = Rz(psi_d(tau) - psi_d(t)) R;
+            # the allocation is equivariant under rotations, so it is solved in the load's turned frame
+            # (F turned back by Rz' there), where G D G' is the same at every tau: its factorisation is
+            # not differentiated
             Rt = _rz(yaw_profile(tau, pp.yaw) - psi)
-            a_t, rho_t = a_w @ Rt.T, rho @ Rt.T
-            f0 = -a_t * live[:, None] * (F[2] / jnp.sum(-a_t[:, 2] * live))  # live cables share F_z
-            return -wrench_allocation(F, Rt @ M_w, rho_t, f0, live)  # t_d = T_id alpha_id = -f_i
+            Fb = jnp.sum(Rt * F[:, None], axis=0)  # Rt' F
+            f0 = -a_w * live[:, None] * (F[2] / jnp.sum(-a_w[:, 2] * live))  # live cables share F_z
+            f = wrench_allocation(Fb, M_w, rho, f0, live)
+            return -jnp.sum(f[:, None, :] * Rt[None, :, :], axis=-1)  # t_d = T_id alpha_id = -Rt f_i
 
         def split_d(F, tau, dF):
             return jax.jvp(split, (F, tau), (dF, jnp.ones_like(tau)))
