@@ -24,6 +24,12 @@ def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
         cols[f"load_v{ax}"] = s.v_L[:, k]
     for k, ax in enumerate("xyz"):
         cols[f"load_ref_{ax}"] = lg.x_Ld[:, k]
+    rigid = getattr(sc.load, "kind", "point") == "rigid"
+    if rigid:  # the rigid-body load's attitude (body to world) and body rate
+        for k, c in enumerate("wxyz"):
+            cols[f"load_q{c}"] = s.q_L[:, k]
+        for k, ax in enumerate("xyz"):
+            cols[f"load_w{ax}"] = s.w_L[:, k]
     for i in range(n):
         p = f"uav{i + 1}_"
         for k, ax in enumerate("xyz"):
@@ -39,7 +45,14 @@ def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
         cols[p + "thrust"] = lg.f[:, i]
         for k, ax in enumerate("xyz"):
             cols[p + "tau_" + ax] = lg.tau[:, i, k]
-    d = s.x_L[:, None, :] - s.x
+    if rigid:  # each cable ends at its attachment point x_L + R_L r_i
+        from ._quaternion import rotmat
+
+        R = np.asarray(rotmat(np.asarray(s.q_L)))
+        ends = s.x_L[:, None, :] + np.einsum("tij,nj->tni", R, sc.load.attachment_points(n))
+        d = ends - s.x
+    else:
+        d = s.x_L[:, None, :] - s.x
     dist = np.linalg.norm(d, axis=-1)
     alpha = d / dist[..., None]
     length_error = dist - np.asarray(sc.team.cable_length)
@@ -57,6 +70,10 @@ def columns(log, sc: Scenario) -> dict[str, np.ndarray]:
         from .world import columns as _world_columns
 
         cols.update(_world_columns(lg.world, n))
+    if rigid:  # the attitude error against the controller's desired attitude (level, no yaw without one)
+        from .sim._metrics import load_attitude_error
+
+        cols["load_att_error"] = np.asarray(load_attitude_error(np.asarray(s.q_L), getattr(lg.extra, "q_Ld", None)))
     if hasattr(lg.extra, "alloc_infeasible"):  # 1.0 where the allocation fell back to least violation
         cols["alloc_infeasible"] = np.asarray(lg.extra.alloc_infeasible, float)
     return cols
@@ -82,12 +99,14 @@ def arrow_table(cols: dict):
     return pa.Table.from_arrays(arrays, names=list(cols))
 
 
-def _empty_log(n: int):
+def _empty_log(n: int, rigid: bool = False):
     from .sim._types import Log
-    from .dynamics import State
+    from .dynamics import BodyState, State
 
     z = lambda *shape: np.zeros((0,) + shape)
     st = State(z(n, 3), z(n, 3), z(n, 4), z(n, 3), z(3), z(3))
+    if rigid:
+        st = BodyState(*st, z(4), z(3))
     return Log(z(), st, z(n), z(n, 3), z(n), z(n), z(), z(), z(), z(3), z(n, 3), z(n, 3), z(n), ())
 
 
@@ -135,7 +154,7 @@ class TrajectoryWriter:
         if self._writer is None:
             import pyarrow.parquet as pq
 
-            pq.write_table(arrow_table(columns(_empty_log(self.scenario.team.n), self.scenario)), self.path,
+            pq.write_table(arrow_table(columns(_empty_log(self.scenario.team.n, self.scenario.load.kind == "rigid"), self.scenario)), self.path,
                            **PARQUET_OPTIONS)
         else:
             self._writer.close()
@@ -258,6 +277,8 @@ class Result:
         m["tilt_deg"] = {"peak": float(np.degrees(np.arccos(np.clip(a.bz_min, -1, 1))))}
         m["constraint_drift"] = {"max_length_error_taut": float(a.drift_max), "max_projection": float(a.corr_max)}
         m["lcp_failures"] = int(a.lcp_fail)
+        if getattr(a, "pose", None) is not None:  # the rigid-body load's attitude error, deg
+            m["load_att_error"] = _part_stats(np.asarray(a.pose[0]), np.asarray(a.pose[1]), a.cnt)
         if getattr(a, "world", None) is not None and getattr(self.built, "world", None) is not None:
             m["world"] = self.built.world.metrics(a.world, sc, float(a.t_last))
         if self.log is not None and hasattr(self.log.extra, "alloc_infeasible"):

@@ -6,7 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..dynamics import Params
+from ..dynamics import BodyParams, Params
+from ..dynamics import _rigid
 from ._types import Acc, Log, SimParams
 
 SLACK_TOL = 1e-9  # N: a tension at or below this counts as slack
@@ -34,7 +35,10 @@ def accumulate(a: Acc, r: Log, p: Params, sp: SimParams, valid) -> Acc:
     slack = r.T <= SLACK_TOL
     onsets = slack & ~a.slack_prev
     taut = ~slack
-    le = jnp.abs(jnp.linalg.norm(s.x_L - s.x, axis=-1) - p.L)
+    if isinstance(p, BodyParams):  # a rigid body: each cable ends at its attachment point
+        le = jnp.abs(_rigid.geometry(s, p)[0] - p.L)
+    else:
+        le = jnp.abs(jnp.linalg.norm(s.x_L - s.x, axis=-1) - p.L)
     bz = 1 - 2 * (s.q[:, 1] ** 2 + s.q[:, 2] ** 2)
     tau2 = jnp.sum(r.tau**2, axis=-1)  # (n,) |tau_i|^2
     new = Acc(
@@ -67,6 +71,22 @@ def accumulate(a: Acc, r: Log, p: Params, sp: SimParams, valid) -> Acc:
         tau_max=jnp.where(part, jnp.maximum(a.tau_max, jnp.sqrt(jnp.max(tau2))), a.tau_max),
         tau_ss=a.tau_ss + part * jnp.sum(tau2),
     )
+    if a.pose is not None:  # the rigid-body load's attitude error (deg) against its desired attitude
+        err = load_attitude_error(s.q_L, getattr(r.extra, "q_Ld", None))
+        new = new._replace(pose=(jnp.where(part, jnp.maximum(a.pose[0], err), a.pose[0]), a.pose[1] + part * err**2))
     return jax.tree_util.tree_map(lambda x, y: jnp.where(valid, x, y), new, a)
+
+
+def load_attitude_error(q_L, q_Ld=None):
+    """The rigid-body load's attitude error, deg: the angle of R_d' R_L, with R_d the
+    controller's desired attitude (its ``q_Ld`` signal) or, for a controller without one, level
+    with zero yaw (the identity). Works on numpy and jax arrays, with leading axes."""
+    from .._quaternion import qconj, qmul
+
+    if q_Ld is None:
+        w = q_L[..., 0]
+    else:
+        w = qmul(qconj(q_Ld), q_L)[..., 0]
+    return jnp.degrees(2 * jnp.arccos(jnp.clip(jnp.abs(w), 0.0, 1.0)))
 
 

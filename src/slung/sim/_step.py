@@ -21,6 +21,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from ..dynamics import BodyParams
 from ..dynamics import _lanes as plant_lanes
 from ._batching import _controller_with_check, _finite, _lane_last_plant
 from ._metrics import accumulate
@@ -68,7 +69,7 @@ def control_period(b: Built, on_row=None, lanes: bool = False):
     h = dt / sub
     controller, reference = b.controller, b.reference
     world = b.world
-    if lanes and plant_lanes.supports(b.plant.cable):
+    if lanes and plant_lanes.supports(b.plant.cable) and not isinstance(b.plant, BodyParams):
         plant = _lane_last_plant(h, sub)
     else:
         plant = lambda s, u, pp: plant_period(s, u, pp, h, sub)  # noqa: E731
@@ -134,8 +135,9 @@ def _lean(extra):
     with zeros to the full size cost as much as the full row, and without the hierarchical
     controller's 93 signal floats (of 185) the 3-UAV program took 2.53 against 2.88 us of CPU per
     step at best, 3.19 against 3.83 median (``benchmarks/bench_sim.py --rows-cost``)."""
+    keep = ("alloc_infeasible", "q_Ld", "load_att_error")  # the last two: the rigid-body load's pose controller
     if "alloc_infeasible" in getattr(extra, "_fields", ()):
-        return type(extra)(**{k: (getattr(extra, k) if k == "alloc_infeasible" else None) for k in extra._fields})
+        return type(extra)(**{k: (getattr(extra, k) if k in keep else None) for k in extra._fields})
     return None
 
 
