@@ -58,6 +58,7 @@ class TuneResult:
     bounds: tuple  # the (c1, c2, c3) the search used, each (n,)
     limits: TuneLimits
     notes: list = field(default_factory=list)
+    search: dict | None = None  # the search over trials (``--method gradient`` / ``cma-es``): method, history
 
     def table(self) -> str:
         keys = [
@@ -84,7 +85,8 @@ class TuneResult:
                 "limits": {"max_thrust": self.limits.max_thrust, "max_tilt_deg": self.limits.max_tilt_deg,
                            "gain_range": list(self.limits.gain_range)},
                 "bounds": {"c1": list(map(float, self.bounds[0])), "c2": list(map(float, self.bounds[1])),
-                           "c3": list(map(float, self.bounds[2]))}}
+                           "c3": list(map(float, self.bounds[2]))},
+                **({} if self.search is None else {"search": self.search})}
 
 
 def _base_gains(sc):

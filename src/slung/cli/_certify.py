@@ -170,12 +170,60 @@ def _certify(sc, c, settle, bounds_from_sim, method, certify_scenario, staged):
 @click.option("--out", "out", type=click.Path(path_type=Path), default=None,
               help="Tuned scenario TOML (default runs/<name>-tuned.toml); a JSON report is written beside it.")
 @click.option("--force", is_flag=True, help="Replace an existing tuned TOML and report.")
-def tune_cmd(scenario, bounds, max_thrust, max_tilt, gain_range, max_evals, out, force):
-    """Tune SCENARIO's PID gains (default paper-smooth) to shrink the certified ellipsoid."""
+@click.option("--method", type=click.Choice(["nelder-mead", "gradient", "cma-es"]), default="nelder-mead",
+              show_default=True,
+              help="nelder-mead: shrink the certified ellipsoid (six gain factors, one run per evaluation); "
+                   "gradient (optax Adam on the exact derivative) or cma-es: minimise the expected cost over "
+                   "a Monte Carlo batch of the scenario's random world, then certify the result.")
+@click.option("--trials", type=int, default=None, help="gradient, cma-es: trials of the random world [16].")
+@click.option("--objective", default=None,
+              help="gradient, cma-es: robustness (steady RMS load error, t >= sim.settle_time) or rms "
+                   "(whole run) [robustness].")
+@click.option("--iterations", type=int, default=None,
+              help="gradient: Adam steps; cma-es: generations [20].")
+@click.option("--seed", type=int, default=None, help="gradient, cma-es: seed of the trials' draws [0].")
+@click.option("--mass-error", type=float, default=None,
+              help="gradient, cma-es: payload mass drawn within +-this fraction of the nominal [0.2].")
+@click.option("--learning-rate", type=float, default=None,
+              help="gradient: Adam's step in log-gain [0.05].")
+def tune_cmd(scenario, bounds, max_thrust, max_tilt, gain_range, max_evals, out, force, method, trials,
+             objective, iterations, seed, mass_error, learning_rate):
+    """Tune SCENARIO's PID gains (default paper-smooth) to shrink the certified ellipsoid
+    (--method nelder-mead) or to cut the expected load error over its random world
+    (--method gradient, cma-es)."""
     from .._api import resolve
     from .._config import NAME_RE
     from .._output import prepare
     from ..certify._tune import TuneLimits, tune
+
+    mc = {"--trials": trials, "--objective": objective, "--iterations": iterations, "--seed": seed,
+          "--mass-error": mass_error, "--learning-rate": learning_rate}
+    if method == "nelder-mead":
+        for name, v in mc.items():
+            if v is not None:
+                raise CertifyError(f"{name}: applies to --method gradient or cma-es, not nelder-mead")
+    else:
+        from .._tune_mc import OBJECTIVES
+
+        from click.core import ParameterSource
+
+        given = click.get_current_context().get_parameter_source("max_evals") != ParameterSource.DEFAULT
+        for name, v in (("--bounds", bounds), ("--max-evals", max_evals if given else None)):
+            if v is not None:
+                raise CertifyError(f"{name}: applies to --method nelder-mead only (use --iterations)")
+        if method == "cma-es" and learning_rate is not None:
+            raise CertifyError("--learning-rate: applies to --method gradient only")
+        for name, v in (("--trials", trials), ("--iterations", iterations)):
+            if v is not None and not 1 <= v <= 100000:
+                raise CertifyError(f"{name}: must be a whole number from 1 to 100000 (got {v})")
+        if objective is not None and objective not in OBJECTIVES:
+            raise CertifyError(f"--objective: unknown '{objective}' (known: {', '.join(OBJECTIVES)})")
+        if mass_error is not None and not (math.isfinite(mass_error) and 0 <= mass_error < 1):
+            raise CertifyError(f"--mass-error: must be a fraction in [0, 1) (got {mass_error:g})")
+        if learning_rate is not None and not (math.isfinite(learning_rate) and learning_rate > 0):
+            raise CertifyError(f"--learning-rate: must be a positive finite number (got {learning_rate:g})")
+        if seed is not None and seed < 0:
+            raise CertifyError(f"--seed: must be a non-negative integer (got {seed})")
 
     sc = resolve(scenario or "paper-smooth")
     if not NAME_RE.fullmatch(f"{sc.name}-tuned"):
@@ -199,7 +247,16 @@ def tune_cmd(scenario, bounds, max_thrust, max_tilt, gain_range, max_evals, out,
     for note in staged.notes:
         click.echo(f"note: {note}", err=True)
     try:
-        res = tune(sc, bounds=c, limits=limits, max_evals=max_evals, progress=lambda m: click.echo(m, err=True))
+        say = lambda m: click.echo(m, err=True)  # noqa: E731
+        if method == "nelder-mead":
+            res = tune(sc, bounds=c, limits=limits, max_evals=max_evals, progress=say)
+        else:
+            from .._tune_mc import tune_mc
+
+            kw = {"trials": trials, "objective": objective, "iterations": iterations, "seed": seed,
+                  "mass_error": mass_error, "learning_rate": learning_rate}
+            res = tune_mc(sc, method=method, limits=limits, progress=say,
+                          **{k: v for k, v in kw.items() if v is not None})
         click.echo(res.table())
         for note in res.notes:
             click.echo(f"note: {note}")
