@@ -22,7 +22,7 @@ def _short(tmp_path, duration=0.6, settle=0.2):
 @pytest.mark.parametrize("args, message", [
     (["--trials", "4"], "error: --trials: applies to --method gradient or cma-es, not nelder-mead"),
     (["--iterations", "2"], "error: --iterations: applies to --method gradient or cma-es, not nelder-mead"),
-    (["--method", "gradient", "--objective", "p99"], "error: --objective: unknown 'p99'"),
+    (["--method", "gradient", "--objective", "p99"], "error: --objective: 'p99' is not one of"),
     (["--method", "gradient", "--trials", "0"], "error: --trials: must be a whole number from 1 to 100000"),
     (["--method", "gradient", "--iterations", "-1"], "error: --iterations: must be a whole number"),
     (["--method", "gradient", "--mass-error", "1.5"], "error: --mass-error: must be a fraction in [0, 1)"),

@@ -176,7 +176,7 @@ def _certify(sc, c, settle, bounds_from_sim, method, certify_scenario, staged):
                    "gradient (optax Adam on the exact derivative) or cma-es: minimise the expected cost over "
                    "a Monte Carlo batch of the scenario's random world, then certify the result.")
 @click.option("--trials", type=int, default=None, help="gradient, cma-es: trials of the random world [16].")
-@click.option("--objective", default=None,
+@click.option("--objective", type=click.Choice(["robustness", "rms"]), default=None,
               help="gradient, cma-es: robustness (steady RMS load error, t >= sim.settle_time) or rms "
                    "(whole run) [robustness].")
 @click.option("--iterations", type=int, default=None,
