@@ -138,3 +138,52 @@ def test_tune_cma_es_command_at_reduced_size(tmp_path):
     assert s["cost_best"] <= s["cost_start"]
     assert [r["iteration"] for r in s["history"]] == [0, 1, 2]
     assert slung.load_scenario(out).gains.set == "printed"
+
+
+class _Bowl:
+    """A known function of theta with the interface search() reads: F = |theta - c|^2, and every
+    "trial" failing where theta[0] > wall (as a run that breaks)."""
+
+    names = ["a", "b"]
+    n_trials = 1
+    sim_seconds_per_eval = 1.0
+    compile_time = {}
+
+    def __init__(self, c=(0.5, -0.3), wall=np.inf):
+        self.c, self.wall, self.theta0 = np.asarray(c), wall, np.zeros(2)
+
+    def _compiled(self, which):
+        return None
+
+    def value(self, th):
+        th = np.asarray(th)
+        failed = int(th[0] > self.wall)
+        return (np.inf if failed else float(np.sum((th - self.c) ** 2))), None, failed
+
+    def value_and_grad(self, th):
+        f, _, failed = self.value(th)
+        return f, 2 * (np.asarray(th) - self.c), None, failed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["gradient", "cma-es", "nelder-mead"])
+def test_search_methods_find_the_minimum_of_a_known_bowl(method):
+    from slung._tune_mc import search
+
+    theta, f, hist, info = search(_Bowl(), method, iterations={"gradient": 300, "cma-es": 60, "nelder-mead": 300}[method],
+                                  learning_rate=0.05, seed=1)
+    np.testing.assert_allclose(theta, [0.5, -0.3], atol=2e-2)
+    assert f < 1e-3 and hist.rows[-1]["best"] == f
+
+
+def test_gradient_search_steps_back_from_a_failed_batch():
+    """Where a batch fails, Adam takes a half step from the last good point instead; the point
+    kept is never one that failed."""
+    from slung._tune_mc import search
+
+    theta, f, hist, info = search(_Bowl(wall=0.12), "gradient", iterations=40, learning_rate=0.05)
+    assert info["rejected_steps"] >= 1
+    assert theta[0] <= 0.12 and np.isfinite(f)
+    assert any(r["cost"] is None and r["failed"] == 1 for r in hist.rows)
+    assert f < hist.rows[0]["cost"] and all(r["best"] == pytest.approx(min(
+        q["cost"] for q in hist.rows[:i + 1] if q["cost"] is not None)) for i, r in enumerate(hist.rows))

@@ -292,32 +292,42 @@ def search(problem: BatchObjective, method: str = "gradient", *, iterations: int
         opt = optax.inject_hyperparams(optax.adam)(learning_rate=learning_rate)
         theta = problem.theta0.copy()
         state = opt.init(jnp.asarray(theta))
-        last = (theta, state)
+        last = None  # the last point that flew every trial: (theta, its optimiser state, its gradient)
         rejected = 0
+
+        def step(theta, state, g):
+            upd, state = opt.update(jnp.asarray(g), state, jnp.asarray(theta))
+            return np.clip(np.asarray(optax.apply_updates(jnp.asarray(theta), upd)), lo, hi), state
+
         for it in range(1, iterations + 1):
             f, g, _, failed = timed(problem.value_and_grad, theta)
             info["evaluations"] += 1
-            gn = float(np.linalg.norm(g))
             if failed or not np.all(np.isfinite(g)):
                 rejected += 1
-                theta, state = last
-                state.hyperparams["learning_rate"] = state.hyperparams["learning_rate"] * 0.5
-                say(f"iteration {it}: {failed} of {problem.n_trials} trials failed; back to the last point, "
-                    f"step {float(state.hyperparams['learning_rate']):.3g}")
                 hist.add(iteration=it, wall_s=clock["wall"], sim_s=clock["sim"], cost=math.inf,
                          best=best["f"], grad_norm=None, failed=failed)
+                if last is None:
+                    say(f"iteration {it}: {failed} of {problem.n_trials} trials failed with the starting gains; "
+                        "nothing to step from")
+                    break
+                # the step from the last good point again, half as long
+                th_ok, st_ok, g_ok = last
+                st_ok.hyperparams["learning_rate"] = st_ok.hyperparams["learning_rate"] * 0.5
+                say(f"iteration {it}: {failed} of {problem.n_trials} trials failed; a half step from the last "
+                    f"point (step {float(st_ok.hyperparams['learning_rate']):.3g})")
                 if over():
                     break
+                theta, state = step(th_ok, st_ok, g_ok)
                 continue
+            gn = float(np.linalg.norm(g))
             keep(f, theta)
             hist.add(iteration=it, wall_s=clock["wall"], sim_s=clock["sim"], cost=f, best=best["f"],
                      grad_norm=gn, failed=0)
             say(f"iteration {it}: cost {f:.6g}, gradient norm {gn:.3g}")
             if over():
                 break
-            last = (theta, state)
-            upd, state = opt.update(jnp.asarray(g), state, jnp.asarray(theta))
-            theta = np.clip(np.asarray(optax.apply_updates(jnp.asarray(theta), upd)), lo, hi)
+            last = (theta, state, g)
+            theta, state = step(theta, state, g)
         info["rejected_steps"] = rejected
     elif method == "cma-es":
         import cma
