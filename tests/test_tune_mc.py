@@ -91,7 +91,8 @@ def test_gradient_of_the_batch_matches_central_differences_and_adam_cuts_the_cos
     theta, best, hist, info = search(p, "gradient", iterations=3)
     costs = [r["cost"] for r in hist.rows]
     assert costs[0] == pytest.approx(f) and best < costs[0] and costs[-1] < costs[0]
-    assert all(r["grad_norm"] > 0 for r in hist.rows) and info["evaluations"] == 3
+    assert all(r["grad_norm"] > 0 for r in hist.rows) and info["evaluations"] == 4
+    assert [r["iteration"] for r in hist.rows] == [0, 1, 2, 3]
 
 
 @pytest.mark.slow
@@ -108,7 +109,7 @@ def test_tune_gradient_command_writes_report_and_runnable_toml(tmp_path):
         assert key in rep
     s = rep["search"]
     assert s["method"] == "gradient" and s["trials"] == 2 and s["objective"] == "robustness"
-    assert len(s["history"]) == 3 and s["cost_best"] < s["cost_start"]
+    assert len(s["history"]) == 4 and s["cost_best"] < s["cost_start"]
     assert rep["rows"]["tuned"]["status"] == "ok" and rep["rows"]["tuned"]["verified"] is True
     tuned = slung.load_scenario(out)
     assert tuned.gains.set == "printed" and tuned.name.endswith("-tuned")

@@ -256,8 +256,9 @@ def search(problem: BatchObjective, method: str = "gradient", *, iterations: int
            budget_s: float | None = None, progress=None):
     """Minimise the problem's F over theta; ``(best theta, best F, History, info)``.
 
-    ``iterations``: Adam steps (one derivative of the batch each), CMA-ES generations (``popsize``
-    forward batches each) or Nelder-Mead evaluations (one forward batch each). ``budget_s``: stop
+    ``iterations``: Adam steps (one derivative of the batch each, after the start's: iteration 0),
+    CMA-ES generations (``popsize`` forward batches each, after the start's) or Nelder-Mead
+    evaluations (one forward batch each). ``budget_s``: stop
     after the iteration that passes this many wall seconds (compiles excluded)."""
     if method not in METHODS:
         raise ConfigError(f"method: unknown {method!r} (known: {', '.join(METHODS)})")
@@ -299,7 +300,7 @@ def search(problem: BatchObjective, method: str = "gradient", *, iterations: int
             upd, state = opt.update(jnp.asarray(g), state, jnp.asarray(theta))
             return np.clip(np.asarray(optax.apply_updates(jnp.asarray(theta), upd)), lo, hi), state
 
-        for it in range(1, iterations + 1):
+        for it in range(0, iterations + 1):  # iteration 0: the start; then one per step
             f, g, _, failed = timed(problem.value_and_grad, theta)
             info["evaluations"] += 1
             if failed or not np.all(np.isfinite(g)):
@@ -315,7 +316,7 @@ def search(problem: BatchObjective, method: str = "gradient", *, iterations: int
                 st_ok.hyperparams["learning_rate"] = st_ok.hyperparams["learning_rate"] * 0.5
                 say(f"iteration {it}: {failed} of {problem.n_trials} trials failed; a half step from the last "
                     f"point (step {float(st_ok.hyperparams['learning_rate']):.3g})")
-                if over():
+                if it == iterations or over():
                     break
                 theta, state = step(th_ok, st_ok, g_ok)
                 continue
@@ -324,7 +325,7 @@ def search(problem: BatchObjective, method: str = "gradient", *, iterations: int
             hist.add(iteration=it, wall_s=clock["wall"], sim_s=clock["sim"], cost=f, best=best["f"],
                      grad_norm=gn, failed=0)
             say(f"iteration {it}: cost {f:.6g}, gradient norm {gn:.3g}")
-            if over():
+            if it == iterations or over():
                 break
             last = (theta, state, g)
             theta, state = step(theta, state, g)
@@ -416,7 +417,7 @@ def tune_mc(sc, *, method: str = "gradient", trials: int = 16, seed: int = 0, ob
     theta, f_best, hist, info = search(problem, method, iterations=iterations, learning_rate=learning_rate,
                                        sigma0=sigma0, popsize=popsize, seed=seed, gain_range=limits.gain_range,
                                        budget_s=budget_s, progress=say)
-    f_start = hist.rows[0]["cost"] if hist.rows and hist.rows[0].get("iteration") in (0, 1) else None
+    f_start = hist.rows[0]["cost"] if hist.rows else None
     start = problem.start
     tuned = problem.scenario(theta).updated(
         name=f"{sc.name}-tuned",
