@@ -46,6 +46,7 @@ nav:
       - Gallery: gallery.md
   - The model:
       - The model and the controller: model.md
+      - Rigid-body payloads: rigid.md
       - Departures from the paper: departures.md
       - Plug-ins, rows and batches: plugins.md
       - Layout of the code: layout.md
