@@ -519,18 +519,28 @@ def step(s: State, u: Inputs, p: Params, h) -> tuple[State, StepInfo]:
     h : float
         Step length, s.
     """
+    return event_loop(s, u, p, h, at_length=at_length, rk4=rk4, distance=lambda s_, p_: geometry(s_)[0],
+                      fraction=_event_fraction, settle=settle)
+
+
+def event_loop(s, u, p, h, *, at_length, rk4, distance, fraction, settle):
+    """The loop of :func:`step` for a plant given by its functions (the point-mass load here,
+    the rigid body in :mod:`slung.dynamics._rigid`): ``at_length(s, p)`` the cables at their
+    length, ``rk4(s, u, p, K, h, with_tension=True)`` a trial step, ``distance(s, p)`` (n,) the
+    cables' end-to-end distances, ``fraction(s0, s1, p, slack, h, locate)`` the located crossing
+    and ``settle(s, p)`` the projection and impulse. Returns (state, :class:`StepInfo`)."""
     n = p.L.shape[0]
 
     def body(c):
         s_, h_left, h_try, ev = c[0], c[1], c[2], c[4]
         K = at_length(s_, p)
         tr, T, ok_t = rk4(s_, u, p, K, h_try, with_tension=True)
-        r1, *_ = geometry(tr)
+        r1 = distance(tr, p)
         slack = ~K
         full = h_try >= h_left
         crossing = jnp.any(slack & (r1 > p.L)) & full
         locate = crossing & (ev < _MAX_EVENTS)
-        th = _event_fraction(s_, tr, p, slack, h_try, locate)
+        th = fraction(s_, tr, p, slack, h_try, locate)
         return _segment_done(c, settle(tr, p), T, ok_t, th, locate, crossing)
 
     h = jnp.asarray(h, float)

@@ -45,7 +45,7 @@ import numpy as np
 
 from .._quaternion import body_z, qdot, qmul, rotmat
 from ._cables import PULL_ONLY, CableModel, _solve3, adjugate, colsum, pivot_lcp, rowdot
-from ._plant import _BISECT, _MAX_EVENTS, Inputs, StepInfo, _hermite, _segment_done, _segments_left
+from ._plant import _BISECT, Inputs, StepInfo, _hermite, event_loop
 
 Array = jax.Array
 E3 = np.array([0.0, 0.0, 1.0])
@@ -377,25 +377,8 @@ def step(s: BodyState, u: Inputs, p: BodyParams, h) -> tuple[BodyState, StepInfo
     """Advance the plant by h seconds with the inputs held, resolving cable events exactly (the
     loop of :func:`slung.dynamics.step`: trial RK4, located crossing, redo up to it, project and
     impulse)."""
-    n = p.L.shape[0]
-
-    def body(c):
-        s_, h_left, h_try, ev = c[0], c[1], c[2], c[4]
-        K = at_length(s_, p)
-        tr, T, ok_t = rk4(s_, u, p, K, h_try, with_tension=True)
-        r1 = geometry(tr, p)[0]
-        slack = ~K
-        full = h_try >= h_left
-        crossing = jnp.any(slack & (r1 > p.L)) & full
-        locate = crossing & (ev < _MAX_EVENTS)
-        th = _fraction(s_, tr, p, slack, h_try, locate)
-        return _segment_done(c, settle(tr, p), T, ok_t, th, locate, crossing)
-
-    h = jnp.asarray(h, float)
-    init = (s, h, h, jnp.zeros(n), jnp.array(0), jnp.array(0.0), jnp.array(True), jnp.zeros(n), jnp.array(0),
-            jnp.array(False))
-    s1, h_left, _, P, ev, corr, ok, T0, _, missed = jax.lax.while_loop(lambda c: _segments_left(c, h), body, init)
-    return s1, StepInfo(T0, P, ev, corr, ok, missed | (h_left > 1e-12 * h))
+    return event_loop(s, u, p, h, at_length=at_length, rk4=rk4, distance=lambda s_, p_: geometry(s_, p_)[0],
+                      fraction=_fraction, settle=settle)
 
 
 def energy(s: BodyState, p: BodyParams, include_uav_potential: bool = True):
