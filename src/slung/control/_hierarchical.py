@@ -434,6 +434,18 @@ def load_law(ref, s: State, p: ControlParams, mem: Memory, accel: dict | None = 
     return LoadOut(u_L, du_L, ddu_L, e, de)
 
 
+def thrust_and_attitude(attitude, uo, s, p):
+    """The thrust f_i = |u_i|, the desired attitude and rate of u_i (`ud`, `qdxy`, `omegad`) and
+    the attitude law's torques towards them: (f_d (n,), q_d (n, 4), w_d (n, 3), tau (n, 3))."""
+    f_d = jnp.linalg.norm(uo.u_i, axis=-1)
+    u_hat = uo.u_i / f_d[:, None]
+    du_hat = (uo.du_i - u_hat * jnp.sum(u_hat * uo.du_i, -1, keepdims=True)) / f_d[:, None]
+    q_d = desired_attitude(u_hat)
+    w_d = desired_rate(u_hat, du_hat)
+    gains = p.gains if p.attitude is None else p.attitude
+    return f_d, q_d, w_d, attitude(s.q, s.w, q_d, w_d, jnp.zeros_like(w_d), p.J, gains)
+
+
 def allocation_layer(allocate: Allocation, load: LoadOut, team: Team, ref=None) -> Allocated:
     """Layer 2: t_i = T_id alpha_id = allocate(-u_L, team) and alpha_id, each with two forward-mode
     derivatives through the allocation (`virtual:load`, `eq:t1`..`eq:t3`).
@@ -566,13 +578,7 @@ class Hierarchical(Controller):
         uo = self.uav(ref, s, p, mem, al, accel, alpha_rate_term=self.alpha_rate_term)
 
         # Thrust and desired attitude (`ud`, `qdxy`, `omegad`), then the attitude law.
-        f_d = jnp.linalg.norm(uo.u_i, axis=-1)
-        u_hat = uo.u_i / f_d[:, None]
-        du_hat = (uo.du_i - u_hat * jnp.sum(u_hat * uo.du_i, -1, keepdims=True)) / f_d[:, None]
-        q_d = desired_attitude(u_hat)
-        w_d = desired_rate(u_hat, du_hat)
-        gains = p.gains if p.attitude is None else p.attitude
-        tau = self.attitude(s.q, s.w, q_d, w_d, jnp.zeros_like(w_d), p.J, gains)
+        f_d, q_d, w_d, tau = thrust_and_attitude(self.attitude, uo, s, p)
 
         chi = jnp.concatenate(
             [jnp.stack([mem.int_eL, ld.e, ld.de]), jnp.stack([mem.int_e, uo.e_i, uo.de_i], 1).reshape(3 * n, 3)]

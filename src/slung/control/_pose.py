@@ -40,8 +40,8 @@ from .._quaternion import rotmat
 from ..dynamics import Inputs
 from ..dynamics._rigid import solve_spd
 from ..plugins import AttitudeLaw, Controller, adapt
-from ._hierarchical import (ControlOut, ControlParams, Memory, desired_attitude, desired_rate, load_law,
-                            paper_params, uav_law, zero_memory)
+from ._hierarchical import (ControlOut, ControlParams, Memory, load_law, paper_params, thrust_and_attitude, uav_law,
+                            zero_memory)
 from ._so3 import attitude_errors
 
 E3 = np.array([0.0, 0.0, 1.0])
@@ -275,13 +275,7 @@ class Pose(Controller):
         ref_i = jnp.stack([ref[k][None, :] + offs[k] for k in range(4)] + [jnp.broadcast_to(ref[4], (n, 3))])
         uo = uav_law(ref_i, s, p, mem, al, None, alpha_rate_term=self.alpha_rate_term)
 
-        f_d = jnp.linalg.norm(uo.u_i, axis=-1)
-        u_hat = uo.u_i / f_d[:, None]
-        du_hat = (uo.du_i - u_hat * jnp.sum(u_hat * uo.du_i, -1, keepdims=True)) / f_d[:, None]
-        q_d = desired_attitude(u_hat)
-        w_d = desired_rate(u_hat, du_hat)
-        gains = p.gains if p.attitude is None else p.attitude
-        tau = self.attitude(s.q, s.w, q_d, w_d, jnp.zeros_like(w_d), p.J, gains)
+        f_d, q_d, w_d, tau = thrust_and_attitude(self.attitude, uo, s, p)
 
         new_mem = Memory(mem.int_eL + p.dt * ld.e, mem.int_e + p.dt * uo.e_i)
         if p.int_limits is not None:
