@@ -427,13 +427,39 @@ def _check(args, x):
 
 def working_sets(F, team: QPTeam, ctx: AllocationContext, objective: str = "qp") -> _qp.WorkingSets:
     """The active sets :func:`allocate` chooses for F, with no derivatives (see
-    :func:`slung.allocation._solver.working_sets`); :func:`allocate_at` holds them fixed."""
+    :func:`slung.allocation._solver.working_sets`); :func:`allocate_at` holds them fixed.
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : AllocationContext
+        What the controller passes each period (the feed-forward a_Ld).
+    objective : str
+        ``"qp"`` (closest to the min-norm split) or ``"min-thrust"``.
+    """
     return _qp.working_sets(_build(objective), (F, team, ctx), check=_check)
 
 
 def allocate_at(F, team: QPTeam, ctx: AllocationContext, objective: str, sets: _qp.WorkingSets) -> QPAllocated:
     """:func:`allocate` with the active sets ``sets`` held fixed: the same split at the point
-    they were found for, and the implicit derivatives there (of any order, with no loop)."""
+    they were found for, and the implicit derivatives there (of any order, with no loop).
+
+    Parameters
+    ----------
+    F : jax.Array
+        (3,) the total cable force to split, N.
+    team : QPTeam
+        The team's data and bounds (:meth:`ConstrainedAllocation.team`).
+    ctx : AllocationContext
+        What the controller passes each period (the feed-forward a_Ld).
+    objective : str
+        ``"qp"`` (closest to the min-norm split) or ``"min-thrust"``.
+    sets : WorkingSets
+        The choices of :func:`working_sets` at the point to differentiate about.
+    """
     sol = _qp.solve_at(_build(objective), (F, team, ctx), sets, check=_check)
     t = sol.x.reshape(-1, 3)
     return QPAllocated(t, sol.status == _qp.INFEASIBLE, sol.status, sol.violation)
