@@ -17,6 +17,7 @@ import slung
 mujoco = pytest.importorskip("mujoco")
 
 from slung import crosscheck as cc  # noqa: E402
+from slung.crosscheck._mujoco import _angle_deg  # noqa: E402
 
 #: The drop's first taut event, replayed at a 10 us MuJoCo step: measured 0.023 mm.
 TAUT_MM = 0.2
@@ -66,6 +67,40 @@ def test_a_rigid_payload_is_the_same_model_with_attachment_points():
     np.testing.assert_array_equal(m.body_inertia[-1], [1e-3, 2e-3, 3e-3])
     np.testing.assert_array_equal(m.site_pos[-3:], attach)
     assert (m.site_bodyid[-3:] == m.nbody - 1).all()
+
+
+def _tilted(J, a=0.4, b=0.3):
+    """J turned by R = Rz(a) Rx(b): the same body in axes that are not its principal ones."""
+    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    Rx = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(b), -np.sin(b)], [0.0, np.sin(b), np.cos(b)]])
+    R = Rz @ Rx
+    return R @ np.asarray(J) @ R.T
+
+
+def test_a_rigid_scenario_builds_its_own_inertia_and_attachment_points():
+    """A rigid-body scenario's MJCF is its load: the inertia tensor (diagonal, as ``plank``'s is:
+    ``diaginertia``) and one site per cable at its attachment point in the load's body frame, where
+    the cable's tendon ends. A tensor with products of inertia goes in whole (``fullinertia``), and
+    the principal moments and axes MuJoCo compiles it to give the tensor back to 1e-15."""
+    sc = slung.scenarios.get("plank")
+    team = cc.MujocoTeam(sc)
+    m, n = team.model, sc.team.n
+    J = np.asarray(sc.load.inertia)
+    np.testing.assert_array_equal(m.body_inertia[-1], np.diag(J))
+    np.testing.assert_array_equal(m.body_iquat[-1], [1.0, 0, 0, 0])
+    assert m.body_mass[-1] == sc.load.mass
+    np.testing.assert_array_equal(m.site_pos[-n:], sc.load.attachments)
+    assert (m.site_bodyid[-n:] == m.nbody - 1).all()
+    assert (m.wrap_objid[1::2] == np.arange(n, 2 * n)).all()  # each tendon ends at its load site
+    Jt = _tilted(J)
+    m = cc.MujocoTeam(sc.updated(**{"load.inertia": Jt.tolist()})).model
+    assert "fullinertia" in cc.mjcf(sc.updated(**{"load.inertia": Jt.tolist()}))
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, m.body_iquat[-1])
+    R = R.reshape(3, 3)
+    np.testing.assert_allclose(R @ np.diag(m.body_inertia[-1]) @ R.T, Jt, rtol=0, atol=1e-15)
+    with pytest.raises(slung.ConfigError, match=r"^load_inertia: a 3 x 3 inertia must be symmetric"):
+        cc.mjcf(sc, load_inertia=[[1.0, 0.1, 0], [0, 1, 0], [0, 0, 1]])
 
 
 def test_a_hanging_load_stretches_its_cable_by_nanometres():
@@ -162,6 +197,50 @@ def test_a_taut_event_agrees_to_micrometres():
     s = cc.replay(r, steps_per_period=100).summary()
     assert s["load_mm"] < TAUT_MM and s["uav_mm"] < TAUT_MM
     assert s["attitude_deg"] < 3e-5
+
+
+def _plank_turn(duration=3.0, **changes):
+    """``plank`` with its 45 deg yaw turn brought forward to 0.5-2.5 s: the load turns by 46 deg
+    within the horizon, on cables that stay taut throughout (no taut impulse over 1e-12 N s)."""
+    return slung.scenarios.get("plank").updated(**{"sim.duration": duration, "load.pose.yaw_start": 0.5,
+                                                   "load.pose.yaw_duration": 2.0, **changes})
+
+
+@pytest.mark.slow
+def test_open_loop_replay_of_a_rigid_plank_agrees_to_the_issue_tolerance():
+    """The rigid-body load in MuJoCo: 3 s of ``plank`` turning 46 deg in yaw, the recorded inputs
+    replayed open loop from the run's first row (its load attitude and body rate included).
+    Asked: positions within 1 mm, attitudes (UAVs' and the load's) within 0.1 deg. Measured: load
+    1.2e-4 mm, UAV 7.9e-5 mm, UAV attitude 2.4e-6 deg, load attitude 3.4e-6 deg (2.4e-6 deg is one
+    rounding unit of the quaternions' dot product in the angle's arccos, the measure's floor),
+    tension 1.0e-4 N. A model whose load inertia is 10 % high parts by 0.69 deg and 2.6 mm, so the
+    check can tell."""
+    r = slung.simulate(_plank_turn())
+    q_L = np.asarray(r.log["state"].q_L)
+    assert _angle_deg(q_L[:1], q_L).max() > 40  # the load turns
+    assert np.asarray(r.log["T"]).min() > 1.0  # every cable taut
+    s = cc.replay(r).summary()
+    assert s["horizon_s"] == pytest.approx(2.999)
+    assert s["position_mm"] < 1.0 and s["attitude_deg"] < 0.1 and s["load_attitude_deg"] < 0.1  # the issue's
+    assert s["position_mm"] < 1e-3 and s["load_attitude_deg"] < 1e-4  # measured, margin about ten
+    assert s["tension_N"] < 1e-3
+    off = cc.replay(r, load_inertia=1.1 * np.asarray(r.scenario.load.inertia)).summary()
+    assert off["load_attitude_deg"] > 0.1
+
+
+@pytest.mark.slow
+def test_a_full_inertia_tensor_replays_as_its_principal_axes():
+    """The plank's inertia in axes turned by Rz(0.4) Rx(0.3) (products of inertia up to 0.027 kg m^2),
+    2 s of the turn replayed: MuJoCo's own diagonalisation of ``fullinertia`` agrees with slung's
+    tensor to load 2.2e-4 mm and load attitude 8.9e-6 deg (measured); the same principal moments on
+    the body axes instead part by 1.0 deg."""
+    sc = _plank_turn(2.0)
+    Jt = _tilted(sc.load.inertia)
+    r = slung.simulate(sc.updated(**{"load.inertia": Jt.tolist()}))
+    s = cc.replay(r).summary()
+    assert s["position_mm"] < 3e-3 and s["load_attitude_deg"] < 1e-4
+    off = cc.replay(r, load_inertia=np.linalg.eigvalsh(Jt)).summary()
+    assert off["load_attitude_deg"] > 0.1
 
 
 def test_first_divergence_is_the_first_row_past_either_bound():

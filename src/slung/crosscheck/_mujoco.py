@@ -92,7 +92,7 @@ def _f(v) -> str:
 
 
 def mjcf(sc: Scenario, *, steps_per_period: int = STEPS_PER_PERIOD, timeconst: float | None = None,
-         dampratio: float = DAMPRATIO, load_inertia=LOAD_INERTIA, attach=None) -> str:
+         dampratio: float = DAMPRATIO, load_inertia=None, attach=None) -> str:
     """The MJCF text of the team and its load (see the module docstring for what it holds).
 
     Parameters
@@ -105,11 +105,20 @@ def mjcf(sc: Scenario, *, steps_per_period: int = STEPS_PER_PERIOD, timeconst: f
         The cables' ``solreflimit`` time constant, s; default 2 h, the stiffest MuJoCo accepts.
     dampratio : float
         The cables' ``solreflimit`` damping ratio; default :data:`DAMPRATIO`.
-    load_inertia : float or array_like
-        The load's inertia diagonal, kg m^2 (one value: isotropic); default :data:`LOAD_INERTIA`.
+    load_inertia : float or array_like, optional
+        The load's inertia about its centre of mass in its body frame, kg m^2: one value
+        (isotropic), its diagonal (3,) or the full symmetric tensor (3, 3). Default: the scenario's
+        ``load.inertia`` for a rigid-body load, :data:`LOAD_INERTIA` (isotropic) for a point mass.
+        A tensor with products of inertia is written as MuJoCo's ``fullinertia`` (MuJoCo
+        diagonalises it itself when it compiles the model: the principal moments become
+        ``body_inertia`` and the principal axes ``body_iquat``); a diagonal one as ``diaginertia``.
     attach : array_like, optional
-        (n, 3) cable attachment points on the load in its body frame, m; default all at its centre
-        (a point-mass load).
+        (n, 3) cable attachment points on the load in its body frame, m. Default: the scenario's
+        ``load.attachments`` for a rigid-body load (its centre where not given), all at the centre
+        for a point mass.
+
+    The load body starts at ``load.position`` with the attitude ``load.quaternion`` (level where not
+    given); its initial body rate is a state, set by :meth:`MujocoTeam.set_state`.
     """
     _check(sc)
     if not (isinstance(steps_per_period, (int, np.integer)) and steps_per_period >= 1):
@@ -117,8 +126,24 @@ def mjcf(sc: Scenario, *, steps_per_period: int = STEPS_PER_PERIOD, timeconst: f
     n = sc.team.n
     h = sc.sim.control_dt / steps_per_period
     tc = 2 * h if timeconst is None else float(timeconst)
-    J_L = np.broadcast_to(np.asarray(load_inertia, float), (3,))
-    attach = np.zeros((n, 3)) if attach is None else np.asarray(attach, float).reshape(n, 3)
+    rigid = sc.load.kind == "rigid"
+    if load_inertia is None:
+        load_inertia = np.asarray(sc.load.inertia, float) if rigid else LOAD_INERTIA
+    J_L = np.asarray(load_inertia, float)
+    if J_L.shape == (3, 3):
+        if not np.allclose(J_L, J_L.T, rtol=0, atol=1e-15 * max(1.0, np.abs(J_L).max())):
+            raise ConfigError("load_inertia: a 3 x 3 inertia must be symmetric")
+        diagonal = not J_L[np.triu_indices(3, 1)].any()
+        inertia = (f'diaginertia="{_f(np.diag(J_L))}"' if diagonal else
+                   f'fullinertia="{_f([J_L[0, 0], J_L[1, 1], J_L[2, 2], J_L[0, 1], J_L[0, 2], J_L[1, 2]])}"')
+    elif J_L.shape in ((), (1,), (3,)):
+        inertia = f'diaginertia="{_f(np.broadcast_to(J_L.ravel(), (3,)))}"'
+    else:
+        raise ConfigError(f"load_inertia: must be one value, a diagonal (3,) or a tensor (3, 3) (got shape {J_L.shape})")
+    if attach is None:
+        attach = sc.load.attachment_points(n) if rigid else np.zeros((n, 3))
+    attach = np.asarray(attach, float).reshape(n, 3)
+    quat = [1.0, 0.0, 0.0, 0.0] if sc.load.quaternion is None else np.asarray(sc.load.quaternion, float)
     g = sc.sim.gravity
     m, J, L = np.asarray(sc.team.mass, float), np.asarray(sc.team.inertia, float), np.asarray(sc.team.cable_length, float)
     x0 = np.asarray(sc.team.position, float)
@@ -142,9 +167,10 @@ def mjcf(sc: Scenario, *, steps_per_period: int = STEPS_PER_PERIOD, timeconst: f
             '    </body>',
         ]
     lines += [
-        f'    <body name="load" pos="{_f(sc.load.position)}">',
+        f'    <body name="load" pos="{_f(sc.load.position)}"'
+        + ('>' if sc.load.quaternion is None else f' quat="{_f(quat)}">'),
         '      <freejoint/>',
-        f'      <inertial pos="0 0 0" mass="{float(sc.load.mass)!r}" diaginertia="{_f(J_L)}"/>',
+        f'      <inertial pos="0 0 0" mass="{float(sc.load.mass)!r}" {inertia}/>',
         f'      <geom type="sphere" size="{size / 2}" contype="0" conaffinity="0" mass="0"/>',
     ]
     lines += [f'      <site name="load{i + 1}" pos="{_f(attach[i])}"/>' for i in range(n)]
@@ -221,13 +247,15 @@ class MujocoTeam:
         mj.mj_forward(self.model, d)
 
     def state(self) -> dict:
-        """The MuJoCo state as slung's fields (numpy): ``x, v, q, w, x_L, v_L``."""
+        """The MuJoCo state as slung's fields (numpy): ``x, v, q, w, x_L, v_L``, and the load's
+        attitude ``q_L`` (scalar first, body to world) and body rate ``w_L``."""
         d = self.data
         qa = np.stack([d.qpos[a:a + 7] for a in self._qadr[:-1]])
         va = np.stack([d.qvel[b:b + 6] for b in self._vadr[:-1]])
         a, b = self._qadr[-1], self._vadr[-1]
         return {"x": qa[:, :3].copy(), "v": va[:, :3].copy(), "q": qa[:, 3:].copy(), "w": va[:, 3:].copy(),
-                "x_L": d.qpos[a:a + 3].copy(), "v_L": d.qvel[b:b + 3].copy()}
+                "x_L": d.qpos[a:a + 3].copy(), "v_L": d.qvel[b:b + 3].copy(),
+                "q_L": d.qpos[a + 3:a + 7].copy(), "w_L": d.qvel[b + 3:b + 6].copy()}
 
     def set_inputs(self, f, tau) -> np.ndarray:
         """Hold the thrusts ``f`` (n,) N and body torques ``tau`` (n, 3) N m from now on; returns the
@@ -285,7 +313,11 @@ class Deviation(NamedTuple):
         inputs (MuJoCo's constraint force, which includes its soft-constraint reaction); 0 within
         :data:`EVENT_WINDOW` control periods of a taut event (see :func:`replay`).
     stretch : numpy.ndarray
-        (T,) the largest cable length excess in MuJoCo, max(|x_L - x_i| - L_i, 0), m.
+        (T,) the largest cable length excess in MuJoCo, max(|p_i - x_i| - L_i, 0), m, with p_i the
+        cable's end on the load (its centre for a point mass, x_L + R(q_L) r_i for a rigid body).
+    load_attitude : numpy.ndarray or None
+        (T,) the rotation angle between the rigid-body load's two attitudes, degrees (slung's
+        ``load_qw``, ``load_qx``, ``load_qy``, ``load_qz``); None for a point-mass load, which has none.
     """
 
     t: np.ndarray
@@ -294,19 +326,24 @@ class Deviation(NamedTuple):
     attitude: np.ndarray
     tension: np.ndarray
     stretch: np.ndarray
+    load_attitude: np.ndarray | None = None
 
     def upto(self, t_end: float) -> "Deviation":
         """The rows with t <= ``t_end`` (s)."""
         k = self.t <= t_end + 1e-12
-        return Deviation(*(a[k] for a in self))
+        return Deviation(*(None if a is None else a[k] for a in self))
 
     def summary(self) -> dict:
-        """The largest deviations: ``load_mm``, ``uav_mm``, ``position_mm`` (both), ``attitude_deg``,
-        ``tension_N``, ``stretch_mm``, and ``horizon_s``."""
+        """The largest deviations: ``load_mm``, ``uav_mm``, ``position_mm`` (both), ``attitude_deg``
+        (the UAVs'), ``tension_N``, ``stretch_mm``, and ``horizon_s``; for a rigid-body load also
+        ``load_attitude_deg``."""
         load, uav = float(self.load.max()) * 1e3, float(self.uav.max()) * 1e3
-        return {"horizon_s": float(self.t[-1]), "load_mm": load, "uav_mm": uav, "position_mm": max(load, uav),
-                "attitude_deg": float(self.attitude.max()), "tension_N": float(self.tension.max()),
-                "stretch_mm": float(self.stretch.max()) * 1e3}
+        out = {"horizon_s": float(self.t[-1]), "load_mm": load, "uav_mm": uav, "position_mm": max(load, uav),
+               "attitude_deg": float(self.attitude.max()), "tension_N": float(self.tension.max()),
+               "stretch_mm": float(self.stretch.max()) * 1e3}
+        if self.load_attitude is not None:
+            out["load_attitude_deg"] = float(self.load_attitude.max())
+        return out
 
 
 def _rows(result):
@@ -316,18 +353,27 @@ def _rows(result):
         raise ConfigError("result: keeps no rows (run it with keep_rows=True)")
     s = log["state"]
     a = lambda v: np.asarray(v, float)  # noqa: E731
-    return dict(t=a(log["t"]), x=a(s.x), v=a(s.v), q=a(s.q), w=a(s.w), x_L=a(s.x_L), v_L=a(s.v_L),
+    rows = dict(t=a(log["t"]), x=a(s.x), v=a(s.v), q=a(s.q), w=a(s.w), x_L=a(s.x_L), v_L=a(s.v_L),
                 f=a(log["f"]), tau=a(log["tau"]), T=a(log["T"]), impulse=a(log["impulse"]))
+    if hasattr(s, "q_L"):  # a rigid-body load: its attitude (the load_q* columns) and body rate (load_w*)
+        rows.update(q_L=a(s.q_L), w_L=a(s.w_L))
+    return rows
 
 
-def _deviation(t, got, rows, T_mj, L, N):
+def _deviation(t, got, rows, T_mj, L, N, attach):
     """Rows 1..N of the run against MuJoCo's states after periods 0..N-1. The tensions are compared
     at the same states and inputs (MuJoCo's constraint force at the row's state with the inputs of
     the period it starts, as slung's row tension is), away from taut events: rows within :data:`EVENT_WINDOW` control
     periods of a period with a taut impulse in slung are left out (an impulse is an instant in
     slung and a force over about 2 h in MuJoCo, so their forces cannot be compared there)."""
     x, x_L, q = np.stack([g["x"] for g in got]), np.stack([g["x_L"] for g in got]), np.stack([g["q"] for g in got])
-    r = np.linalg.norm(x_L[:, None, :] - x, axis=-1)
+    rigid = "q_L" in rows
+    if rigid:
+        q_L = np.stack([g["q_L"] for g in got])
+        ends = x_L[:, None, :] + np.einsum("tij,nj->tni", _rotmat(q_L), attach)
+    else:
+        ends = x_L[:, None, :]
+    r = np.linalg.norm(ends - x, axis=-1)
     ev = rows["impulse"][: N + 1].max(axis=-1) > 0
     near = np.convolve(ev.astype(float), np.ones(2 * EVENT_WINDOW + 1), mode="same")[1: N + 1] > 0
     dT = np.abs(np.asarray(T_mj) - rows["T"][1: N + 1]).max(axis=-1)
@@ -338,7 +384,19 @@ def _deviation(t, got, rows, T_mj, L, N):
         attitude=_angle_deg(q, rows["q"][1: N + 1]).max(axis=-1),
         tension=np.where(near, 0.0, dT),
         stretch=np.maximum(r - L, 0.0).max(axis=-1),
+        load_attitude=_angle_deg(q_L, rows["q_L"][1: N + 1]) if rigid else None,
     )
+
+
+def _rotmat(q):
+    """R(q) (..., 3, 3) of quaternions (..., 4), scalar first, body to world."""
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    q0, q1, q2, q3 = np.moveaxis(q, -1, 0)
+    return np.stack([
+        np.stack([1 - 2 * (q2**2 + q3**2), 2 * (q1 * q2 - q0 * q3), 2 * (q1 * q3 + q0 * q2)], -1),
+        np.stack([2 * (q1 * q2 + q0 * q3), 1 - 2 * (q1**2 + q3**2), 2 * (q2 * q3 - q0 * q1)], -1),
+        np.stack([2 * (q1 * q3 - q0 * q2), 2 * (q2 * q3 + q0 * q1), 1 - 2 * (q1**2 + q2**2)], -1),
+    ], -2)
 
 
 def _periods(rows, horizon, dt) -> int:
@@ -354,7 +412,14 @@ def _periods(rows, horizon, dt) -> int:
 
 
 def _start(team: MujocoTeam, rows, k=0):
-    team.set_state(rows["x"][k], rows["v"][k], rows["q"][k], rows["w"][k], rows["x_L"][k], rows["v_L"][k])
+    rigid = "q_L" in rows
+    team.set_state(rows["x"][k], rows["v"][k], rows["q"][k], rows["w"][k], rows["x_L"][k], rows["v_L"][k],
+                   w_L=rows["w_L"][k] if rigid else None, q_L=rows["q_L"][k] if rigid else None)
+
+
+def _attach(team: MujocoTeam) -> np.ndarray:
+    """The model's attachment points (n, 3) in the load's body frame, m."""
+    return team.model.site_pos[-team.n:].copy()
 
 
 def replay(result, *, horizon: float | None = None, steps_per_period: int = STEPS_PER_PERIOD,
@@ -392,7 +457,7 @@ def replay(result, *, horizon: float | None = None, steps_per_period: int = STEP
         team.advance()
         got.append(team.state())
         T_mj.append(team.set_inputs(rows["f"][k + 1], rows["tau"][k + 1]))
-    return _deviation(rows["t"][1:N + 1], got, rows, T_mj, np.asarray(sc.team.cable_length), N)
+    return _deviation(rows["t"][1:N + 1], got, rows, T_mj, np.asarray(sc.team.cable_length), N, _attach(team))
 
 
 def closed_loop(result, *, horizon: float | None = None, steps_per_period: int = STEPS_PER_PERIOD,
@@ -417,7 +482,7 @@ def closed_loop(result, *, horizon: float | None = None, steps_per_period: int =
     import jax
     import jax.numpy as jnp
 
-    from ..dynamics import State
+    from ..dynamics import BodyState, State
     from ..sim._build import build
 
     sc = result.scenario
@@ -442,7 +507,10 @@ def closed_loop(result, *, horizon: float | None = None, steps_per_period: int =
     def inputs(k):
         nonlocal mem
         st = team.state()
-        s = State(*(jnp.asarray(st[key]) for key in ("x", "v", "q", "w", "x_L", "v_L")))
+        if "q_L" in rows:  # a rigid-body load: the controller reads its pose too
+            s = BodyState(*(jnp.asarray(st[key]) for key in ("x", "v", "q", "w", "x_L", "v_L", "q_L", "w_L")))
+        else:
+            s = State(*(jnp.asarray(st[key]) for key in ("x", "v", "q", "w", "x_L", "v_L")))
         f, tau, mem = control(jnp.asarray(k * dt), s, mem)
         return team.set_inputs(np.asarray(f), np.asarray(tau))
 
@@ -452,12 +520,12 @@ def closed_loop(result, *, horizon: float | None = None, steps_per_period: int =
         team.advance()
         got.append(team.state())
         T_mj.append(inputs(k + 1))
-    return _deviation(rows["t"][1:N + 1], got, rows, T_mj, np.asarray(sc.team.cable_length), N)
+    return _deviation(rows["t"][1:N + 1], got, rows, T_mj, np.asarray(sc.team.cable_length), N, _attach(team))
 
 
 def first_divergence(dev: Deviation, *, position: float, attitude: float) -> float:
     """The first time (s) at which the position deviation exceeds ``position`` (m) or the attitude one
-    ``attitude`` (deg); ``inf`` when it never does.
+    ``attitude`` (deg), a UAV's or a rigid-body load's; ``inf`` when it never does.
 
     Parameters
     ----------
@@ -468,5 +536,6 @@ def first_divergence(dev: Deviation, *, position: float, attitude: float) -> flo
     attitude : float
         Attitude threshold, degrees.
     """
-    bad = (np.maximum(dev.load, dev.uav) > position) | (dev.attitude > attitude)
+    att = dev.attitude if dev.load_attitude is None else np.maximum(dev.attitude, dev.load_attitude)
+    bad = (np.maximum(dev.load, dev.uav) > position) | (att > attitude)
     return float(dev.t[np.argmax(bad)]) if bad.any() else math.inf
