@@ -4,10 +4,14 @@ The model (:func:`mjcf`) is built from the scenario alone, with none of slung's 
 
 * one free body per UAV: its mass and diagonal inertia (``team.mass``, ``team.inertia``), the
   inertia axes along the body axes, a site at the centre of mass whose z axis is the thrust axis;
-* one free body for the load: a sphere of ``load.mass``; MuJoCo needs a positive inertia, so it
-  gets a tiny isotropic one (:data:`LOAD_INERTIA`, 1e-9 kg m^2). Its attachment sites sit at its
-  centre (``attach=None``), so the cables exert no torque on it and its rotation is decoupled; a
-  rigid-body payload is the same model with a real inertia and ``attach`` offsets;
+* one free body for the load of ``load.mass``. A point mass (``load.kind = "point"``): MuJoCo
+  needs a positive inertia, so it gets a tiny isotropic one (:data:`LOAD_INERTIA`, 1e-9 kg m^2),
+  and its attachment sites sit at its centre, so the cables exert no torque on it and its
+  rotation is decoupled. A rigid body (``"rigid"``): the scenario's inertia tensor (MuJoCo's
+  ``fullinertia`` where it has products of inertia, which MuJoCo diagonalises to principal
+  moments and axes itself), one site per cable at ``load.attachments`` in its body frame, and
+  its initial attitude ``load.quaternion``; a replay starts it from the run's first row, its
+  attitude and body rate included;
 * one spatial tendon per cable from the UAV's site to the load's, ``limited`` with range
   [0, L_i]: a unilateral constraint that only pulls, active once the cable reaches L_i;
 * per UAV four actuators on its site: the thrust f_i along the site's z axis and the body
@@ -31,7 +35,8 @@ Two checks run on that model:
 
 * :func:`replay` (open loop): slung's recorded thrusts and torques, held over each control
   period (zero-order hold), drive the MuJoCo team from the run's first row, and the MuJoCo
-  state after every period is compared with the run's next row;
+  state after every period is compared with the run's next row (a rigid-body load's attitude
+  too: slung's ``load_qw`` .. ``load_qz`` columns);
 * :func:`closed_loop`: slung's own controller (and reference) is evaluated on MuJoCo's state
   every control period and its inputs drive MuJoCo, and the flight is compared with slung's
   run of the same scenario: the stronger check, in which each plant is closed by the same
@@ -139,7 +144,8 @@ def mjcf(sc: Scenario, *, steps_per_period: int = STEPS_PER_PERIOD, timeconst: f
     elif J_L.shape in ((), (1,), (3,)):
         inertia = f'diaginertia="{_f(np.broadcast_to(J_L.ravel(), (3,)))}"'
     else:
-        raise ConfigError(f"load_inertia: must be one value, a diagonal (3,) or a tensor (3, 3) (got shape {J_L.shape})")
+        raise ConfigError(f"load_inertia: must be one value, a diagonal (3,) or a tensor (3, 3) "
+                          f"(got shape {J_L.shape})")
     if attach is None:
         attach = sc.load.attachment_points(n) if rigid else np.zeros((n, 3))
     attach = np.asarray(attach, float).reshape(n, 3)
