@@ -36,7 +36,7 @@ import numpy as np
 
 import slung
 from slung import crosscheck as cc
-from slung.crosscheck._mujoco import _angle_deg
+from slung.crosscheck._mujoco import _angle_deg, _turn_deg
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from _machine import machine  # noqa: E402
@@ -61,7 +61,7 @@ def self_deviation(sc, result, horizon):
     out = {"load_mm": float(d(a.x_L, b.x_L).max()) * 1e3, "uav_mm": float(d(a.x, b.x).max()) * 1e3,
            "attitude_deg": float(_angle_deg(np.asarray(a.q)[:k], np.asarray(b.q)[:k]).max())}
     if hasattr(a, "q_L"):  # a rigid-body load
-        out["load_attitude_deg"] = float(_angle_deg(np.asarray(a.q_L)[:k], np.asarray(b.q_L)[:k]).max())
+        out["load_attitude_deg"] = float(_turn_deg(np.asarray(a.q_L)[:k], np.asarray(b.q_L)[:k]).max())
     return {**out, "fine_status": fine.status}
 
 

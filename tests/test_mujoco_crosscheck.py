@@ -207,21 +207,20 @@ def _plank_turn(duration=3.0, **changes):
 
 
 @pytest.mark.slow
-def test_open_loop_replay_of_a_rigid_plank_agrees_to_the_issue_tolerance():
+def test_open_loop_replay_of_a_turning_plank_agrees_within_a_millimetre_and_a_tenth_of_a_degree():
     """The rigid-body load in MuJoCo: 3 s of ``plank`` turning 46 deg in yaw, the recorded inputs
     replayed open loop from the run's first row (its load attitude and body rate included).
     Asked: positions within 1 mm, attitudes (UAVs' and the load's) within 0.1 deg. Measured: load
-    1.2e-4 mm, UAV 7.9e-5 mm, UAV attitude 2.4e-6 deg, load attitude 3.4e-6 deg (2.4e-6 deg is one
-    rounding unit of the quaternions' dot product in the angle's arccos, the measure's floor),
-    tension 1.0e-4 N. A model whose load inertia is 10 % high parts by 0.69 deg and 2.6 mm, so the
-    check can tell."""
+    1.2e-4 mm, UAV 7.9e-5 mm, UAV attitude 2.4e-6 deg (the floor of its arccos measure: two rounding
+    units of the quaternions' dot product), load attitude 3.1e-6 deg, tension 1.0e-4 N. A model
+    whose load inertia is 10 % high parts by 0.69 deg and 2.6 mm, so the check can tell."""
     r = slung.simulate(_plank_turn())
     q_L = np.asarray(r.log["state"].q_L)
     assert _angle_deg(q_L[:1], q_L).max() > 40  # the load turns
     assert np.asarray(r.log["T"]).min() > 1.0  # every cable taut
     s = cc.replay(r).summary()
     assert s["horizon_s"] == pytest.approx(2.999)
-    assert s["position_mm"] < 1.0 and s["attitude_deg"] < 0.1 and s["load_attitude_deg"] < 0.1  # the issue's
+    assert s["position_mm"] < 1.0 and s["attitude_deg"] < 0.1 and s["load_attitude_deg"] < 0.1  # the target
     assert s["position_mm"] < 1e-3 and s["load_attitude_deg"] < 1e-4  # measured, margin about ten
     assert s["tension_N"] < 1e-3
     off = cc.replay(r, load_inertia=1.1 * np.asarray(r.scenario.load.inertia)).summary()
@@ -232,8 +231,8 @@ def test_open_loop_replay_of_a_rigid_plank_agrees_to_the_issue_tolerance():
 def test_a_full_inertia_tensor_replays_as_its_principal_axes():
     """The plank's inertia in axes turned by Rz(0.4) Rx(0.3) (products of inertia up to 0.027 kg m^2),
     2 s of the turn replayed: MuJoCo's own diagonalisation of ``fullinertia`` agrees with slung's
-    tensor to load 2.2e-4 mm and load attitude 8.9e-6 deg (measured); the same principal moments on
-    the body axes instead part by 1.0 deg."""
+    tensor to load 1.2e-4 mm, UAV 8.1e-5 mm and load attitude 2.9e-6 deg (measured); the same
+    principal moments on the body axes instead part by 0.69 deg and 2.3 mm."""
     sc = _plank_turn(2.0)
     Jt = _tilted(sc.load.inertia)
     r = slung.simulate(sc.updated(**{"load.inertia": Jt.tolist()}))
@@ -252,6 +251,21 @@ def test_first_divergence_is_the_first_row_past_either_bound():
     assert cc.first_divergence(dev, position=1.0, attitude=1.0) == 0.4
     assert cc.first_divergence(dev, position=1.0, attitude=10.0) == float("inf")
     assert dev.upto(0.25).summary()["load_mm"] == 2.0
+
+
+def test_the_load_attitude_measure_resolves_what_the_arccos_cannot():
+    """The rigid-body load's attitude deviation is an atan2 of the relative quaternion: the same
+    angle as the arccos of the dot product at large angles, and exact at 1e-10 rad, far below the
+    arccos's floor of 1.7e-6 deg."""
+    from slung.crosscheck._mujoco import _turn_deg
+
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(8, 4)), rng.normal(size=(8, 4))
+    np.testing.assert_allclose(_turn_deg(a, b), _angle_deg(a, b), rtol=0, atol=1e-12)
+    th = 1e-10
+    q = np.array([np.cos(th / 2), 0.0, 0.0, np.sin(th / 2)])
+    assert _turn_deg(np.array([1.0, 0, 0, 0]), q) == pytest.approx(np.degrees(th), rel=1e-12)
+    assert _angle_deg(np.array([1.0, 0, 0, 0]), q) == 0.0
 
 
 def test_effects_mujoco_does_not_model_are_refused():

@@ -301,6 +301,17 @@ def _angle_deg(q1, q2):
     return np.degrees(2 * np.arccos(np.clip(dot, -1.0, 1.0)))
 
 
+def _turn_deg(q1, q2):
+    """Rotation angle between unit quaternions (..., 4), degrees, as 2 atan2(|vec(q1* q2)|, |q1 . q2|):
+    exact to rounding at every angle, where the arccos of :func:`_angle_deg` cannot resolve less than
+    1.7e-6 deg (one rounding unit of the dot product below 1)."""
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    q2 = q2 / np.linalg.norm(q2, axis=-1, keepdims=True)
+    w = np.sum(q1 * q2, axis=-1)
+    v = q1[..., :1] * q2[..., 1:] - q2[..., :1] * q1[..., 1:] - np.cross(q1[..., 1:], q2[..., 1:])
+    return np.degrees(2 * np.arctan2(np.linalg.norm(v, axis=-1), np.abs(w)))
+
+
 class Deviation(NamedTuple):
     """MuJoCo against slung over a flight, per logged row.
 
@@ -323,7 +334,10 @@ class Deviation(NamedTuple):
         cable's end on the load (its centre for a point mass, x_L + R(q_L) r_i for a rigid body).
     load_attitude : numpy.ndarray or None
         (T,) the rotation angle between the rigid-body load's two attitudes, degrees (slung's
-        ``load_qw``, ``load_qx``, ``load_qy``, ``load_qz``); None for a point-mass load, which has none.
+        ``load_qw``, ``load_qx``, ``load_qy``, ``load_qz``), measured by an atan2 that resolves
+        angles down to rounding (``attitude``'s arccos bottoms out at 1.7e-6 deg, one rounding unit
+        of the quaternions' dot product, and is kept as it is so that point-mass figures do not
+        move); None for a point-mass load, which has none.
     """
 
     t: np.ndarray
@@ -390,7 +404,7 @@ def _deviation(t, got, rows, T_mj, L, N, attach):
         attitude=_angle_deg(q, rows["q"][1: N + 1]).max(axis=-1),
         tension=np.where(near, 0.0, dT),
         stretch=np.maximum(r - L, 0.0).max(axis=-1),
-        load_attitude=_angle_deg(q_L, rows["q_L"][1: N + 1]) if rigid else None,
+        load_attitude=_turn_deg(q_L, rows["q_L"][1: N + 1]) if rigid else None,
     )
 
 
