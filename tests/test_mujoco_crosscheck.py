@@ -158,9 +158,10 @@ def test_open_loop_replay_of_paper_smooth_agrees_to_a_micrometre():
 
     Measured: load 6.0e-5 mm, UAV 1.4e-5 mm, attitude 2.4e-6 deg, tension 4.6e-5 N, MuJoCo's cable
     stretch 6.7e-5 mm. The positions' residual is MuJoCo's constraint softness (it shrinks with the
-    stretch as MuJoCo's step is refined: 2.8e-6 mm at 25 us); the attitude's is slung's own RK4 step
-    (slung at ten plant sub-steps per period moves its attitude by the same 2.4e-6 deg). A model 1 %
-    off in the load mass parts by 8 mm, so the check can tell."""
+    stretch as MuJoCo's step is refined: 2.8e-6 mm at 25 us); the attitude's 2.4e-6 deg is the floor
+    of its arccos measure, two rounding units of the quaternions' dot product (slung against itself at
+    ten plant sub-steps per period reads the same). A model 1 % off in the load mass parts by 8 mm, so
+    the check can tell."""
     r = slung.simulate(_smooth())
     s = cc.replay(r).summary()
     assert s["horizon_s"] == pytest.approx(0.999)
@@ -240,6 +241,17 @@ def test_a_full_inertia_tensor_replays_as_its_principal_axes():
     assert s["position_mm"] < 3e-3 and s["load_attitude_deg"] < 1e-4
     off = cc.replay(r, load_inertia=np.linalg.eigvalsh(Jt)).summary()
     assert off["load_attitude_deg"] > 0.1
+
+
+@pytest.mark.slow
+def test_slungs_pose_controller_flies_the_mujoco_plank_as_it_flies_slungs():
+    """The closed loop on a rigid-body load: the pose controller reads MuJoCo's load attitude and body
+    rate every period. 1.5 s of ``plank-turn`` (the load turning from 0.5 s on), measured: load
+    1.7e-4 mm, UAV 3.1e-5 mm, UAV attitude 4.5e-6 deg, load attitude 6.8e-7 deg (over 3 s: 1.8e-4 mm
+    and 2.0e-6 deg, ``benchmarks/crosscheck_mujoco.py``)."""
+    r = slung.simulate(_plank_turn(1.5))
+    s = cc.closed_loop(r).summary()
+    assert s["position_mm"] < 2e-3 and s["attitude_deg"] < 1e-4 and s["load_attitude_deg"] < 1e-4
 
 
 def test_first_divergence_is_the_first_row_past_either_bound():
