@@ -17,6 +17,7 @@ import slung
 mujoco = pytest.importorskip("mujoco")
 
 from slung import crosscheck as cc  # noqa: E402
+from slung.crosscheck._mujoco import _angle_deg  # noqa: E402
 
 #: The drop's first taut event, replayed at a 10 us MuJoCo step: measured 0.023 mm.
 TAUT_MM = 0.2
@@ -66,6 +67,40 @@ def test_a_rigid_payload_is_the_same_model_with_attachment_points():
     np.testing.assert_array_equal(m.body_inertia[-1], [1e-3, 2e-3, 3e-3])
     np.testing.assert_array_equal(m.site_pos[-3:], attach)
     assert (m.site_bodyid[-3:] == m.nbody - 1).all()
+
+
+def _tilted(J, a=0.4, b=0.3):
+    """J turned by R = Rz(a) Rx(b): the same body in axes that are not its principal ones."""
+    Rz = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
+    Rx = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(b), -np.sin(b)], [0.0, np.sin(b), np.cos(b)]])
+    R = Rz @ Rx
+    return R @ np.asarray(J) @ R.T
+
+
+def test_a_rigid_scenario_builds_its_own_inertia_and_attachment_points():
+    """A rigid-body scenario's MJCF is its load: the inertia tensor (diagonal, as ``plank``'s is:
+    ``diaginertia``) and one site per cable at its attachment point in the load's body frame, where
+    the cable's tendon ends. A tensor with products of inertia goes in whole (``fullinertia``), and
+    the principal moments and axes MuJoCo compiles it to give the tensor back to 1e-15."""
+    sc = slung.scenarios.get("plank")
+    team = cc.MujocoTeam(sc)
+    m, n = team.model, sc.team.n
+    J = np.asarray(sc.load.inertia)
+    np.testing.assert_array_equal(m.body_inertia[-1], np.diag(J))
+    np.testing.assert_array_equal(m.body_iquat[-1], [1.0, 0, 0, 0])
+    assert m.body_mass[-1] == sc.load.mass
+    np.testing.assert_array_equal(m.site_pos[-n:], sc.load.attachments)
+    assert (m.site_bodyid[-n:] == m.nbody - 1).all()
+    assert (m.wrap_objid[1::2] == np.arange(n, 2 * n)).all()  # each tendon ends at its load site
+    Jt = _tilted(J)
+    m = cc.MujocoTeam(sc.updated(**{"load.inertia": Jt.tolist()})).model
+    assert "fullinertia" in cc.mjcf(sc.updated(**{"load.inertia": Jt.tolist()}))
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, m.body_iquat[-1])
+    R = R.reshape(3, 3)
+    np.testing.assert_allclose(R @ np.diag(m.body_inertia[-1]) @ R.T, Jt, rtol=0, atol=1e-15)
+    with pytest.raises(slung.ConfigError, match=r"^load_inertia: a 3 x 3 inertia must be symmetric"):
+        cc.mjcf(sc, load_inertia=[[1.0, 0.1, 0], [0, 1, 0], [0, 0, 1]])
 
 
 def test_a_hanging_load_stretches_its_cable_by_nanometres():
@@ -123,9 +158,10 @@ def test_open_loop_replay_of_paper_smooth_agrees_to_a_micrometre():
 
     Measured: load 6.0e-5 mm, UAV 1.4e-5 mm, attitude 2.4e-6 deg, tension 4.6e-5 N, MuJoCo's cable
     stretch 6.7e-5 mm. The positions' residual is MuJoCo's constraint softness (it shrinks with the
-    stretch as MuJoCo's step is refined: 2.8e-6 mm at 25 us); the attitude's is slung's own RK4 step
-    (slung at ten plant sub-steps per period moves its attitude by the same 2.4e-6 deg). A model 1 %
-    off in the load mass parts by 8 mm, so the check can tell."""
+    stretch as MuJoCo's step is refined: 2.8e-6 mm at 25 us); the attitude's 2.4e-6 deg is the floor
+    of its arccos measure, two rounding units of the quaternions' dot product (slung against itself at
+    ten plant sub-steps per period reads the same). A model 1 % off in the load mass parts by 8 mm, so
+    the check can tell."""
     r = slung.simulate(_smooth())
     s = cc.replay(r).summary()
     assert s["horizon_s"] == pytest.approx(0.999)
@@ -164,6 +200,60 @@ def test_a_taut_event_agrees_to_micrometres():
     assert s["attitude_deg"] < 3e-5
 
 
+def _plank_turn(duration=3.0, **changes):
+    """``plank`` with its 45 deg yaw turn brought forward to 0.5-2.5 s: the load turns by 46 deg
+    within the horizon, on cables that stay taut throughout (no taut impulse over 1e-12 N s)."""
+    return slung.scenarios.get("plank").updated(**{"sim.duration": duration, "load.pose.yaw_start": 0.5,
+                                                   "load.pose.yaw_duration": 2.0, **changes})
+
+
+@pytest.mark.slow
+def test_open_loop_replay_of_a_turning_plank_agrees_within_a_millimetre_and_a_tenth_of_a_degree():
+    """The rigid-body load in MuJoCo: 3 s of ``plank`` turning 46 deg in yaw, the recorded inputs
+    replayed open loop from the run's first row (its load attitude and body rate included).
+    Asked: positions within 1 mm, attitudes (UAVs' and the load's) within 0.1 deg. Measured: load
+    1.2e-4 mm, UAV 7.9e-5 mm, UAV attitude 2.4e-6 deg (the floor of its arccos measure: two rounding
+    units of the quaternions' dot product), load attitude 3.1e-6 deg, tension 1.0e-4 N. A model
+    whose load inertia is 10 % high parts by 0.69 deg and 2.6 mm, so the check can tell."""
+    r = slung.simulate(_plank_turn())
+    q_L = np.asarray(r.log["state"].q_L)
+    assert _angle_deg(q_L[:1], q_L).max() > 40  # the load turns
+    assert np.asarray(r.log["T"]).min() > 1.0  # every cable taut
+    s = cc.replay(r).summary()
+    assert s["horizon_s"] == pytest.approx(2.999)
+    assert s["position_mm"] < 1.0 and s["attitude_deg"] < 0.1 and s["load_attitude_deg"] < 0.1  # the target
+    assert s["position_mm"] < 1e-3 and s["load_attitude_deg"] < 1e-4  # measured, margin about ten
+    assert s["tension_N"] < 1e-3
+    off = cc.replay(r, load_inertia=1.1 * np.asarray(r.scenario.load.inertia)).summary()
+    assert off["load_attitude_deg"] > 0.1
+
+
+@pytest.mark.slow
+def test_a_full_inertia_tensor_replays_as_its_principal_axes():
+    """The plank's inertia in axes turned by Rz(0.4) Rx(0.3) (products of inertia up to 0.027 kg m^2),
+    2 s of the turn replayed: MuJoCo's own diagonalisation of ``fullinertia`` agrees with slung's
+    tensor to load 1.2e-4 mm, UAV 8.1e-5 mm and load attitude 2.9e-6 deg (measured); the same
+    principal moments on the body axes instead part by 0.69 deg and 2.3 mm."""
+    sc = _plank_turn(2.0)
+    Jt = _tilted(sc.load.inertia)
+    r = slung.simulate(sc.updated(**{"load.inertia": Jt.tolist()}))
+    s = cc.replay(r).summary()
+    assert s["position_mm"] < 3e-3 and s["load_attitude_deg"] < 1e-4
+    off = cc.replay(r, load_inertia=np.linalg.eigvalsh(Jt)).summary()
+    assert off["load_attitude_deg"] > 0.1
+
+
+@pytest.mark.slow
+def test_slungs_pose_controller_flies_the_mujoco_plank_as_it_flies_slungs():
+    """The closed loop on a rigid-body load: the pose controller reads MuJoCo's load attitude and body
+    rate every period. 1.5 s of ``plank-turn`` (the load turning from 0.5 s on), measured: load
+    1.7e-4 mm, UAV 3.1e-5 mm, UAV attitude 4.5e-6 deg, load attitude 6.8e-7 deg (over 3 s: 1.8e-4 mm
+    and 2.0e-6 deg, ``benchmarks/crosscheck_mujoco.py``)."""
+    r = slung.simulate(_plank_turn(1.5))
+    s = cc.closed_loop(r).summary()
+    assert s["position_mm"] < 2e-3 and s["attitude_deg"] < 1e-4 and s["load_attitude_deg"] < 1e-4
+
+
 def test_first_divergence_is_the_first_row_past_either_bound():
     t = np.array([0.1, 0.2, 0.3, 0.4])
     z = np.zeros(4)
@@ -173,6 +263,21 @@ def test_first_divergence_is_the_first_row_past_either_bound():
     assert cc.first_divergence(dev, position=1.0, attitude=1.0) == 0.4
     assert cc.first_divergence(dev, position=1.0, attitude=10.0) == float("inf")
     assert dev.upto(0.25).summary()["load_mm"] == 2.0
+
+
+def test_the_load_attitude_measure_resolves_what_the_arccos_cannot():
+    """The rigid-body load's attitude deviation is an atan2 of the relative quaternion: the same
+    angle as the arccos of the dot product at large angles, and exact at 1e-10 rad, far below the
+    arccos's floor of 1.7e-6 deg."""
+    from slung.crosscheck._mujoco import _turn_deg
+
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(8, 4)), rng.normal(size=(8, 4))
+    np.testing.assert_allclose(_turn_deg(a, b), _angle_deg(a, b), rtol=0, atol=1e-12)
+    th = 1e-10
+    q = np.array([np.cos(th / 2), 0.0, 0.0, np.sin(th / 2)])
+    assert _turn_deg(np.array([1.0, 0, 0, 0]), q) == pytest.approx(np.degrees(th), rel=1e-12)
+    assert _angle_deg(np.array([1.0, 0, 0, 0]), q) == 0.0
 
 
 def test_effects_mujoco_does_not_model_are_refused():
