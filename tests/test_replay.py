@@ -1,5 +1,6 @@
 """The browser replay in a real headless Chromium (Debian's package, driven by Playwright)."""
 
+import json
 import os
 import re
 import shutil
@@ -224,3 +225,102 @@ def test_failed_run_shows_its_outcome_from_row_0_and_a_readable_tension_scale(sh
     assert ok.inner_text("#outcome") == "run: ok" and ok.inner_text("#faults") == ""
     assert ok.inner_text("#tclip") == "" and ok.evaluate("slungReplay.tensionScale()")["clipped"] == 0
     assert errors == []
+
+
+@pytest.fixture(scope="module")
+def plank_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("replay") / "plank"
+    subprocess.run([sys.executable, "-m", "slung.cli", "run", "plank", "--duration", "0.2", "--no-plots",
+                    "--out", str(d)], check=True, capture_output=True, env={**os.environ, "SLUNG_QUIET": "1"})
+    return d
+
+
+def _blob(text, name, dtype):
+    import base64
+
+    m = re.search(rf'<script id="d-{name}" type="application/octet-stream">([^<]*)</script>', text)
+    return None if m is None else np.frombuffer(base64.b64decode(m.group(1)), dtype=dtype)
+
+
+def _plank_ends(run_dir):
+    """The attachment points x_L + R(q_L) r_i from the Parquet and config.toml, computed here."""
+    import tomllib
+
+    tab = pq.read_table(run_dir / "trajectory.parquet")
+    r = np.asarray(tomllib.loads((run_dir / "config.toml").read_text())["load"]["attachments"], float)
+    xl = np.stack([tab.column(f"load_{c}").to_numpy() for c in "xyz"], -1)
+    q = np.stack([tab.column(f"load_q{c}").to_numpy() for c in "wxyz"], -1)
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    w, v = q[:, :1, None], q[:, None, 1:]                      # R(q) r = r + 2w (v x r) + 2 v x (v x r)
+    vr = np.cross(v, r[None])
+    return xl[:, None] + r[None] + 2 * w * vr + 2 * np.cross(v, vr)
+
+
+def test_blob_holds_the_cable_ends_for_a_rigid_load_only(short_run, tmp_path):
+    """A rigid-body run's page carries the attachment points x_L + R(q_L) r_i, row by row in float32, and
+    the code that draws them; a point-mass run's page carries neither. The rigid run is the short
+    point-mass run given a load turning about z at 1 rad/s and three attachment points, so the ends
+    have a closed form: x_L + Rz(t) r_i."""
+    from slung.export import load_run
+    from slung.replay import build_html
+
+    point = build_html(load_run(short_run))
+    assert _blob(point, "ends", "<f4") is None and "ENDS" not in point and "__BODY_" not in point
+    rigid = tmp_path / "rigid"
+    shutil.copytree(short_run, rigid)
+    tab = pq.read_table(rigid / "trajectory.parquet")
+    t = tab.column("t").to_numpy()
+    for name, v in zip(("load_qw", "load_qx", "load_qy", "load_qz"),
+                       (np.cos(t / 2), 0 * t, 0 * t, np.sin(t / 2))):
+        tab = tab.append_column(name, pa.array(v))
+    pq.write_table(tab, rigid / "trajectory.parquet")
+    r = np.array([[0.5, 0.0, 0.0], [0.0, 0.3, 0.0], [-0.4, -0.2, 0.1]])
+    cfg = (rigid / "config.toml").read_text()
+    assert "attachments" not in cfg and "\n[load]\n" in cfg
+    cfg = cfg.replace("\n[load]\n", "\n[load]\nattachments = " + json.dumps(r.tolist()) + "\n", 1)
+    (rigid / "config.toml").write_text(cfg)
+    text = build_html(load_run(rigid))
+    ends = _blob(text, "ends", "<f4").reshape(len(t), 3, 3)
+    xl = np.stack([tab.column(f"load_{c}").to_numpy() for c in "xyz"], -1)
+    c, s = np.cos(t)[:, None], np.sin(t)[:, None]
+    want = xl[:, None] + np.stack([c * r[:, 0] - s * r[:, 1], s * r[:, 0] + c * r[:, 1], 0 * c + r[:, 2]], -1)
+    np.testing.assert_allclose(ends, want, atol=1e-6, rtol=0)  # float32 of metres near 1 m
+    assert "const ENDS" in text and "__BODY_" not in text
+
+
+@pytest.mark.browser
+def test_rigid_load_is_drawn_as_its_outline_with_the_cables_at_its_attachment_points(plank_run, browser, tmp_path):
+    out = tmp_path / "plank.html"
+    r = CliRunner().invoke(main, ["replay", str(plank_run), "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    errors, console = [], []
+    page = browser.new_page(viewport={"width": 1200, "height": 700})
+    page.on("console", lambda m: console.append(m.text) if m.type == "error" else None)
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(out.as_uri())
+    page.wait_for_function("window.slungReplay && window.slungReplay.ready", timeout=30000)
+    assert page.evaluate("slungReplay.webgl"), "WebGL is off in this Chromium"
+    want = _plank_ends(plank_run)
+    t = pq.read_table(plank_run / "trajectory.parquet").column("t").to_numpy()
+    for j in (0, len(t) // 2, len(t) - 1):
+        page.evaluate(f"slungReplay.setTime({float(t[j])!r})")
+        k = page.evaluate("slungReplay.index()")
+        assert k == j
+        np.testing.assert_allclose(page.evaluate("slungReplay.cableEnds()"), want[k], atol=1e-6, rtol=0)
+        np.testing.assert_allclose(page.evaluate("slungReplay.bodyOutline()"), want[k], atol=1e-6, rtol=0)
+    assert page.evaluate("slungReplay.bodyDrawn()") == 4
+    # the outline is on the screen: hiding it changes the picture
+    import io
+
+    from PIL import Image
+
+    page.evaluate("slungReplay.setOrbit(false)")
+    page.wait_for_timeout(100)
+    shot = lambda: np.asarray(Image.open(io.BytesIO(page.locator("#scene canvas").screenshot(type="png"))).convert("RGB")).astype(int)
+    with_body = shot()
+    page.evaluate("slungReplay.setBody(false)")
+    assert page.evaluate("slungReplay.bodyDrawn()") == 0
+    without = shot()
+    changed = np.any(np.abs(with_body - without) > 30, axis=2).sum()
+    assert changed > 200, changed  # pixels of the outline and its translucent fill
+    assert errors == [] and console == [], (errors, console)

@@ -53,6 +53,7 @@ import numpy as np
 
 from ._config import ConfigError
 from .plotting import color_scale, outcome_text, run_marks
+from .video import _attachment_ends
 
 __all__ = ["write_html", "build_html"]
 
@@ -116,7 +117,11 @@ def build_html(run) -> str:
         rot = run.stack("uav{i}_rotor{c}_thrust", ("1", "2", "3", "4"))  # (rows, n, 4), N
         blobs["rotor"] = rot.astype("<f4")
         meta["rotor_max"] = float(np.nanmax(rot)) if np.nanmax(rot) > 0 else 1.0
-    pts = np.concatenate([x.reshape(-1, 3).astype(float), xl] + ([ref] if has_ref else []))
+    ends = _attachment_ends(run, xl)  # a rigid-body load: x_L + R(q_L) r_i, (rows, n, 3) m; else None
+    if ends is not None and n < 2:
+        ends = None  # one attachment point has no outline; the cable ends at it as at a point mass's centre
+    pts = np.concatenate([x.reshape(-1, 3).astype(float), xl] + ([ref] if has_ref else [])
+                         + ([ends.reshape(-1, 3)] if ends is not None else []))
     pts = pts[np.all(np.isfinite(pts), 1)]
     lo, hi = np.percentile(pts, 0.5, 0), np.percentile(pts, 99.5, 0)
     span = max(float(np.max(hi - lo)), 1.0)
@@ -125,6 +130,10 @@ def build_html(run) -> str:
                 arm=float(np.clip(0.05 * span, 0.12, 1.0)),
                 tension_max=top, tension_peak=peak, tension_clipped=clipped)
     meta["name"] = run.name or run.path.name
+    body = {k: "" for k in _BODY_PARTS}  # a point mass: the page is exactly the point-mass page
+    if ends is not None:
+        blobs["ends"] = ends.astype("<f4")
+        body = _body_parts()
     blob_tags = "\n".join(f'<script id="d-{k}" type="application/octet-stream">{_b64(v)}</script>'
                           for k, v in blobs.items())
     return fill(_asset("replay.html"), {
@@ -132,10 +141,21 @@ def build_html(run) -> str:
         "META": script_json(meta),
         "BLOBS": blob_tags,
         "THREE": _asset("three.min.js"),
+        **body,
     })
 
 
-_MARKER = re.compile(r"__(TITLE|META|BLOBS|THREE|CSP)__")
+_BODY_PARTS = ("BODY_SETUP", "BODY_CABLE", "BODY_FRAME", "BODY_API")
+_MARKER = re.compile(r"__(TITLE|META|BLOBS|THREE|CSP|BODY_SETUP|BODY_CABLE|BODY_FRAME|BODY_API)__")
+
+
+def _body_parts() -> dict:
+    """The rigid-body load's code, by marker, from ``_assets/replay_body.js`` (sections ``//@@ NAME``)."""
+    parts = dict.fromkeys(_BODY_PARTS, "")
+    for sec in _asset("replay_body.js").split("//@@ ")[1:]:
+        name, _, code = sec.partition("\n")
+        parts[name.strip()] = "\n" + code.rstrip()
+    return parts
 _SCRIPT = re.compile(r"<script>(.*?)</script>", re.S)  # the page's own code: plain <script> elements
 
 
