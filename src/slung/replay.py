@@ -15,6 +15,18 @@ says, in red, that the run stopped there. The fault events of ``config.toml``'s 
 listed under it (``#faults``), and the load-error plot marks each with a grey line and t_fail with
 a red dashed one, as the figures do (:func:`slung.plotting.run_marks`).
 
+Rigid-body loads. When the run logged ``load_qw/_qx/_qy/_qz`` (``load.kind = "rigid"``) and
+``config.toml`` gives one ``load.attachments`` point r_i per cable (default the centre), the load is
+drawn as a body: the closed outline through its attachment points x_L + R(q_L) r_i, in the order of
+the cables, filled translucent from x_L, with a small sphere at x_L, and each cable ends at its
+attachment point instead of at the centre. The points are computed in Python by the video's rule
+(:func:`slung.video._attachment_ends`) and carried as one more float32 blob (``d-ends``, (rows, n, 3)
+m), with the code that draws them (``_assets/replay_body.js``, spliced in at the template's
+``__BODY_*__`` markers). A point-mass run, a single-cable run, or attachments that do not give one
+point per cable get neither, so their page is byte for byte the point-mass page. Such a page adds
+``cableEnds()``, ``bodyOutline()`` (the outline's vertices, m), ``bodyDrawn()`` (how many vertices
+are drawn; 0 when hidden) and ``setBody(on)`` to ``window.slungReplay``.
+
 Tension colours run from 0 to the robust top of the run's tensions
 (:func:`slung.plotting.color_scale`, the outlier rule of the figures), so a failed run's kN spike
 does not turn every cable one colour; tensions above the top take the top colour, and the legend
