@@ -286,6 +286,13 @@ def rk4(s: State, u: Inputs, p: Params, K, h, *, with_tension: bool = False):
     h : float
         Step length, s.
     """
+    return rk4_stages(_field, _axpy, s, u, p, K, h, with_tension=with_tension)
+
+
+def rk4_stages(field, axpy, s, u, p, K, h, *, with_tension: bool = False):
+    """The RK4 step of :func:`rk4` for a plant given by ``field(s, u, p, K) -> (ds/dt, T, ok)``
+    and ``axpy(a, ds, s) -> s + a ds`` (the point-mass load here, the rigid body in
+    :mod:`slung.dynamics._rigid`)."""
     # The four stages run in one loop, so the vector field (and its LCP) is compiled once, not
     # four times; the arithmetic is the same: x + h/6 (((k1 + 2 k2) + 2 k3) + k4).
     hs = jnp.array([0.0, 0.5, 0.5, 1.0]) * h
@@ -293,7 +300,7 @@ def rk4(s: State, u: Inputs, p: Params, K, h, *, with_tension: bool = False):
 
     def stage(i, c):
         acc, k, T0, ok = c
-        k, T, o = _field(_axpy(hs[i], k, s), u, p, K)
+        k, T, o = field(axpy(hs[i], k, s), u, p, K)
         acc = jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, b, a + ws[i] * b), acc, k)
         return acc, k, jnp.where(i == 0, T, T0), ok & o
 

@@ -45,7 +45,7 @@ import numpy as np
 
 from .._quaternion import body_z, qdot, qmul, rotmat
 from ._cables import PULL_ONLY, CableModel, _solve3, adjugate, colsum, pivot_lcp, rowdot
-from ._plant import _BISECT, Inputs, StepInfo, _hermite, event_loop
+from ._plant import _BISECT, Inputs, StepInfo, _hermite, event_loop, rk4_stages
 
 Array = jax.Array
 E3 = np.array([0.0, 0.0, 1.0])
@@ -270,19 +270,7 @@ def _axpy(a, dx, x):
 def rk4(s: BodyState, u: Inputs, p: BodyParams, K, h, *, with_tension: bool = False):
     """One classical Runge-Kutta step of length h (s) with K fixed (the stages in one loop, as
     :func:`slung.dynamics.rk4`)."""
-    hs = jnp.array([0.0, 0.5, 0.5, 1.0]) * h
-    ws = jnp.array([1.0, 2.0, 2.0, 1.0])
-
-    def stage(i, cr):
-        acc, k, T0, ok = cr
-        k, T, o = _field(_axpy(hs[i], k, s), u, p, K)
-        acc = jax.tree_util.tree_map(lambda a, b: jnp.where(i == 0, b, a + ws[i] * b), acc, k)
-        return acc, k, jnp.where(i == 0, T, T0), ok & o
-
-    zero = jax.tree_util.tree_map(jnp.zeros_like, s)
-    acc, _, T0, ok = jax.lax.fori_loop(0, 4, stage, (zero, zero, jnp.zeros_like(p.L), jnp.array(True)))
-    out = jax.tree_util.tree_map(lambda x, a: x + h / 6 * a, s, acc)
-    return (out, T0, ok) if with_tension else out
+    return rk4_stages(_field, _axpy, s, u, p, K, h, with_tension=with_tension)
 
 
 def _spread(z, alpha, c, p: BodyParams):
