@@ -74,7 +74,10 @@ def test_controllers_json_is_todays_paper_smooth():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", ["drag only, still air", "ring-failure, reconfigured after 0.1 s over the default 3 s handover"])
+# rows that keep every cable taut: a row that loses a cable (the printed gains in drag or noise) is
+# chaotic, so its stop time depends on the host's rounding (docs/realworld.md says so)
+@pytest.mark.parametrize("case", ["drag only, min-norm allocation", "rotor limits + 20 ms lag",
+                                  "ring-failure, reconfigured after 0.1 s over the default 3 s handover"])
 def test_world_effects_json_is_todays(case):
     we = _script("world_effects")
     d = json.loads((ROOT / "benchmarks/results/world_effects.json").read_text())

@@ -78,7 +78,8 @@ def test_gain_set_is_chosen_automatically_and_printed_stays_reachable(gusty):
     assert G.chosen(smooth) == "printed" and G.resolve(smooth) is smooth  # no [actuators]: untouched
     assert G.chosen(gusty) == "hardware"
     hw = G.resolve(gusty).gains
-    assert hw.set == "hardware" and hw.uav.alpha_rate_term is False and hw.attitude.beta == [0.0] * 3
+    assert hw.set == "hardware" and hw.attitude.beta == [0.0] * 3
+    assert hw.uav.feedforward == "uav" and hw.uav.drag_feedforward is True and hw.uav.alpha_rate_term is True
     printed = gusty.updated(**{"gains.set": "printed"})
     assert G.resolve(printed) is printed
     assert printed.gains.attitude.kd == [16.0] * 3 and printed.gains.attitude.rho == [62.5] * 3  # the Table
@@ -160,3 +161,59 @@ def test_anti_windup_clamps_every_integral_in_both_forms_of_the_controller(gusty
     assert printed.control.int_limits is None
     _, new, _ = printed.controller(0.0, printed.state0, ref, printed.control, Memory(np.full(3, 1e6), np.full((3, 3), 1e6)))
     assert np.all(np.asarray(new.int_eL) > 1e6 - 1)  # the printed set keeps its unbounded integrals
+
+
+def test_uav_feedforward_is_the_desired_acceleration_and_the_drag_at_the_desired_velocity(gusty):
+    """gains.uav.feedforward = "uav" feeds m_i ddx_id = m_i (ddx_Ld - L_i ddalpha_id) forward
+    instead of m_i ddx_Ld, and drag_feedforward adds R_i diag(D_i) R_i' dx_id: checked against a
+    numpy evaluation (SciPy's rotation of the attitude quaternions) on a random state."""
+    from scipy.spatial.transform import Rotation
+
+    from slung.control import _hierarchical as H
+    from slung.dynamics import State
+
+    b = slung.build(gusty)
+    p = b.trial().control
+    n = 3
+    rng = np.random.default_rng(3)
+    q = rng.standard_normal((n, 4))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    s = State(rng.standard_normal((n, 3)), rng.standard_normal((n, 3)), q, rng.standard_normal((n, 3)),
+              rng.standard_normal(3), rng.standard_normal(3))
+    a = rng.standard_normal((n, 3))
+    al = H.Allocated(rng.standard_normal((n, 3)), rng.standard_normal((n, 3)), a / np.linalg.norm(a, axis=1)[:, None],
+                     rng.standard_normal((n, 3)), rng.standard_normal((n, 3)), 0.0)
+    ref = rng.standard_normal((5, 3))
+    mem = H.Memory(rng.standard_normal(3), rng.standard_normal((n, 3)))
+    assert p.drag is not None and np.allclose(p.drag, [0.223, 0.223, 0.436])  # the plant's aero.uav_drag
+    load = H.uav_law(ref, s, p._replace(drag=None), mem, al, alpha_rate_term=True)
+    uav = H.uav_law(ref, s, p._replace(drag=None), mem, al, alpha_rate_term=True, feedforward="uav")
+    drag = H.uav_law(ref, s, p, mem, al, alpha_rate_term=True, feedforward="uav")
+    m, L = np.asarray(p.m)[:, None], np.asarray(p.L)[:, None]
+    np.testing.assert_allclose(np.asarray(uav.u_i - load.u_i), -m * L * np.asarray(al.ddalpha_d), atol=1e-12)
+    R = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()  # SciPy takes (x, y, z, w)
+    v_id = ref[1] - L * np.asarray(al.dalpha_d)
+    want = np.einsum("nij,nj,nkj,nk->ni", R, np.asarray(p.drag), R, v_id)
+    np.testing.assert_allclose(np.asarray(drag.u_i - uav.u_i), want, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(drag.x_id), np.asarray(load.x_id), atol=0)  # the targets are the same
+    # a scenario that leaves drag_feedforward off carries no drag model
+    assert slung.build(gusty.updated(**{"gains.set": "printed"})).trial().control.drag is None
+
+
+@pytest.mark.slow
+def test_uav_feedforward_removes_the_spiral_tracking_lag(gusty):
+    """In still air without drag or noise (the 20 ms motor, latency and rotor limits kept; the
+    hardware gains), the printed feed-forward m_i ddx_Ld leaves the spiral's formation motion to
+    the slow UAV loop: a steady load error of 10.2 cm over 4-8 s. The hardware set's feed-forward
+    of ddx_id takes it to 2.5 cm (benchmarks/error_budget.py has the 20 s figures)."""
+    ideal = {"wind.mean": [0.0, 0.0, 0.0], "wind.turbulence": "none", "aero.uav_drag": [0.0, 0.0, 0.0],
+             "aero.load_cd": 0.0, "sensors.position_noise": 0.0, "sensors.velocity_noise": 0.0,
+             "sensors.attitude_noise": 0.0, "sensors.rate_noise": 0.0, "sim.duration": 8.0, "sim.settle_time": 4.0}
+    hw = G.resolve(gusty).gains
+    printed_ff = hw.model_copy(update={"set": "printed", "uav": hw.uav.model_copy(
+        update=dict(feedforward="load", drag_feedforward=False, alpha_rate_term=False))}).model_dump()
+    new = slung.simulate(gusty.updated(**ideal))
+    old = slung.simulate(gusty.updated(**ideal, gains=printed_ff))
+    assert new.status == old.status == "ok"
+    e_new, e_old = new.metrics["load_error"]["steady"]["max"], old.metrics["load_error"]["steady"]["max"]
+    assert e_old > 0.08 and e_new < 0.035, (e_old, e_new)

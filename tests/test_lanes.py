@@ -109,6 +109,8 @@ def test_a_users_cable_model_runs_batched_under_vmap(monkeypatch):
     {"allocation.method": "min-norm"},
     {"gains.attitude.rate_error": "frame-consistent", "controller.load_sign": "printed",
      "gains.uav.alpha_rate_term": False},
+    {"gains.uav.feedforward": "uav", "gains.uav.drag_feedforward": True, "aero.uav_drag": [0.2, 0.3, 0.4]},
+    {"gains.uav.feedforward": "uav", "gains.uav.alpha_rate_term": False},
 ])
 def test_lane_last_controller_equals_the_vmapped_one(changes):
     """Every output of the lane-last hierarchical controller (inputs, memory, the logged signals)

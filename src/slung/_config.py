@@ -305,6 +305,12 @@ class UavPID(PID):
     alpha_rate_term: bool = Field(
         True, description="keep the printed -k_d L_i dalpha_id term of nu_i (true, as printed) or drop it"
     )
+    feedforward: Literal["load", "uav"] = Field(
+        "load", description="acceleration feed-forward of u_i: load (m_i ddx_Ld, as printed) or uav (m_i ddx_id)"
+    )
+    drag_feedforward: bool = Field(
+        False, description="add the rotor drag at the desired velocity, R_i D_i R_i' dx_id (controller.uav_drag)"
+    )
 
 
 class GeometricConfig(_Strict):
@@ -452,6 +458,10 @@ class ControllerConfig(_Strict):
     uav_mass: float | list[float] | None = Field(
         None, description="UAV masses the controller assumes, kg, shared or per agent (default the true ones)"
     )
+    uav_drag: Vec3 | list[Vec3] | None = Field(
+        None, description="body-frame rotor drag diagonal the controller assumes, N s/m, shared or per agent "
+                          "(default aero.uav_drag)"
+    )
 
     @field_validator("load_mass")
     @classmethod
@@ -459,6 +469,11 @@ class ControllerConfig(_Strict):
         if v is not None and not (math.isfinite(v) and v > 0):
             raise ValueError("must be a positive finite number")
         return v
+
+    @field_validator("uav_drag")
+    @classmethod
+    def _model_drag(cls, v):
+        return v if v is None else Aero._D(v)
 
     @field_validator("uav_mass")
     @classmethod
@@ -569,6 +584,9 @@ class Scenario(_Strict):
         um = self.controller.uav_mass
         if isinstance(um, list) and len(um) != self.team.n:
             raise ValueError(f"controller.uav_mass: has {len(um)} entries but team.n = {self.team.n}")
+        ud = self.controller.uav_drag
+        if ud is not None and np.asarray(ud, float).ndim == 2 and len(ud) != self.team.n:
+            raise ValueError(f"controller.uav_drag: has {len(ud)} entries but team.n = {self.team.n}")
         return self
 
     @field_validator("name")

@@ -34,9 +34,14 @@ The derivation (one axis at a time, linearised about hover; see ``docs/hardware-
    loops are PDs: the paper's quaternion law tau = -K_d (Omega_e + rho q_ev) has
    K_p = K_d rho / 2 (q_ev = sin(theta/2) a), so K_d = 2 zeta J w_a and rho = w_a / zeta;
    its saturated term is off (beta = 0). The SO(3) law has k_R = J w_a^2, k_W = 2 zeta J w_a.
-   The hardware set drops the printed -k_d L_i dalpha_id term of the paper's UAV law
-   (``alpha_rate_term = false``): with wind and drag it feeds the cable swing back into the
-   UAV loop (see the docs page).
+   The hardware set feeds forward what a slow UAV loop would otherwise track late: the UAV's
+   own desired acceleration ddx_id = ddx_Ld - L_i ddalpha_id instead of the printed ddx_Ld
+   (``gains.uav.feedforward = "uav"``), with the rate error dx_i - dx_id that goes with it
+   (``alpha_rate_term = true``), and the rotor drag at the desired velocity
+   (``drag_feedforward = true``, with ``controller.uav_drag``, by default the plant's
+   ``aero.uav_drag``). On paper-gusty this takes the steady load error from 9.5 cm to 1.6 cm
+   in an ideal world and from 10.5 cm to 1.5 cm in a steady 3 m/s wind with drag
+   (``benchmarks/error_budget.py``; see the docs page).
 5. **Saturation.** The rotor mixer gives roll and pitch priority over collective thrust and
    yaw (:mod:`slung.world._actuators`). Every integrator is clamped (anti-windup) so that its
    term never asks more than INTEGRAL_SHARE of the authority of its loop:
@@ -282,7 +287,8 @@ def hardware_gains(sc):
         set="hardware",
         load=base.load.model_copy(update=dict(kp=[kpL] * 3, kd=[kdL] * 3, ki=[kiL] * 3)),
         uav=base.uav.model_copy(update=dict(kp=one([[u[0]] * 3 for u in uav]), kd=one([[u[1]] * 3 for u in uav]),
-                                            ki=one([[u[2]] * 3 for u in uav]), alpha_rate_term=False)),
+                                            ki=one([[u[2]] * 3 for u in uav]), alpha_rate_term=True,
+                                            feedforward="uav", drag_feedforward=True)),
         attitude=base.attitude.model_copy(update=dict(rho=one(rho), kd=one(Kd), beta=[0.0] * 3, gamma=[1.0] * 3,
                                                       k_R=one(kR), k_W=one(Kd))),
         geometric=base.geometric.model_copy(update=dict(k_x=[kx] * 3, k_v=[kv] * 3, k_i=[ki] * 3, k_q=kq, k_w=kw,

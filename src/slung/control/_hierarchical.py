@@ -125,6 +125,9 @@ class ControlParams(NamedTuple):
     int_limits : Any
         anti-windup bounds of the integrals (load (3,), UAVs (n, 3)), m s; None: no clamp (the
         printed gains), set by the hardware gain set
+    drag : Any
+        (n, 3) body-frame rotor drag diagonals the controller compensates, N s/m
+        (``gains.uav.drag_feedforward``); None: no drag feed-forward
     """
 
     gains: Gains
@@ -137,6 +140,7 @@ class ControlParams(NamedTuple):
     dt: jax.Array  # () control period, s (integrators)
     attitude: Any = None  # parameters of a custom attitude law (None: the law receives ``gains``)
     int_limits: Any = None  # anti-windup bounds (load (3,), UAVs (n, 3)) of the integrals, m s (None: no clamp)
+    drag: Any = None  # (n, 3) body-frame rotor drag diagonals compensated, N s/m (None: no drag feed-forward)
 
 
 class Memory(NamedTuple):
@@ -484,10 +488,18 @@ def allocation_layer(allocate: Allocation, load: LoadOut, team: Team, ref=None) 
 
 
 def uav_law(ref, s: State, p: ControlParams, mem: Memory, al: Allocated, accel: dict | None = None,
-            alpha_rate_term: bool = True) -> UavOut:
+            alpha_rate_term: bool = True, feedforward: str = "load") -> UavOut:
     """Layer 3: x_id = x_Ld - L_i alpha_id (`xid`) and u_id = m_i (g e3 + ddx_Ld) - T_id alpha_id + nu_i
     (`control:ui`), with its model time derivative. ``alpha_rate_term=False`` (static) drops the
     printed -k_d L_i dalpha_id term of nu_i.
+
+    ``feedforward="uav"`` (static) replaces the printed feed-forward m_i ddx_Ld by the UAV's own
+    desired acceleration, m_i ddx_id with ddx_id = ddx_Ld - L_i ddalpha_id: the printed law leaves
+    the formation's own motion (the cables turning as the load accelerates) to the feedback, which
+    a slow loop tracks late. With ``p.drag`` set it also adds the rotor drag at the desired
+    velocity, R_i D_i R_i' dx_id (the drag of the plant's `slung.world` model, relative to still
+    air; the wind's part is left to the integrator). The rate feed-forward du_id leaves out the
+    third derivative of alpha_id and the rate of R_i.
 
     Parameters
     ----------
@@ -504,25 +516,42 @@ def uav_law(ref, s: State, p: ControlParams, mem: Memory, al: Allocated, accel: 
     accel : dict, optional
         Model accelerations to use instead of the closed-loop design model (None: the layer's own).
     alpha_rate_term : bool
-        As above (static)."""
+        As above (static).
+    feedforward : str
+        ``"load"`` (as printed) or ``"uav"``, as above (static)."""
     g = p.gains
     x_Ld, v_Ld, a_Ld, j_Ld, _ = ref
     L = p.L[:, None]
     x_id = x_Ld - L * al.alpha_d
     v_id = v_Ld - L * al.dalpha_d
+    a_id = a_Ld - L * al.ddalpha_d
     e_i, de_i = s.x - x_id, s.v - v_id
     # the rate error of nu_i: dx_i - dx_Ld + L_i dalpha_id as printed, or dx_i - dx_Ld without the term
     de_nu = de_i if alpha_rate_term else s.v - v_Ld
     m = p.m[:, None]
     nu_i = -g.kp * e_i - g.kd * de_nu - g.ki * mem.int_e
-    u_i = m * (p.g * E3 + a_Ld) - al.t_d + nu_i
-    a_id = a_Ld - L * al.ddalpha_d
-    if alpha_rate_term:
-        dde_i = nu_i / m + L * al.ddalpha_d if accel is None else accel["a"] - a_id  # design model
-    else:
-        dde_i = nu_i / m if accel is None else accel["a"] - a_Ld
-    du_i = m * j_Ld - al.dt_d - g.kp * de_i - g.kd * dde_i - g.ki * e_i
+    a_ff = a_Ld if feedforward == "load" else a_id  # the acceleration fed forward
+    u_i = m * (p.g * E3 + a_ff) - al.t_d + nu_i
+    du_ff = m * j_Ld
+    if p.drag is not None:  # rotor drag at the desired velocity, and its rate along a_id
+        R = rotmat(s.q)
+        u_i = u_i + rotate_diag(R, p.drag, v_id)
+        du_ff = du_ff + rotate_diag(R, p.drag, a_id)
+    # the design model m_i ddx_i = m_i a_ff + nu_i gives d(de_nu)/dt = nu_i / m_i + a_ff - (a_id or a_Ld)
+    a_nu = a_id if alpha_rate_term else a_Ld
+    if accel is not None:
+        dde_i = accel["a"] - a_nu
+    elif (feedforward == "load") == alpha_rate_term:  # a_ff - a_nu = +-L_i ddalpha_id
+        dde_i = nu_i / m + L * al.ddalpha_d if alpha_rate_term else nu_i / m - L * al.ddalpha_d
+    else:  # a_ff = a_nu
+        dde_i = nu_i / m
+    du_i = du_ff - al.dt_d - g.kp * de_i - g.kd * dde_i - g.ki * e_i
     return UavOut(x_id, v_id, u_i, du_i, e_i, de_i)
+
+
+def rotate_diag(R, D, v):
+    """R_i diag(D_i) R_i' v_i for every agent: (n, 3, 3), (n, 3), (n, 3) -> (n, 3)."""
+    return jnp.einsum("nij,nj,nkj,nk->ni", R, D, R, v)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -542,6 +571,10 @@ class Hierarchical(Controller):
         printed one drops the load, see the departures from the paper).
     alpha_rate_term : bool
         Keep the printed -k_d L_i dalpha_id term of nu_i (``gains.uav.alpha_rate_term``).
+    feedforward : str
+        The UAV layer's acceleration feed-forward, ``"load"`` (as printed) or ``"uav"``
+        (``gains.uav.feedforward``; see :func:`uav_law`). A UAV layer of your own receives it as
+        the keyword ``feedforward`` only when it is not ``"load"``.
     """
 
     allocate: Callable | None = None
@@ -550,16 +583,19 @@ class Hierarchical(Controller):
     uav: Callable = uav_law
     load_sign: str = "consistent"
     alpha_rate_term: bool = True
+    feedforward: str = "load"
 
     def specialise(self, sc, allocate=None, attitude=None) -> "Hierarchical":
         """Fill the layers left unset with the ones the scenario (or the simulate keywords) names,
-        and take ``controller.load_sign`` and ``gains.uav.alpha_rate_term`` (both static)."""
+        and take ``controller.load_sign``, ``gains.uav.alpha_rate_term`` and ``gains.uav.feedforward``
+        (all static)."""
         from ._gains import resolve
 
+        gu = resolve(sc).gains.uav
         return dataclasses.replace(self, allocate=adapt(self.allocate or allocate, Allocation, "allocation"),
                                    attitude=adapt(self.attitude or attitude, AttitudeLaw, "attitude"),
                                    load_sign=sc.controller.load_sign,
-                                   alpha_rate_term=bool(resolve(sc).gains.uav.alpha_rate_term))
+                                   alpha_rate_term=bool(gu.alpha_rate_term), feedforward=gu.feedforward)
 
     def init(self, sc, plant):
         """Parameters (:class:`ControlParams`) and memory (:class:`Memory`) for a scenario."""
@@ -575,7 +611,8 @@ class Hierarchical(Controller):
         n = p.m.shape[0]
         ld = self.load(ref, s, p, mem, accel, sign={"consistent": 1.0, "printed": -1.0}[self.load_sign])
         al = allocation_layer(self.allocate, ld, p.team, ref)
-        uo = self.uav(ref, s, p, mem, al, accel, alpha_rate_term=self.alpha_rate_term)
+        ff = {} if self.feedforward == "load" else {"feedforward": self.feedforward}
+        uo = self.uav(ref, s, p, mem, al, accel, alpha_rate_term=self.alpha_rate_term, **ff)
 
         # Thrust and desired attitude (`ud`, `qdxy`, `omegad`), then the attitude law.
         f_d, q_d, w_d, tau = thrust_and_attitude(self.attitude, uo, s, p)
@@ -622,8 +659,12 @@ def paper_params(sc, plant) -> ControlParams:
         f(per_agent(ga.rho, n)), f(per_agent(ga.kd, n)), f(per_agent(ga.beta, n)), f(per_agent(ga.gamma, n)),
     )
     limits = None if limits is None else (f(limits[0]), f(limits[1]))
+    drag = None
+    if gu.drag_feedforward:  # the controller's model of the rotor drag (default: the plant's)
+        D = sc.controller.uav_drag if sc.controller.uav_drag is not None else sc.aero.uav_drag
+        drag = f(np.broadcast_to(np.asarray(D, float), (n, 3)))
     return ControlParams(gains, plant.m, plant.L, plant.J, plant.m_L, plant.g, team, f(sc.sim.control_dt),
-                         None, limits)
+                         None, limits, drag)
 
 
 PAPER = Hierarchical()

@@ -131,9 +131,18 @@ def control(ctrl: Hierarchical, t, s, ref, p, mem: Memory, *, finite: bool = Fal
     de_nu = de_i if ctrl.alpha_rate_term else s.v - v_Ld
     m = p.m[:, None]
     nu_i = -g.kp * e_i - g.kd * de_nu - g.ki * mem.int_e
-    u_i = m * (p.g * E3 + a_Ld) - t_d + nu_i
-    dde_i = nu_i / m + L * ddalpha_d if ctrl.alpha_rate_term else nu_i / m
-    du_i = m * j_Ld - dt_d - g.kp * de_i - g.kd * dde_i - g.ki * e_i
+    a_id = a_Ld - L * ddalpha_d
+    u_i = m * (p.g * E3 + (a_Ld if ctrl.feedforward == "load" else a_id)) - t_d + nu_i
+    du_ff = m * j_Ld
+    if p.drag is not None:  # rotor drag at the desired velocity, and its rate along a_id (uav_law)
+        R = _rotmat(s.q)
+        u_i = u_i + jnp.einsum("nijb,njb,nkjb,nkb->nib", R, p.drag, R, v_id)
+        du_ff = du_ff + jnp.einsum("nijb,njb,nkjb,nkb->nib", R, p.drag, R, a_id)
+    if (ctrl.feedforward == "load") == ctrl.alpha_rate_term:
+        dde_i = nu_i / m + L * ddalpha_d if ctrl.alpha_rate_term else nu_i / m - L * ddalpha_d
+    else:
+        dde_i = nu_i / m
+    du_i = du_ff - dt_d - g.kp * de_i - g.kd * dde_i - g.ki * e_i
 
     # Thrust, desired attitude and rate, the attitude law (Hierarchical.__call__, attitude_torque)
     f_d = jnp.sqrt(jnp.sum(u_i * u_i, axis=1))
