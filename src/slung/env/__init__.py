@@ -6,15 +6,17 @@ team, the payload, the real-world models and faults are the scenario's, and ``pa
 per-trial data (:class:`slung.sim.Trial`), so domain randomisation is another params pytree
 per episode or lane (:meth:`Env.params` from scenarios, :meth:`Env.sample_params` from a sweep's
 ``[random]`` table, with the sweep's own per-trial streams). :func:`gymnasium` wraps one environment as a
-``gymnasium.Env`` (numpy in and out).
+``gymnasium.Env`` (numpy in and out); :func:`gymnax`, :func:`jaxmarl` and :func:`pettingzoo` wrap
+it in those libraries' interfaces (gymnax's single-agent ``Environment`` and JaxMARL's
+``MultiAgentEnv``, both jit- and vmap-able; PettingZoo's ``ParallelEnv``, numpy in and out).
 
 Action levels: ``residual`` (an addition to the hierarchical controller's thrust and torques),
 ``ctbr`` (collective thrust and body rates through the attitude law's rate part), ``rotor``
-(four rotor thrusts). Not built yet: ``attitude`` (thrust and attitude); the JaxMARL, gymnax
-and PettingZoo adapters.
+(four rotor thrusts). Not built yet: ``attitude`` (thrust and attitude).
 
 ``gymnasium(..., num_envs=B)`` is a ``gymnasium.vector.VectorEnv`` over B lanes (same-step
-autoreset). ``import slung.env`` does not import gymnasium; :func:`gymnasium` does, when called.
+autoreset). ``import slung.env`` imports none of these libraries; each adapter imports its own,
+when called.
 """
 
 from ._core import ACTIONS, NOT_BUILT, OBSERVATIONS, WEIGHTS, Env, EnvState, make
@@ -35,4 +37,39 @@ def gymnasium(scenario, action: str = "residual", obs: str = "global", *, num_en
     return SlungVectorEnv(scenario, num_envs, action=action, obs=obs, **kwargs)
 
 
-__all__ = ["ACTIONS", "Env", "EnvState", "NOT_BUILT", "OBSERVATIONS", "WEIGHTS", "gymnasium", "make"]
+def gymnax(scenario, action: str = "residual", obs: str = "global", **kwargs):
+    """One environment as a gymnax ``Environment`` (the team as one agent; see
+    :mod:`slung.env._gymnax`): ``step(key, state, action, params) -> (obs, state, reward, done,
+    info)`` with gymnax's auto-reset, ``params`` slung's per-trial data.
+
+    Needs ``gymnax`` (``pip install 'slung[env]'``). Arguments as for :func:`make`."""
+    from ._gymnax import SlungGymnaxEnv
+
+    return SlungGymnaxEnv(scenario, action=action, obs=obs, **kwargs)
+
+
+def jaxmarl(scenario, action: str = "residual", *, params=None, **kwargs):
+    """One environment as a JaxMARL ``MultiAgentEnv`` (agents ``uav_0`` ..; see
+    :mod:`slung.env._jaxmarl`): ``reset(key) -> (obs, state)``, ``step(key, state, actions) ->
+    (obs, state, rewards, dones, infos)``, dicts by agent, ``dones["__all__"]``.
+
+    Needs ``jaxmarl`` (``pip install 'slung[env]'``). ``params`` fixes the per-trial data (default
+    the scenario's own); the other arguments as for :func:`make`, the observation ``local``."""
+    from ._jaxmarl import SlungMultiAgentEnv
+
+    return SlungMultiAgentEnv(scenario, action=action, params=params, **kwargs)
+
+
+def pettingzoo(scenario, action: str = "residual", *, params=None, **kwargs):
+    """One environment as a PettingZoo ``ParallelEnv`` (agents ``uav_0`` .., numpy in and out; see
+    :mod:`slung.env._pettingzoo`).
+
+    Needs ``pettingzoo`` (``pip install 'slung[env]'``). ``params`` sets the per-trial data (default
+    the scenario's own); the other arguments as for :func:`make`, the observation ``local``."""
+    from ._pettingzoo import SlungParallelEnv
+
+    return SlungParallelEnv(scenario, action=action, params=params, **kwargs)
+
+
+__all__ = ["ACTIONS", "Env", "EnvState", "NOT_BUILT", "OBSERVATIONS", "WEIGHTS", "gymnasium", "gymnax", "jaxmarl",
+           "make", "pettingzoo"]

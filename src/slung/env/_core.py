@@ -236,6 +236,15 @@ class Env:
                 "episode_step": new.k}
         return new, obs, reward, failed | truncated, info
 
+    def observe(self, state: EnvState, params: Trial):
+        """The observation of ``state`` (what :meth:`reset` and :meth:`step` return with it)."""
+        return self._observe(state, params)[0]
+
+    def terminal(self, state: EnvState, params: Trial):
+        """() bool: whether ``state`` ends its episode (a failed run status, or the episode's
+        length reached), the ``done`` that :meth:`step_raw` returns with it."""
+        return (state.carry.flags.status != OK) | (state.k >= params.sim.n_steps)
+
     def _observe(self, state: EnvState, params: Trial):
         s = state.carry.state
         t = state.k * self.dt
@@ -250,8 +259,9 @@ class Env:
             return jnp.concatenate([e_L, ev_L, own.reshape(-1)]), e_L
         n = self.n
         load = jnp.concatenate([jnp.broadcast_to(e_L, (n, 3)), jnp.broadcast_to(ev_L, (n, 3))], -1)
-        others = (jnp.arange(n)[:, None] + jnp.arange(1, n)[None, :]) % n  # (n, n-1): the others, in order
-        rel = s.x[others] - s.x[:, None, :]  # (n, n-1, 3)
+        others = (np.arange(n)[:, None] + np.arange(1, n)[None, :]) % n  # (n, n-1): the others, in order
+        x = jnp.asarray(s.x)  # (params closed over as numpy constants keep a reset state numpy)
+        rel = x[others] - x[:, None, :]  # (n, n-1, 3)
         near = jnp.linalg.norm(rel, axis=-1, keepdims=True) <= self.neighbour_radius
         nb = jnp.concatenate([jnp.where(near, rel, 0.0), near.astype(float)], -1).reshape(n, -1)
         return jnp.concatenate([own, load, nb], -1), e_L
