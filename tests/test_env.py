@@ -3,7 +3,8 @@ the action levels against the simulator, and the Gymnasium adapter against gymna
 
 Oracles: ``slung.simulate`` of the same scenario (a zero residual is the scenario's own closed
 loop, 1e-12 m: the programs are compiled apart); the rotor level fed the mixer's inverse of the
-controller's own command is that command (1e-12); with the cables on the centres of mass no
+controller's own command is that command (1e-12); the attitude level fed the controller's own thrust,
+desired attitude and desired rate is its closed loop (1e-12 over 0.05 s); with the cables on the centres of mass no
 torque reaches a UAV but its own, so a ctbr rate command of zero from rest keeps every body rate
 zero.
 """
@@ -39,8 +40,10 @@ def test_import_does_not_import_gymnasium():
 
 def test_bad_arguments_are_config_errors():
     sc = _scenario()
-    with pytest.raises(slung.ConfigError, match="action: .*'attitude' is not built yet"):
-        slung.env.make(sc, action="attitude")
+    with pytest.raises(slung.ConfigError, match="action: unknown action level 'thrust'"):
+        slung.env.make(sc, action="thrust")
+    with pytest.raises(slung.ConfigError, match="action: 'attitude' needs a controller with an attitude law"):
+        slung.env.make(sc.updated(**{"controller.law": "geometric"}), action="attitude")
     with pytest.raises(slung.ConfigError, match="obs: unknown"):
         slung.env.make(sc, obs="pixels")
     with pytest.raises(slung.ConfigError, match="weights.speed: unknown"):
@@ -152,6 +155,42 @@ def test_rotor_level_reproduces_the_controllers_command():
     s2, _, _, _, _ = jax.jit(rot.step_raw)(s2, jnp.asarray(rotor), p)
     for a, b in zip(jax.tree_util.tree_leaves(s1.carry.state), jax.tree_util.tree_leaves(s2.carry.state)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_attitude_level_reproduces_the_controllers_closed_loop():
+    """The thrust f_i, desired attitude q_id and desired rate w_id the hierarchical controller
+    logs, fed back at the attitude level each period, give the simulator's rows (the attitude law
+    is the scenario's, called as the controller calls it); without the rate feed-forward they
+    do not."""
+    sc = _scenario()
+    e = slung.env.make(sc, action="attitude")
+    assert e.action_shape == (3, 8) and np.all(e.action_low[:, 1:5] == -1)
+    p = e.default_params
+    r = slung.simulate(sc)
+    cmd = np.concatenate([r.log.f[:, :, None], r.log.extra.q_d, r.log.extra.w_d], -1)
+    step = jax.jit(e.step_raw)
+    s0, _ = e.reset(KEY, p)
+    s = s0
+    for k in range(len(cmd) - 1):
+        s, _, _, _, info = step(s, jnp.asarray(cmd[k]), p)
+        assert int(info["status"]) == 0
+        for f in ("x_L", "x", "v", "q", "w"):
+            np.testing.assert_allclose(np.asarray(getattr(s.carry.state, f)), getattr(r.log.state, f)[k + 1],
+                                       rtol=0, atol=1e-12, err_msg=f"{f}, period {k}")
+    assert np.max(np.abs(r.log.state.w[-1])) > 1e-3  # the bodies turned: the loop did work
+    no_ff, _, _, _, _ = step(s0, jnp.asarray(cmd[0]).at[:, 5:].set(0.0), p)
+    s1, _, _, _, _ = step(s0, jnp.asarray(cmd[0]), p)
+    assert np.max(np.abs(np.asarray(no_ff.carry.state.w - s1.carry.state.w))) > 1e-9
+    # a quaternion of any length is its direction; a zero one is the identity
+    scaled, _, _, _, _ = step(s0, jnp.asarray(cmd[0]).at[:, 1:5].multiply(3.0), p)
+    np.testing.assert_allclose(np.asarray(scaled.carry.state.w), np.asarray(s1.carry.state.w), rtol=0, atol=1e-12)
+    ident = jnp.asarray(cmd[0]).at[:, 1:5].set(jnp.array([1.0, 0, 0, 0])).at[:, 5:].set(0.0)
+    zero = ident.at[:, 1:5].set(0.0)
+    a1, _, _, _, _ = step(s0, ident, p)
+    a0, _, _, _, _ = step(s0, zero, p)
+    for x, y in zip(jax.tree_util.tree_leaves(a1.carry.state), jax.tree_util.tree_leaves(a0.carry.state)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
 @pytest.mark.slow

@@ -12,7 +12,8 @@ it in those libraries' interfaces (gymnax's single-agent ``Environment`` and Jax
 
 Action levels: ``residual`` (an addition to the hierarchical controller's thrust and torques),
 ``ctbr`` (collective thrust and body rates through the attitude law's rate part), ``rotor``
-(four rotor thrusts). Not built yet: ``attitude`` (thrust and attitude).
+(four rotor thrusts), ``attitude`` (collective thrust, desired attitude and desired body rates
+through the scenario's attitude law, eight numbers per agent).
 
 ``gymnasium(..., num_envs=B)`` is a ``gymnasium.vector.VectorEnv`` over B lanes (same-step
 autoreset). ``import slung.env`` imports none of these libraries; each adapter imports its own,

@@ -23,9 +23,9 @@ from ..errors import ConfigError
 from ..sim import OK, Carry, Trial, build, control_period
 
 #: Action levels built, with the per-agent action's width.
-ACTIONS = {"residual": 4, "ctbr": 4, "rotor": 4}
-#: Action levels named by the design but not built yet.
-NOT_BUILT = ("attitude",)
+ACTIONS = {"residual": 4, "ctbr": 4, "rotor": 4, "attitude": 8}
+#: Action levels named by the design but not built yet (none now).
+NOT_BUILT = ()
 OBSERVATIONS = ("global", "local")
 
 #: Default reward weights (see :func:`make`).
@@ -60,12 +60,17 @@ class _ActionController:
     ``ctbr``: (n, 4) collective thrust (N) and body rates (rad/s), the rates tracked by the
     attitude law's rate part (``tau = -K_d s - beta sat(gamma s)``, ``s = Omega - Omega_cmd``).
     ``rotor``: (n, 4) rotor thrusts (N) through the X layout of ``[actuators]``.
+    ``attitude``: (n, 8) collective thrust (N), desired attitude q_d (4, scalar first, normalised
+    here; a zero quaternion is the identity) and desired body rates w_d (3, rad/s, the attitude
+    loop's feed-forward) through the scenario's attitude law, ``law(q, w, q_d, w_d, 0, J, gains)``
+    as the hierarchical controller calls it.
     The inner controller always runs: its reference signals are logged and its integrals kept.
     """
 
     inner: Callable
     level: str
     M: Any = None  # (4, 4) rotor thrusts -> [f, tau] (rotor level)
+    law: Callable | None = None  # the attitude law (attitude level)
 
     def __call__(self, t, s, ref, p, memory):
         mem, a = memory
@@ -76,6 +81,12 @@ class _ActionController:
             g = p.gains
             sl = s.w - a[:, 1:]
             u = u._replace(f=a[:, 0], tau=-g.Kd * sl - g.beta * jnp.clip(g.gamma * sl, -1.0, 1.0))
+        elif self.level == "attitude":
+            q_d, w_d = a[:, 1:5], a[:, 5:8]
+            nq = jnp.linalg.norm(q_d, axis=-1, keepdims=True)
+            q_d = jnp.where(nq > 1e-12, q_d / jnp.maximum(nq, 1e-12), jnp.array([1.0, 0.0, 0.0, 0.0]))
+            gains = p.gains if p.attitude is None else p.attitude
+            u = u._replace(f=a[:, 0], tau=self.law(s.q, s.w, q_d, w_d, jnp.zeros_like(w_d), p.J, gains))
         else:  # rotor
             w = jnp.einsum("ij,nj->ni", self.M, a)
             u = u._replace(f=w[:, 0], tau=w[:, 1:])
@@ -114,7 +125,7 @@ class Env:
     obs : str
         the observation kind
     action_shape : tuple
-        ``(n, 4)``
+        ``(n, 4)``, ``(n, 8)`` for ``attitude``
     obs_shape : tuple
         ``(6 + 17 n,)`` for ``global``, ``(n, 23 + 4 (n - 1))`` for ``local``
     weights : dict
@@ -124,7 +135,7 @@ class Env:
     dt : float
         the control period, s (one environment step)
     action_low, action_high : numpy.ndarray
-        (n, 4) bounds a bounded action space uses (the Gymnasium adapter clips to them; the
+        (n, 4) or (n, 8) bounds a bounded action space uses (the Gymnasium adapter clips to them; the
         functional step applies any action as given)
     """
 
@@ -148,6 +159,10 @@ class Env:
         if action == "ctbr" and not all(hasattr(gains, f) for f in ("Kd", "beta", "gamma")):
             raise ConfigError("action: 'ctbr' needs a controller whose gains have the attitude law's Kd, beta and "
                               "gamma (the hierarchical controller's)")
+        law = getattr(b.controller, "attitude", None)
+        if action == "attitude" and not (callable(law) and all(hasattr(b.control, f) for f in ("gains", "J", "attitude"))):
+            raise ConfigError("action: 'attitude' needs a controller with an attitude law and its gains (the "
+                              "hierarchical controller's)")
         M = None
         if action == "rotor":
             from ..world._actuators import allocation_matrix
@@ -167,7 +182,7 @@ class Env:
             if control_lanes.supports(inner):
                 fast = _lane_last_controller(inner)
                 inner = lambda *args: fast(*args)[0]  # noqa: E731  (the row's check runs in control_period)
-        self._b = b._replace(controller=_ActionController(inner, action, M))
+        self._b = b._replace(controller=_ActionController(inner, action, M, law if action == "attitude" else None))
         self._period = control_period(self._b, lanes=bool(lanes))
         self.lanes = bool(lanes)
         tr = b.trial()
@@ -183,6 +198,9 @@ class Env:
         elif action == "ctbr":
             hi = np.stack([2.5 * share, *(np.full(n, 2 * np.pi),) * 3], -1)
             lo = np.stack([np.zeros(n), *(np.full(n, -2 * np.pi),) * 3], -1)
+        elif action == "attitude":
+            hi = np.concatenate([2.5 * share[:, None], np.ones((n, 4)), np.full((n, 3), 2 * np.pi)], -1)
+            lo = np.concatenate([np.zeros((n, 1)), -np.ones((n, 4)), np.full((n, 3), -2 * np.pi)], -1)
         else:
             hi = np.tile((2.5 * share / 4)[:, None], (1, 4))
             lo = np.zeros((n, 4))
@@ -332,7 +350,10 @@ def make(scenario, action: str = "residual", obs: str = "global", *, weights: di
         thrust (N) and body torques (N m); a zero action is the scenario's own closed loop.
         ``"ctbr"``: (n, 4) collective thrust (N) and body rates (rad/s), the rates tracked by the
         attitude law's rate part. ``"rotor"``: (n, 4) rotor thrusts (N) in the X layout of the
-        scenario's ``[actuators]`` (arm length, torque coefficient). Not built yet: ``"attitude"``.
+        scenario's ``[actuators]`` (arm length, torque coefficient). ``"attitude"``: (n, 8)
+        collective thrust (N), desired attitude quaternion (4, scalar first, normalised) and
+        desired body rates (3, rad/s; zero for a plain attitude set-point) through the scenario's
+        attitude law (the hierarchical controller's attitude loop).
     obs : str
         ``"global"`` (default): one vector, the load's position and velocity error against the
         reference (6), then per agent its position relative to the load, velocity, quaternion,
