@@ -1,6 +1,6 @@
 """Environment steps per second of slung.env at a few batch sizes, compile time apart.
 
-    python benchmarks/bench_env.py [--scenario paper-smooth] [--batch 1 64] [--steps 200] [--repeats 3]
+    python benchmarks/bench_env.py [--scenario paper-smooth] [--batch 1 64 1024 4096] [--steps 200] [--repeats 3]
                                    [--action residual] [--lanes both] [--out benchmarks/results/env.json]
 
 For each batch size B: ``--steps`` calls of ``env.step`` (auto-reset included, a zero action)
@@ -29,7 +29,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default="paper-smooth")
-    ap.add_argument("--batch", type=int, nargs="+", default=[1, 64])
+    ap.add_argument("--batch", type=int, nargs="+", default=[1, 64, 1024, 4096])
     ap.add_argument("--steps", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--action", default="residual")

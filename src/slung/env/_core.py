@@ -160,7 +160,8 @@ class Env:
             raise ConfigError("action: 'ctbr' needs a controller whose gains have the attitude law's Kd, beta and "
                               "gamma (the hierarchical controller's)")
         law = getattr(b.controller, "attitude", None)
-        if action == "attitude" and not (callable(law) and all(hasattr(b.control, f) for f in ("gains", "J", "attitude"))):
+        has_law = callable(law) and all(hasattr(b.control, f) for f in ("gains", "J", "attitude"))
+        if action == "attitude" and not has_law:
             raise ConfigError("action: 'attitude' needs a controller with an attitude law and its gains (the "
                               "hierarchical controller's)")
         M = None
