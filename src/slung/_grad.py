@@ -52,6 +52,7 @@ from jax.flatten_util import ravel_pytree
 from ._config import Scenario
 from .errors import ConfigError
 from .sim import OK, STATUS, Carry, Flags, Log, Trial, build, control_period
+from .dynamics._transposable import transposable
 from .sim._metrics import zero_acc
 
 #: Short names for paths into the trial (``wrt``): any other dotted path into
@@ -92,6 +93,9 @@ class Gradient(NamedTuple):
     events : int
         located taut events in the run (the derivative includes their times' dependence on the
         parameters, see :mod:`slung._grad`)
+    mode : str
+        ``"forward"`` or ``"reverse"``: the mode the derivative was taken in (see
+        :func:`value_and_grad`)
     compile_time : float
         seconds spent compiling the derivative program (0 when a run of the same static parts,
         duration, parameters and cost function compiled it before in this process)
@@ -106,6 +110,7 @@ class Gradient(NamedTuple):
     events: int
     compile_time: float
     run_time: float
+    mode: str = "forward"
 
 
 def _resolve(path: str) -> tuple[str, ...]:
@@ -169,8 +174,12 @@ def rollout(scenario: Scenario, **plugins) -> tuple[Callable, Trial]:
     return fn, tr
 
 
-def _rollout(scenario, plugins):
-    """:func:`rollout`, with the :class:`slung.sim.Built` it was made from."""
+def _rollout(scenario, plugins, chunk=None):
+    """:func:`rollout`, with the :class:`slung.sim.Built` it was made from. With ``chunk`` (steps),
+    the run is scanned in pieces of that many steps, each under :func:`jax.checkpoint`: a
+    reverse-mode derivative then keeps the carry at each piece's start and recomputes one piece
+    at a time, so its memory is O(steps / chunk + chunk) states, not O(steps) (the rows the cost
+    reads are kept whole either way)."""
     if not isinstance(scenario, Scenario):
         raise ConfigError(f"scenario: expected a slung.Scenario (got {type(scenario).__name__})")
     b = build(scenario, **plugins)
@@ -181,10 +190,31 @@ def _rollout(scenario, plugins):
             c, row, _, _ = period(c, k, tr)
             return c, row
 
-        carry, log = jax.lax.scan(body, _carry0(b, tr), jnp.arange(b.n_steps))
+        if chunk is None:
+            carry, log = jax.lax.scan(body, _carry0(b, tr), jnp.arange(b.n_steps))
+            return log, carry.flags
+        piece = jax.checkpoint(lambda c, ks: jax.lax.scan(body, c, ks), prevent_cse=False)
+        n, C = b.n_steps, min(chunk, b.n_steps)
+        N = n // C
+        carry, log = jax.lax.scan(piece, _carry0(b, tr), jnp.arange(N * C).reshape(N, C))
+        log = jax.tree_util.tree_map(lambda x: x.reshape((N * C,) + x.shape[2:]), log)
+        if n > N * C:  # the steps left after the whole pieces: one piece more
+            carry, rest = piece(carry, jnp.arange(N * C, n))
+            log = jax.tree_util.tree_map(lambda a, r: jnp.concatenate([a, r]), log, rest)
         return log, carry.flags
 
     return fn, b.trial(), b
+
+
+def _chunk(n_steps: int) -> int:
+    """Steps per checkpointed piece for a reverse-mode derivative of ``n_steps`` steps: the divisor
+    of ``n_steps`` nearest its square root from above (within a factor 2; otherwise the root
+    itself, with one shorter piece at the end), which minimises steps / chunk + chunk."""
+    root = max(1, int(np.ceil(np.sqrt(n_steps))))
+    for c in range(root, 2 * root + 1):
+        if n_steps % c == 0:
+            return c
+    return root
 
 
 #: Parameters that move the start off the cable constraint while the cables start at length.
@@ -225,8 +255,40 @@ _PROGRAMS: "OrderedDict[tuple, Any]" = OrderedDict()
 _PROGRAM_CACHE = 8
 
 
-def _program(cost, scenario, wrt, plugins):
-    """The compiled derivative program: ``(prog, theta0, trial, unravel, compile seconds)``;
+#: ``mode="auto"`` takes reverse mode for more scalar parameters than this, forward mode otherwise.
+AUTO_REVERSE_ABOVE = 8
+
+#: Allocations whose loops have no transposable form yet (the constrained QPs' active-set loop).
+_FORWARD_ONLY_ALLOCATIONS = ("qp", "min-thrust")
+
+_MODES = ("forward", "reverse", "auto")
+
+
+def _allocation_name(scenario, plugins) -> str:
+    a = plugins.get("allocation")
+    if a is None:
+        return scenario.allocation.method
+    return a if isinstance(a, str) else str(getattr(a, "name", type(a).__name__))
+
+
+def _mode(mode, n_params, allocation) -> str:
+    """The mode a derivative takes: ``"forward"`` or ``"reverse"`` (see :func:`value_and_grad`)."""
+    if mode not in _MODES:
+        raise ConfigError(f"mode: expected one of {', '.join(_MODES)} (got {mode!r})")
+    reversible = allocation not in _FORWARD_ONLY_ALLOCATIONS
+    if mode == "reverse" and not reversible:
+        raise ConfigError(f"allocation.method: {allocation!r} has no reverse-mode derivative yet (its active-set "
+                          "loop is differentiable in forward mode only); use mode='forward'")
+    if mode == "auto":
+        return "reverse" if reversible and n_params > AUTO_REVERSE_ABOVE else "forward"
+    return mode
+
+
+_FORWARD_ONLY_LOOP = "Reverse-mode differentiation does not work for lax.while_loop"
+
+
+def _program(cost, scenario, wrt, plugins, mode="forward"):
+    """The compiled derivative program: ``(prog, theta0, trial, unravel, compile seconds, mode)``;
     ``prog(theta, trial) -> (d cost / d theta, (cost, status, t_fail, events))``, theta the
     chosen parameters raveled into one vector (``unravel`` gives back ``{path: value}``).
 
@@ -235,6 +297,8 @@ def _program(cost, scenario, wrt, plugins):
     (the compile seconds are then 0). The key is the cost function itself, the parameters, the
     scenario's static parts, its step count and the trial's shapes."""
     f = _cost_fn(cost)
+    if mode not in _MODES:
+        raise ConfigError(f"mode: expected one of {', '.join(_MODES)} (got {mode!r})")
     wrt = (wrt,) if isinstance(wrt, str) else tuple(wrt)
     if not wrt:
         raise ConfigError("wrt: name at least one parameter")
@@ -246,6 +310,9 @@ def _program(cost, scenario, wrt, plugins):
     paths = {name: _resolve(name) for name in wrt}
     _refuse_kinks(tr0, paths)
     theta0, unravel = ravel_pytree({name: _get(tr0, parts, name) for name, parts in paths.items()})
+    mode = _mode(mode, int(theta0.size), _allocation_name(scenarios[0], plugins))
+    if mode == "reverse":
+        fn = _rollout(scenarios[0], plugins, chunk=_chunk(b.n_steps))[0]
     trials = [tr0]
     for i, sc in enumerate(scenarios[1:], 1):
         _, tr_i, b_i = _rollout(sc, plugins)
@@ -259,11 +326,11 @@ def _program(cost, scenario, wrt, plugins):
                               "is taken with respect to parameters they share")
         trials.append(tr_i)
     tr_in = jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(y) for y in x]), *trials) if batch else tr0
-    key = (f, wrt, b.static, b.n_steps, len(trials) if batch else None, jax.tree_util.tree_structure(tr0),
+    key = (f, wrt, mode, b.static, b.n_steps, len(trials) if batch else None, jax.tree_util.tree_structure(tr0),
            tuple((np.shape(x), jnp.result_type(x)) for x in jax.tree_util.tree_leaves(tr0)))
     if key in _PROGRAMS:
         _PROGRAMS.move_to_end(key)
-        return _PROGRAMS[key], theta0, tr_in, unravel, 0.0
+        return _PROGRAMS[key], theta0, tr_in, unravel, 0.0, mode
 
     def one(theta, tr):
         for name, value in unravel(theta).items():
@@ -285,15 +352,30 @@ def _program(cost, scenario, wrt, plugins):
         return m, (m, status[first], t_fail[first], jnp.sum(events))
 
     t0 = time.perf_counter()
-    prog = jax.jit(jax.jacfwd(objective, has_aux=True)).lower(theta0, tr_in).compile()
+    if mode == "forward":
+        prog = jax.jit(jax.jacfwd(objective, has_aux=True)).lower(theta0, tr_in).compile()
+    else:
+        def reverse(theta, tr):
+            (_, aux), g = jax.value_and_grad(objective, has_aux=True)(theta, tr)
+            return g, aux
+
+        try:
+            with transposable():  # the plant's loops in their transposable forms
+                prog = jax.jit(reverse).lower(theta0, tr_in).compile()
+        except ValueError as e:  # a plug-in's own while loop
+            if _FORWARD_ONLY_LOOP not in str(e):
+                raise
+            raise ConfigError("mode: 'reverse': a plug-in of this run has a loop that is differentiable in forward "
+                              "mode only; use mode='forward'") from None
     compile_time = time.perf_counter() - t0
     _PROGRAMS[key] = prog
     while len(_PROGRAMS) > _PROGRAM_CACHE:
         _PROGRAMS.popitem(last=False)
-    return prog, theta0, tr_in, unravel, compile_time
+    return prog, theta0, tr_in, unravel, compile_time, mode
 
 
-def value_and_grad(cost, scenario: "Scenario | list[Scenario]", wrt=("gains",), **plugins) -> Gradient:
+def value_and_grad(cost, scenario: "Scenario | list[Scenario]", wrt=("gains",), mode: str = "auto",
+                   **plugins) -> Gradient:
     """A run's scalar cost and its exact derivative with respect to chosen parameters.
 
     Forward mode (:func:`jax.jacfwd`): one tangent per scalar parameter, pushed through the run
@@ -333,7 +415,7 @@ def value_and_grad(cost, scenario: "Scenario | list[Scenario]", wrt=("gains",), 
         ``status``, ``t_fail`` and ``events``, and the compile and run seconds. A run that does
         not end ``"ok"`` has a NaN value and derivative, with its status saying why.
     """
-    prog, theta0, tr0, unravel, compile_time = _program(cost, scenario, wrt, plugins)
+    prog, theta0, tr0, unravel, compile_time, mode = _program(cost, scenario, wrt, plugins, mode)
     t0 = time.perf_counter()
     g, (v, status, t_fail, events) = jax.block_until_ready(prog(theta0, tr0))
     run_time = time.perf_counter() - t0
@@ -347,10 +429,10 @@ def value_and_grad(cost, scenario: "Scenario | list[Scenario]", wrt=("gains",), 
         name = NOT_FINITE
     return Gradient(value=value, grad=jax.tree_util.tree_map(np.asarray, unravel(g)), status=name,
                     t_fail=None if status == OK else float(t_fail), events=int(events),
-                    compile_time=compile_time, run_time=run_time)
+                    compile_time=compile_time, run_time=run_time, mode=mode)
 
 
-def grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> dict:
+def grad(cost, scenario: Scenario, wrt=("gains",), mode: str = "auto", **plugins) -> dict:
     """The derivative of a run's cost, ``{path: derivative}``: :func:`value_and_grad`'s ``grad``.
 
     Raises a RuntimeError naming the status when the run does not end ``"ok"`` or its derivative
@@ -368,7 +450,7 @@ def grad(cost, scenario: Scenario, wrt=("gains",), **plugins) -> dict:
         ``controller``, ``allocation``, ``reference``, ``cables``, ``attitude``, as for
         :func:`slung.simulate`.
     """
-    out = value_and_grad(cost, scenario, wrt, **plugins)
+    out = value_and_grad(cost, scenario, wrt, mode, **plugins)
     if out.status != "ok":
         raise RuntimeError(f"run: ended {out.status!r} (t_fail = {out.t_fail} s): no finite derivative")
     return out.grad

@@ -16,6 +16,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from . import _transposable
+
 _BLOCK_ITERS = 8
 
 
@@ -142,6 +144,8 @@ def pivot_lcp(apply, solve, b, K, max_iter=None):
     max_iter : int, optional
         Pivoting steps before it gives up (default: enough for n cables).
     """
+    if _transposable.on():
+        return pivot_lcp_transposable(apply, solve, b, K, max_iter)
     n = b.shape[0]
     Kf = K.astype(b.dtype)
     tol = 1e-12 * (1.0 + jnp.max(jnp.abs(b * Kf)))
@@ -172,6 +176,44 @@ def pivot_lcp(apply, solve, b, K, max_iter=None):
         return (it == 0) | (jnp.any(bad) & (it <= max_iter))
 
     s, z, bad, _ = jax.lax.while_loop(cond, body, (s0, jnp.zeros_like(b), jnp.ones_like(K), 0))
+    return jnp.maximum(z, 0.0) * Kf, ~jnp.any(bad)
+
+
+def pivot_lcp_transposable(apply, solve, b, K, max_iter=None):
+    """:func:`pivot_lcp` in a form that reverse-mode differentiation can transpose.
+
+    The pivoting loop (the same passes, the same rule) carries only the active set, which is
+    discrete and so carries no derivative; the solution is then solved once more on the final
+    set, ``z = solve(s)``, and that solve carries the derivative: the LCP's solution where its
+    active set does not change, as forward mode through :func:`pivot_lcp` gives. Same arguments
+    and returns as :func:`pivot_lcp`.
+    """
+    n = b.shape[0]
+    Kf = K.astype(b.dtype)
+    tol = 1e-12 * (1.0 + jnp.max(jnp.abs(b * Kf)))
+    if max_iter is None:
+        max_iter = _BLOCK_ITERS + 2 * n + 2
+
+    def infeasible(s, z):
+        w = apply(z) - b
+        return ((s > 0) & (z < -tol)) | ((s == 0) & K & (w < -tol))
+
+    s0 = jax.lax.stop_gradient(Kf * (b > 0))
+
+    def body(carry):
+        s, bad, it = carry
+        block = jnp.where(bad, 1.0 - s, s)
+        last = jnp.max(jnp.where(bad, jnp.arange(n), -1))
+        murty = jnp.where(jnp.arange(n) == last, 1.0 - s, s)
+        s = jax.lax.stop_gradient(jnp.where(it == 0, s0, jnp.where(it <= _BLOCK_ITERS, block, murty) * Kf))
+        return s, infeasible(s, solve(s)), it + 1
+
+    def cond(carry):
+        _, bad, it = carry
+        return (it == 0) | (jnp.any(bad) & (it <= max_iter))
+
+    s, bad, _ = jax.lax.while_loop(cond, body, (s0, jnp.ones_like(K), 0))
+    z = solve(jax.lax.stop_gradient(s))
     return jnp.maximum(z, 0.0) * Kf, ~jnp.any(bad)
 
 

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._quaternion import body_z, qdot
+from . import _transposable
 from ._cables import PULL_ONLY, CableModel, colsum
 
 Array = jax.Array
@@ -553,7 +554,12 @@ def event_loop(s, u, p, h, *, at_length, rk4, distance, fraction, settle):
     h = jnp.asarray(h, float)
     init = (s, h, h, jnp.zeros(n), jnp.array(0), jnp.array(0.0), jnp.array(True), jnp.zeros(n), jnp.array(0),
             jnp.array(False))
-    s1, h_left, _, P, ev, corr, ok, T0, _, missed = jax.lax.while_loop(lambda c: _segments_left(c, h), body, init)
+    if _transposable.on():  # reverse mode: the fixed cap of passes, each one run only when needed
+        out = jax.lax.fori_loop(0, 2 * _MAX_EVENTS + 2,
+                                lambda _, c: jax.lax.cond(_segments_left(c, h), body, lambda c_: c_, c), init)
+    else:
+        out = jax.lax.while_loop(lambda c: _segments_left(c, h), body, init)
+    s1, h_left, _, P, ev, corr, ok, T0, _, missed = out
     # Time left over when the loop's cap is reached is time the step did not resolve.
     return s1, StepInfo(T0, P, ev, corr, ok, missed | (h_left > 1e-12 * h))
 
