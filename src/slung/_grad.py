@@ -6,18 +6,28 @@ the real-world effects' parameters). :func:`rollout` exposes it as ``trial -> ro
 from the simulator's own control period (:func:`slung.sim.control_period`), so the derivative
 is that of the very arithmetic a run does; nothing of the simulator is rewritten here.
 
-Forward mode
-------------
-The derivative is taken in forward mode (:func:`jax.jacfwd`, one tangent per parameter, all of
-them pushed through the run together). Forward mode suits this case: the parameters are tens
-(the paper's controller with three UAVs has 9 + 7 x 3 x 3 = 72 gains) and the cost is one
-scalar, and forward mode keeps nothing for a backward pass (reverse mode keeps or recomputes
-every step's state); only the rows the cost reads are kept, with one tangent per parameter. Its
-price is one tangent per parameter: 2 s of ``paper-smooth`` with all 72 gains ran about 70 times
-as long as the forward run (``benchmarks/bench_grad.py``). Reverse mode is not offered yet: the plant's event loop,
-the cable LCP (:func:`slung.dynamics._cables.solve_lcp`) and the event bisection are
-``lax.while_loop`` s, which JAX differentiates in forward mode only; they need fixed-trip or
-custom-derivative forms first.
+Forward and reverse mode
+------------------------
+Forward mode (:func:`jax.jacfwd`) pushes one tangent per parameter through the run together
+with it: it keeps nothing for a backward pass, but its price grows with the number of
+parameters (the paper's controller with three UAVs has 9 + 7 x 3 x 3 = 72 gains: 2 s of
+``paper-smooth`` with all 72 ran about 70 times as long as the forward run,
+``benchmarks/bench_grad.py``). Reverse mode (:func:`jax.value_and_grad`) takes one backward pass
+whatever the number of parameters. The run is scanned in pieces of about sqrt(steps) steps, each
+under :func:`jax.checkpoint`, so the backward pass keeps the carry at each piece's start and
+recomputes one piece at a time: memory of O(steps / piece + piece) states besides the rows.
+``mode="auto"`` takes reverse mode above :data:`AUTO_REVERSE_ABOVE` scalar parameters.
+
+JAX transposes no ``lax.while_loop``, and three of the plant's loops are ones: the event loop of
+a step, the cable LCP's pivoting (:func:`slung.dynamics._cables.pivot_lcp`) and the event
+bisection. The derivative program traces the first two in transposable forms (see
+:mod:`slung.dynamics._transposable`): the event loop as its fixed cap of passes, each a
+``lax.cond`` on the while loop's own condition; the LCP's active set found by the same pivoting
+on no derivative, then solved once more on that set, which carries the derivative. The
+bisection's loop sees no derivative (the located fraction's is the implicit-function rule below,
+linear in the tangents, so it transposes). The simulator's programs are traced without them and
+are unchanged. Plug-ins with loops of their own are refused in reverse mode: the constrained
+allocations (``qp``, ``min-thrust``), whose active-set loop is a while loop.
 
 Taut events
 -----------
@@ -378,9 +388,10 @@ def value_and_grad(cost, scenario: "Scenario | list[Scenario]", wrt=("gains",), 
                    **plugins) -> Gradient:
     """A run's scalar cost and its exact derivative with respect to chosen parameters.
 
-    Forward mode (:func:`jax.jacfwd`): one tangent per scalar parameter, pushed through the run
-    together with it (see :mod:`slung._grad` for why forward mode, what blocks reverse mode, and
-    how taut events are differentiated).
+    In forward mode (:func:`jax.jacfwd`, one tangent per scalar parameter, pushed through the run
+    together with it) or in reverse mode (:func:`jax.value_and_grad`, one backward pass over
+    checkpointed pieces of the run, whatever the number of parameters); see :mod:`slung._grad`
+    for the two modes and how taut events are differentiated.
 
     Parameters
     ----------
@@ -404,6 +415,18 @@ def value_and_grad(cost, scenario: "Scenario | list[Scenario]", wrt=("gains",), 
         or a field (``"ref.radius"``), the controller's own model ``"control.m"``; any dotted
         path into :class:`slung.sim.Trial`. The plant's and the controller's masses are
         separate: ``"plant.m"`` perturbs the true masses with the controller's model held.
+    mode : {"auto", "forward", "reverse"}
+        ``"forward"``: a tangent per scalar parameter, so its cost grows with their number and its
+        memory does not grow with the run's length. ``"reverse"``: one backward pass, whose cost
+        does not grow with the number of parameters, with memory of O(steps / chunk + chunk)
+        states (pieces of about sqrt(steps) steps, each recomputed in the backward pass) besides
+        the rows; refused with a :class:`ConfigError` for the constrained allocations (``qp``,
+        ``min-thrust``), whose active-set loop has no transposable form yet. ``"auto"`` (the
+        default): reverse mode for more than :data:`AUTO_REVERSE_ABOVE` (8) scalar parameters
+        where it is offered, forward mode otherwise. A tangent costs a fraction of a backward
+        pass, so a few parameters are cheaper forward; the 8 is set from
+        ``benchmarks/bench_grad.py`` (see ``docs/howto/gradients.md``). The two modes agree to
+        rounding (the tests check 1e-9).
     **plugins
         ``controller``, ``allocation``, ``reference``, ``cables``, ``attitude``, as for
         :func:`slung.simulate`.
@@ -446,6 +469,8 @@ def grad(cost, scenario: Scenario, wrt=("gains",), mode: str = "auto", **plugins
         The run, or trials whose mean cost is taken, as for :func:`value_and_grad`.
     wrt : str or sequence of str
         The parameters, as for :func:`value_and_grad`.
+    mode : {"auto", "forward", "reverse"}
+        The mode, as for :func:`value_and_grad`.
     **plugins
         ``controller``, ``allocation``, ``reference``, ``cables``, ``attitude``, as for
         :func:`slung.simulate`.

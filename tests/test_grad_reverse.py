@@ -1,0 +1,75 @@
+"""Reverse-mode derivatives of a run's cost (slung.value_and_grad(mode="reverse")) against forward mode.
+
+Oracle: forward mode (jax.jacfwd through the simulator's own while loops), itself checked against
+central differences in tests/test_grad.py. The two modes do the same arithmetic in another order
+(reverse mode runs the plant's loops in their transposable forms, see
+slung.dynamics._transposable, and recomputes checkpointed pieces of the run), so they agree to
+rounding: 1e-9 relative to the largest component, on a run with no event, one with one taut
+event (whose derivative holds the located time's implicit-function term) and one with six.
+"""
+
+import jax
+from jax.flatten_util import ravel_pytree
+import numpy as np
+import pytest
+
+import slung
+from slung import _grad
+from slung.errors import ConfigError
+
+from test_grad import _scenario
+
+
+def _flat(tree):
+    return np.asarray(ravel_pytree(jax.tree_util.tree_map(np.asarray, tree))[0])
+
+
+def _agree(sc, names, events):
+    fwd = slung.value_and_grad("rms_load_error", sc, wrt=names, mode="forward")
+    rev = slung.value_and_grad("rms_load_error", sc, wrt=names, mode="reverse")
+    assert fwd.mode == "forward" and rev.mode == "reverse"
+    assert fwd.status == rev.status == "ok" and fwd.events == rev.events == events
+    assert abs(rev.value - fwd.value) <= 1e-12 * abs(fwd.value)
+    a, b = _flat(rev.grad), _flat(fwd.grad)
+    rel = float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+    assert rel < 1e-9, rel
+    return rel
+
+
+def test_mode_is_checked_and_forward_only_allocations_are_refused_in_reverse_mode():
+    sc = _scenario(0.01)
+    with pytest.raises(ConfigError, match=r"^mode: expected one of forward, reverse, auto"):
+        slung.value_and_grad("rms_load_error", sc, wrt="gains.kpL", mode="sideways")
+    qp = sc.updated(**{"allocation.method": "qp"})
+    with pytest.raises(ConfigError, match=r"^allocation\.method: 'qp' has no reverse-mode derivative"):
+        slung.value_and_grad("rms_load_error", qp, wrt="gains.kpL", mode="reverse")
+    # auto: reverse above the threshold, forward at or below it and wherever reverse is refused
+    assert _grad._mode("auto", _grad.AUTO_REVERSE_ABOVE + 1, "paper") == "reverse"
+    assert _grad._mode("auto", _grad.AUTO_REVERSE_ABOVE, "paper") == "forward"
+    assert _grad._mode("auto", 72, "qp") == "forward"
+
+
+def test_checkpointed_pieces_cover_the_run():
+    for n in (1, 7, 50, 97, 2000, 20000):
+        c = _grad._chunk(n)
+        assert 1 <= c <= n and (n % c == 0 or c == int(np.ceil(np.sqrt(n))))
+        assert c <= 2 * int(np.ceil(np.sqrt(n)))
+    assert _grad._chunk(20000) == 160 and _grad._chunk(97) == 10  # 97 is prime: pieces of 10 and one of 7
+
+
+@pytest.mark.slow
+def test_reverse_equals_forward_without_events():
+    # 0.1 s: 100 steps in pieces of 10 (the checkpointed scan), no cable comes taut
+    _agree(_scenario(0.1), ["gains", "load_mass", "mass"], events=0)
+
+
+@pytest.mark.slow
+def test_reverse_equals_forward_through_one_taut_event():
+    # cable 3 starts slack and comes taut alone at 32 ms: the located time's implicit term is in both
+    _agree(_scenario(0.2, swing=0.05), ["gains.kpL", "gains.kdL", "load_mass"], events=1)
+
+
+@pytest.mark.slow
+def test_reverse_equals_forward_through_several_taut_events():
+    # the load dropped 2 cm onto its cables: six events in 0.5 s
+    _agree(_scenario(0.5, dz=0.02), ["gains.kpL", "gains.kdL", "load_mass"], events=6)
