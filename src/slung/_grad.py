@@ -16,7 +16,12 @@ parameters (the paper's controller with three UAVs has 9 + 7 x 3 x 3 = 72 gains:
 whatever the number of parameters. The run is scanned in pieces of about sqrt(steps) steps, each
 under :func:`jax.checkpoint`, so the backward pass keeps the carry at each piece's start and
 recomputes one piece at a time: memory of O(steps / piece + piece) states besides the rows.
-``mode="auto"`` takes reverse mode above :data:`AUTO_REVERSE_ABOVE` scalar parameters.
+``mode="auto"`` takes reverse mode above :data:`AUTO_REVERSE_ABOVE` (40) scalar parameters,
+where its run time falls below forward mode's. For 20 s of ``paper-smooth`` and all 72 gains, on
+a shared 2-core machine at a load of 8 to 9: reverse mode 4.1 s (156 s to compile), forward
+mode 7.3 s (32 s to compile), the forward run (:func:`slung.simulate`) 0.19 s: the gradient
+costs 22 times a forward run in reverse mode and 39 times in forward mode, against a target of
+10 (``benchmarks/bench_grad.py --duration 20 --repeats 1 --mode both``).
 
 JAX transposes no ``lax.while_loop``, and three of the plant's loops are ones: the event loop of
 a step, the cable LCP's pivoting (:func:`slung.dynamics._cables.pivot_lcp`) and the event
@@ -266,7 +271,7 @@ _PROGRAM_CACHE = 8
 
 
 #: ``mode="auto"`` takes reverse mode for more scalar parameters than this, forward mode otherwise.
-AUTO_REVERSE_ABOVE = 8
+AUTO_REVERSE_ABOVE = 40
 
 #: Allocations whose loops have no transposable form yet (the constrained QPs' active-set loop).
 _FORWARD_ONLY_ALLOCATIONS = ("qp", "min-thrust")
@@ -422,10 +427,12 @@ def value_and_grad(cost, scenario: "Scenario | list[Scenario]", wrt=("gains",), 
         states (pieces of about sqrt(steps) steps, each recomputed in the backward pass) besides
         the rows; refused with a :class:`ConfigError` for the constrained allocations (``qp``,
         ``min-thrust``), whose active-set loop has no transposable form yet. ``"auto"`` (the
-        default): reverse mode for more than :data:`AUTO_REVERSE_ABOVE` (8) scalar parameters
-        where it is offered, forward mode otherwise. A tangent costs a fraction of a backward
-        pass, so a few parameters are cheaper forward; the 8 is set from
-        ``benchmarks/bench_grad.py`` (see ``docs/howto/gradients.md``). The two modes agree to
+        default): reverse mode for more than :data:`AUTO_REVERSE_ABOVE` (40) scalar parameters
+        where it is offered, forward mode otherwise. 40 is where the two modes' run times cross:
+        for 20 s of ``paper-smooth`` a backward pass ran as long as about 40 tangents (4.1 s
+        against 7.3 s for 72 tangents, ``benchmarks/bench_grad.py --mode both``); reverse mode's
+        program also compiled about 5 times as long (156 s against 32 s), which favours forward
+        mode for a derivative taken only once. The two modes agree to
         rounding (the tests check 1e-9).
     **plugins
         ``controller``, ``allocation``, ``reference``, ``cables``, ``attitude``, as for
