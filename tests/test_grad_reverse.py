@@ -9,6 +9,7 @@ event (whose derivative holds the located time's implicit-function term) and one
 """
 
 import jax
+import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 import numpy as np
 import pytest
@@ -73,3 +74,34 @@ def test_reverse_equals_forward_through_one_taut_event():
 def test_reverse_equals_forward_through_several_taut_events():
     # the load dropped 2 cm onto its cables: six events in 0.5 s
     _agree(_scenario(0.5, dz=0.02), ["gains.kpL", "gains.kdL", "load_mass"], events=6)
+
+
+
+def test_transposable_lcp_has_the_solution_and_derivative_of_the_pivoting_one():
+    # a 5-cable LCP whose solution has cables on and off its active set, and one not in K
+    from slung.dynamics import _transposable, solve_lcp
+
+    rng = np.random.default_rng(3)
+    alpha = rng.normal(size=(5, 3))
+    alpha /= np.linalg.norm(alpha, axis=1, keepdims=True)
+    m, m_L, b = rng.uniform(0.5, 2.0, 5), 0.3, np.array([2.0, -1.0, 0.5, 3.0, -0.2])
+    K = np.array([True, True, True, True, False])
+    w = rng.normal(size=5)
+
+    def f(m, alpha, b):
+        z, ok = solve_lcp(m, m_L, alpha, b, K)
+        return jnp.sum(w * z), (z, ok)
+
+    v0, (z0, ok0) = jax.jit(f)(m, alpha, b)
+    jac = jax.jit(jax.jacfwd(lambda *a: f(*a)[0], argnums=(0, 1, 2)))(m, alpha, b)
+    assert bool(ok0) and 0 < int(np.sum(np.asarray(z0) > 0)) < 4  # a proper, nontrivial active set
+    # the simulator's form is the pivoting while loop, which reverse mode cannot go through
+    with pytest.raises(ValueError, match="Reverse-mode differentiation does not work for lax.while_loop"):
+        jax.grad(lambda b_: f(m, alpha, b_)[0])(b)
+    with _transposable.transposable():
+        (v1, (z1, ok1)), g = jax.jit(jax.value_and_grad(f, argnums=(0, 1, 2), has_aux=True))(m, alpha, b)
+    assert not _transposable.on()
+    assert bool(ok1) and abs(float(v1) - float(v0)) <= 1e-14 * float(np.sum(np.abs(w * np.asarray(z0))))
+    np.testing.assert_allclose(np.asarray(z1), np.asarray(z0), rtol=1e-14, atol=0)
+    for a, e in zip(g, jac):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(e), rtol=1e-12, atol=1e-14)
