@@ -100,7 +100,7 @@ def test_derivative_without_events_matches_central_differences():
     sc = _scenario(0.5)
     cost = lambda log: slung.costs.rms_load_error(log) + 1e-4 * slung.costs.thrust_penalty(log)  # noqa: E731
     names = ["gains", "load_mass", "mass", "state0.w", "ref.center"]
-    g = slung.value_and_grad(cost, sc, wrt=names)
+    g = slung.value_and_grad(cost, sc, wrt=names, mode="forward")  # reverse mode: tests/test_grad_reverse.py
     assert g.status == "ok" and g.events == 0 and np.isfinite(g.value)
     assert set(g.grad) == set(names) and type(g.grad["gains"]).__name__ == "Gains"
     fd = _central(cost, sc, [n for n in names if n != "state0.w"])
