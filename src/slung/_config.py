@@ -40,6 +40,10 @@ MAX_EVENTS = 10_000  # [[faults]] and [[wind.gusts]] entries each
 NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}")
 #: Relative slack on |x_L - x_i| <= L_i at the start (rounding in the printed positions).
 STRETCH_RTOL = 1e-6
+#: a cable within this fraction of its length at the start counts as taut (its extension rate is checked)
+TAUT_START_RTOL = 1e-6
+#: the largest extension rate, m/s, a taut cable may start with (rounding)
+TAUT_START_RATE = 1e-9
 
 
 class _Strict(BaseModel):
@@ -614,6 +618,8 @@ class Scenario(_Strict):
             more = f"; {over.size - 1} more cable(s) too" if over.size > 1 else ""
             raise ValueError(f"team.cable_length[{i}]: cable {i + 1} starts {r[i] - L[i]:.3g} m longer than its "
                              f"length {L[i]:g} m (|x_L - x_{i + 1}| = {r[i]:.6g} m){more}")
+        if self.load.kind == "rigid":
+            self._taut_start(x, xL, r, L)
         for i in range(self.team.n):
             if r[i] < 1e-6:
                 raise ValueError(f"team.position[{i}]: UAV {i + 1} is at the load's position (cable direction "
@@ -634,6 +640,24 @@ class Scenario(_Strict):
                 i, j = sorted((int(order[hit[0]]), int(order[hit[0] + k])))
                 raise ValueError(f"team.position[{j}]: UAVs {i + 1} and {j + 1} start at the same point")
         return self
+
+    def _taut_start(self, x, P, r, L):
+        """A cable at its length at the start must not be extending: an inextensible cable allows
+        no relative velocity away from its UAV, and a start that has one is an impulse the plant
+        cannot begin with (the load's body rate with the UAVs at rest, typically)."""
+        R = self.load.rotation()
+        w = np.zeros(3) if self.load.body_rate is None else np.asarray(self.load.body_rate, float)
+        rho = self.load.attachment_points(self.team.n) @ R.T
+        vP = np.asarray(self.load.velocity, float) + np.cross(R @ w, rho)
+        v = np.zeros_like(x) if self.team.velocity is None else np.asarray(self.team.velocity, float)
+        rdot = np.sum((P - x) * (vP - v), axis=1) / np.maximum(r, 1e-300)
+        bad = np.flatnonzero((r >= L * (1.0 - TAUT_START_RTOL)) & (rdot > TAUT_START_RATE))
+        if bad.size:
+            i = int(bad[np.argmax(rdot[bad])])
+            field = "load.body_rate" if np.any(w != 0) else "load.velocity"
+            raise ValueError(f"{field}: cable {i + 1} is taut at the start and would extend at {rdot[i]:.3g} m/s "
+                             f"(an inextensible cable cannot; give the UAVs the attachment points' velocity in "
+                             f"team.velocity, or a rate that keeps the taut cables at length)")
 
     @model_validator(mode="after")
     def _per_agent(self):

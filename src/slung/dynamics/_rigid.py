@@ -156,9 +156,25 @@ def geometry(s: BodyState, p: BodyParams):
     return dist, alpha, dv, rdot, c, R
 
 
+#: A pull-only cable within this fraction of its length counts as taut (see :func:`taut`).
+ENVELOPE = 1e-6
+
+
+def taut(dist, p: BodyParams):
+    """The cables held as taut, (n,) bool: those the cable model has at length, and (pull-only)
+    those within ``ENVELOPE`` of it. A body on several cables can rock between them: an
+    impulse on one pair of corners leaves the other pair a fraction of a micrometre slack and
+    closing, and with a 1e-9 envelope every step then has a new taut event on alternate pairs
+    (more than the step resolves: ``event_limit``). Within the envelope those cables join the
+    impulse and tension problems at once, which then decide (T >= 0, complementarity) whether
+    each one pulls; a cable the envelope holds but that is not pulled stays as slack as it was."""
+    near = dist >= p.L * (1.0 - ENVELOPE)
+    return p.cable.at_length(dist, p.L) | (near & (not p.cable.bilateral))
+
+
 def at_length(s: BodyState, p: BodyParams):
-    """Cables at their length, (n,) bool."""
-    return p.cable.at_length(geometry(s, p)[0], p.L)
+    """Cables held as taut (see :func:`taut`), (n,) bool."""
+    return taut(geometry(s, p)[0], p)
 
 
 def _inv_JL(p: BodyParams):
@@ -324,7 +340,7 @@ def settle(s: BodyState, p: BodyParams, iters: int = 2):
         s_, _, _ = cr
         dist, alpha, _, rdot, c, _ = geometry(s_, p)
         moving = j == iters
-        K = jnp.where(moving, p.cable.at_length(dist, p.L), True)
+        K = jnp.where(moving, taut(dist, p), True)
         rhs = jnp.where(moving, rdot, dist - p.L)
         z, ok = solve_lcp(p, alpha, c, rhs, K)
         d, dL, dth = _spread(z, alpha, c, p)
