@@ -40,6 +40,7 @@ def test_rates_that_keep_the_cables_at_length_are_accepted():
     scenarios.get("plank").updated(**{"load.position": [0.0, 0.0, 0.03], "load.velocity": [0.0, 0.0, -0.1]})
 
 
+@pytest.mark.slow
 def test_tilted_start_on_slack_cables_and_a_consistent_spin_fly():
     """Both starts fly the pose controller for 0.5 s with status ok; the tilted plank falls 3 cm
     into its cables and every cable ends taut at its length (1e-6 m)."""

@@ -620,6 +620,9 @@ class Scenario(_Strict):
                              f"length {L[i]:g} m (|x_L - x_{i + 1}| = {r[i]:.6g} m){more}")
         if self.load.kind == "rigid":
             self._taut_start(x, xL, r, L)
+            if self.controller.law == "pose" and self.allocation.method == "min-thrust":
+                raise ValueError('allocation.method: the pose controller splits its wrench by "qp" or min-norm '
+                                 '("paper", "min-norm"), not "min-thrust"')
         for i in range(self.team.n):
             if r[i] < 1e-6:
                 raise ValueError(f"team.position[{i}]: UAV {i + 1} is at the load's position (cable direction "

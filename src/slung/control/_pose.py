@@ -38,7 +38,8 @@ import numpy as np
 
 from .._quaternion import rotmat
 from ..dynamics import Inputs
-from ..dynamics._rigid import solve_spd
+from ..allocation._solver import INFEASIBLE
+from ..allocation._wrench import WrenchArgs, wrench_allocation, wrench_qp_at, wrench_sets
 from ..plugins import AttitudeLaw, Controller, adapt
 from ._hierarchical import (ControlOut, ControlParams, Memory, load_law, paper_params, thrust_and_attitude, uav_law,
                             zero_memory)
@@ -70,6 +71,9 @@ class PoseParams(NamedTuple):
         (3,) rate gain, 1/s (times the inertia's diagonal)
     yaw : jax.Array
         (3,) the yaw profile: [turn angle rad, start s, duration s]
+    qp : slung.allocation.QPTeam or None
+        the wrench QP's bounds and separation pairs (``allocation.method = "qp"``), else None
+        (the min-norm wrench split)
     """
 
     team: Any
@@ -80,6 +84,7 @@ class PoseParams(NamedTuple):
     k_R: Any
     k_W: Any
     yaw: Any
+    qp: Any = None
 
 
 class PoseSignals(NamedTuple):
@@ -141,44 +146,6 @@ def _derivs(f, t, order: int):
     return [h(t) for h in out]
 
 
-def hat(v):
-    """(..., 3) -> (..., 3, 3): hat(v) w = v x w."""
-    z = jnp.zeros_like(v[..., 0])
-    return jnp.stack([jnp.stack([z, -v[..., 2], v[..., 1]], -1), jnp.stack([v[..., 2], z, -v[..., 0]], -1),
-                      jnp.stack([-v[..., 1], v[..., 0], z], -1)], -2)
-
-
-def wrench_allocation(F, M_w, rho, f0, w=None):
-    """Cable forces on the load f (n, 3), world, N, with sum f_i = F and sum rho_i x f_i = M_w,
-    nearest to ``f0`` (n, 3) in the sum of squares weighted by 1 / w_i (one 6 x 6 solve through
-    G D G', D = diag(w)): f = f0 + D G' (G D G')^-1 (W - G f0). A cable with w_i = 0 keeps
-    f_i = f0_i (give it f0_i = 0 to leave it out).
-
-    Parameters
-    ----------
-    F : jax.Array
-        (3,) force on the load, world, N.
-    M_w : jax.Array
-        (3,) moment about its centre of mass, world frame, N m.
-    rho : jax.Array
-        (n, 3) lever arms R_L r_i, m.
-    f0 : jax.Array
-        (n, 3) nominal forces, N.
-    w : jax.Array, optional
-        (n,) weights in [0, 1] (default 1: the plain min-norm deviation).
-    """
-    H = hat(rho)  # (n, 3, 3)
-    w = jnp.ones(rho.shape[0]) if w is None else w
-    # G D G' = [[sum w I, -sum w H], [sum w H, -sum w H H]]
-    sH = jnp.sum(w[:, None, None] * H, 0)
-    GG = jnp.block([[jnp.sum(w) * jnp.eye(3), -sH], [sH, -jnp.einsum("n,nij,njk->ik", w, H, H)]])
-    W = jnp.concatenate([F, M_w])
-    r = W - jnp.concatenate([jnp.sum(f0, 0), jnp.sum(jnp.cross(rho, f0), 0)])
-    y = solve_spd(GG, r)
-    # G' y: for cable i, y_F + hat(rho_i)' y_M = y_F - rho_i x y_M
-    return f0 + w[:, None] * (y[:3] - jnp.cross(rho, y[3:]))
-
-
 @dataclasses.dataclass(frozen=True)
 class Pose(Controller):
     """The pose controller (see the module docstring); needs ``load.kind = "rigid"``.
@@ -189,16 +156,30 @@ class Pose(Controller):
         The UAVs' attitude law; default ``gains.attitude.law``.
     alpha_rate_term : bool
         Keep the -k_d L_i dalpha_id term of the UAV law (``gains.uav.alpha_rate_term``).
+    wrench : str
+        ``"min-norm"`` (the wrench split through the grasp matrix) or ``"qp"`` (the wrench QP
+        with tension, cone, thrust and separation rows, :func:`slung.allocation.wrench_qp`),
+        from ``allocation.method``: ``qp`` selects the QP, ``paper`` and ``min-norm`` the min-norm
+        split, and ``min-thrust`` is refused.
     """
 
     attitude: Any = None
     alpha_rate_term: bool = True
+    wrench: str = "min-norm"
 
     def specialise(self, sc, allocate=None, attitude=None) -> "Pose":
+        from ..allocation import ConstrainedAllocation
+        from ..errors import ConfigError
         from ._gains import resolve
 
+        wrench = self.wrench
+        if isinstance(allocate, ConstrainedAllocation):
+            if allocate.objective != "qp":
+                raise ConfigError(f'allocation.method: the pose controller splits its wrench by "qp" or min-norm '
+                                  f'("paper", "min-norm"), not "{allocate.objective}"')
+            wrench = "qp"
         return dataclasses.replace(self, attitude=adapt(self.attitude or attitude, AttitudeLaw, "attitude"),
-                                   alpha_rate_term=bool(resolve(sc).gains.uav.alpha_rate_term))
+                                   alpha_rate_term=bool(resolve(sc).gains.uav.alpha_rate_term), wrench=wrench)
 
     def init(self, sc, plant):
         from ..errors import ConfigError
@@ -215,8 +196,13 @@ class Pose(Controller):
         a0 = a0 / np.linalg.norm(a0, axis=1, keepdims=True) @ sc.load.rotation()  # in the load's body frame
         pose = sc.load.pose_gains()
         f = lambda v: np.asarray(v, dtype=float)  # noqa: E731
+        qp = None
+        if self.wrench == "qp":
+            from ..allocation import QP
+
+            qp = QP.team(sc, plant, base.team)
         p = PoseParams(base.team, base, f(sc.load.inertia), f(r), f(a0), f(pose.k_R), f(pose.k_W),
-                       f([np.radians(pose.yaw), pose.yaw_start, pose.yaw_duration]))
+                       f([np.radians(pose.yaw), pose.yaw_start, pose.yaw_duration]), qp)
         return p, zero_memory(sc.team.n)
 
     def __call__(self, t, s, ref, pp: PoseParams, mem: Memory, accel=None):
@@ -240,16 +226,40 @@ class Pose(Controller):
 
         t = jnp.asarray(t, float)
 
+        def turned(F, tau):
+            Rt = _rz(yaw_profile(tau, pp.yaw) - psi)
+            Fb = jnp.sum(Rt * F[:, None], axis=0)  # Rt' F
+            f0 = -a_w * live[:, None] * (F[2] / jnp.sum(-a_w[:, 2] * live))  # live cables share F_z
+            return Rt, Fb, f0
+
         def split(F, tau):
             # the design model turns the load with the desired rate, R(tau) = Rz(psi_d(tau) - psi_d(t)) R;
             # the allocation is equivariant under rotations, so it is solved in the load's turned frame
             # (F turned back by Rz' there), where G D G' is the same at every tau: its factorisation is
             # not differentiated
-            Rt = _rz(yaw_profile(tau, pp.yaw) - psi)
-            Fb = jnp.sum(Rt * F[:, None], axis=0)  # Rt' F
-            f0 = -a_w * live[:, None] * (F[2] / jnp.sum(-a_w[:, 2] * live))  # live cables share F_z
+            Rt, Fb, f0 = turned(F, tau)
             f = wrench_allocation(Fb, M_w, rho, f0, live)
             return -jnp.sum(f[:, None, :] * Rt[None, :, :], axis=-1)  # t_d = T_id alpha_id = -Rt f_i
+
+        qp_bad = jnp.zeros(())
+        if pp.qp is not None:
+            # the wrench QP in the same turned frame (its rows turn with the load about the vertical;
+            # the cone's polygon and the thrust rows' a_Ld are taken in that frame), its active sets
+            # chosen once at (u_L, t) and held fixed, so the two jvp are the polish's implicit derivatives
+            qteam = pp.qp._replace(a=a_w, live=live)
+
+            def qp_args(F, tau):
+                Rt, Fb, f0 = turned(F, tau)
+                aL = jnp.sum(Rt * ref[2][:, None], axis=0)
+                return Rt, WrenchArgs(Fb, M_w, rho, f0, qteam, aL)
+
+            sets = wrench_sets(qp_args(ld.u_L, t)[1])
+            qp_bad = (sets.status == INFEASIBLE).astype(float)  # the least-violation split
+
+            def split(F, tau):  # noqa: F811 - the QP replaces the min-norm split
+                Rt, args = qp_args(F, tau)
+                t_q = wrench_qp_at(args, sets).t
+                return jnp.sum(t_q[:, None, :] * Rt[None, :, :], axis=-1)  # t_d = Rt t_i
 
         def split_d(F, tau, dF):
             return jax.jvp(split, (F, tau), (dF, jnp.ones_like(tau)))
@@ -266,7 +276,7 @@ class Pose(Controller):
 
         (alpha_d, dalpha_d), (_, ddalpha_d) = jax.jvp(direction_d, (t_d, dt_d), (dt_d, ddt_d))
         # a tension that is not positive asks the cable to push: t_d . a0 <= 0
-        infeasible = jnp.any((live > 0) & (jnp.sum(t_d * a_w, -1) <= 0)).astype(float)
+        infeasible = jnp.maximum(jnp.any((live > 0) & (jnp.sum(t_d * a_w, -1) <= 0)).astype(float), qp_bad)
         from ._hierarchical import Allocated
 
         al = Allocated(t_d, dt_d, alpha_d, dalpha_d, ddalpha_d, infeasible)
