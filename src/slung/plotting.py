@@ -17,6 +17,11 @@ units. Agents and cables are numbered from 1; the number of agents ``n`` is read
 
 Velocity and body-rate columns may be present; they are not drawn.
 
+A rigid-body load's run (its log has ``load_qw load_qx load_qy load_qz``, the load's attitude,
+body to world, and ``load_att_error``, deg) gets a seventh figure, ``load_attitude``
+(:data:`RIGID_FIGURE_FILES`): the load's roll, pitch and yaw (Z-Y-X Euler angles, deg, yaw
+unwrapped) on top and its attitude error, the angle of R_d' R_L (deg), below.
+
 :func:`figures` returns the six figures of the paper's numerical section as
 :class:`matplotlib.figure.Figure` objects (no pyplot state, no window), and
 :func:`save_figures` writes them as PNG files. matplotlib is imported only when a figure is
@@ -50,7 +55,7 @@ if TYPE_CHECKING:  # pragma: no cover
     import pandas as pd
     from matplotlib.figure import Figure
 
-__all__ = ["FIGURE_FILES", "FIGURE_FORMATS", "FigureWorker", "color_scale", "figure_file", "figures", "marks",
+__all__ = ["FIGURE_FILES", "FIGURE_FORMATS", "RIGID_FIGURE_FILES", "euler_zyx", "FigureWorker", "color_scale", "figure_file", "figures", "marks",
            "outcome_text", "run_marks", "save_figures"]
 
 #: File name of each figure written by :func:`save_figures`, in the paper's order.
@@ -63,6 +68,12 @@ FIGURE_FILES: dict[str, str] = {
     "trajectories": "06_trajectories.png",
 }
 
+#: The figure a rigid-body load's run adds (after those of :data:`FIGURE_FILES`).
+RIGID_FIGURE_FILES: dict[str, str] = {"load_attitude": "07_load_attitude.png"}
+
+#: The columns that make a run log a rigid-body load's (its attitude and attitude error).
+_RIGID_COLUMNS = ("load_qw", "load_qx", "load_qy", "load_qz", "load_att_error")
+
 #: File formats :func:`save_figures` writes: raster PNG, or vector PDF and SVG.
 FIGURE_FORMATS = ("png", "pdf", "svg")
 
@@ -73,6 +84,7 @@ _TITLES = {
     "tensions": r"Cable tensions $T_i\alpha_i$",
     "control_inputs": r"Control inputs $u_i$ (thrust $f_i$, torque $\tau_i$)",
     "trajectories": "Trajectories of the transportation system",
+    "load_attitude": r"Load attitude (roll $\phi$, pitch $\theta$, yaw $\psi$) and attitude error $\angle R_d^T R_L$",
 }
 
 _AXES = ("x", "y", "z")
@@ -151,6 +163,7 @@ class _Run:
         self.d = df.iloc[_stride_index(len(df), max_points)]
         self.t = self.arr("t")
         self.shown, self.note = _shown_agents(self.ids, max_uavs)
+        self.rigid = all(c in df.columns for c in _RIGID_COLUMNS)
         self.colors = _agent_colors(self.ids, self.shown)
 
     def arr(self, col: str) -> np.ndarray:
@@ -613,6 +626,46 @@ def _fig_trajectories(run: _Run, title: str | None) -> Figure:
     return fig
 
 
+def euler_zyx(q) -> np.ndarray:
+    """Z-Y-X Euler angles (roll phi, pitch theta, yaw psi), rad, of unit quaternions q (..., 4),
+    scalar first, body to world: R = Rz(psi) Ry(theta) Rx(phi). (..., 3).
+
+    Parameters
+    ----------
+    q : array_like
+        (..., 4) unit quaternions [q0, q1, q2, q3].
+    """
+    q = np.asarray(q, float)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], -1)
+
+
+def _fig_load_attitude(run: _Run, title: str | None) -> Figure:
+    fig = _new_figure(run, "load_attitude", title, (10.0, 6.5))
+    ax_a, ax_e = fig.subplots(2, 1, sharex=True)
+    q = np.column_stack([run.arr(f"load_q{c}") for c in "wxyz"])
+    e = np.degrees(euler_zyx(q))
+    e[:, 2] = np.degrees(np.unwrap(np.radians(e[:, 2])))
+    for k, (name, c) in enumerate(zip((r"roll $\phi$", r"pitch $\theta$", r"yaw $\psi$"), _LOAD_COLORS)):
+        ax_a.plot(run.t, e[:, k], _ACTUAL, color=c, lw=1.3, label=name, gid=("roll", "pitch", "yaw")[k])
+    ax_e.plot(run.t, run.arr("load_att_error"), _ACTUAL, color="k", lw=1.2, label="attitude error",
+              gid="att_error")
+    _style_axes(ax_a, "load attitude (deg)")
+    _style_axes(ax_e, "attitude error (deg)")
+    events, clipped = _finish_time_axes(run, (ax_a, ax_e))
+    for k, (ax, loc) in enumerate(((ax_a, "upper left"), (ax_e, "upper right"))):
+        h, lab = ax.get_legend_handles_labels()
+        if k in clipped:
+            h, lab = h + [clipped[k]], lab + [clipped[k].get_label()]
+        ax.legend(h, lab, loc=loc, fontsize="small", ncols=3)
+    if events:
+        _figure_legend(fig, events)
+    return fig
+
+
 _BUILDERS = {
     "load_position": _fig_load_position,
     "uav_positions": _fig_uav_positions,
@@ -620,7 +673,13 @@ _BUILDERS = {
     "tensions": _fig_tensions,
     "control_inputs": _fig_control_inputs,
     "trajectories": _fig_trajectories,
+    "load_attitude": _fig_load_attitude,
 }
+
+
+def _keys(run: _Run) -> list[str]:
+    """The figures of a run: those of :data:`FIGURE_FILES`, and a rigid-body load's attitude."""
+    return list(FIGURE_FILES) + (list(RIGID_FIGURE_FILES) if run.rigid else [])
 
 
 # --------------------------------------------------------------------------------------------
@@ -665,8 +724,9 @@ def figures(df: pd.DataFrame, title: str | None = None, *, max_points: int = 400
         and the x, y, z components of T_i alpha_i vs T_id alpha_id below, N),
         ``control_inputs`` (thrust f_i in N, torque components in N m) and ``trajectories``
         (x-y top view with equal aspect and 3-D view of the load, its reference and every
-        UAV path, m, with start markers and cables at a few sampled times). The figures
-        are not attached to pyplot; they need no display.
+        UAV path, m, with start markers and cables at a few sampled times); a rigid-body
+        load's run adds ``load_attitude`` (roll, pitch, yaw of the load and its attitude
+        error, deg). The figures are not attached to pyplot; they need no display.
 
     Raises
     ------
@@ -676,7 +736,7 @@ def figures(df: pd.DataFrame, title: str | None = None, *, max_points: int = 400
         If a required column is missing.
     """
     run = _Run(df, max_points=max_points, max_uavs=max_uavs, marks=marks, robust=robust)
-    return {key: build(run, title) for key, build in _BUILDERS.items()}
+    return {key: _BUILDERS[key](run, title) for key in _keys(run)}
 
 
 def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
@@ -713,14 +773,15 @@ def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
     list of pathlib.Path
         The files written, in the order of :data:`FIGURE_FILES`: ``01_load_position.png``,
         ``02_uav_positions.png``, ``03_uav_quaternions.png``, ``04_tensions.png``,
-        ``05_control_inputs.png``, ``06_trajectories.png``.
+        ``05_control_inputs.png``, ``06_trajectories.png``, and for a rigid-body load
+        ``07_load_attitude.png``.
     """
     if fmt not in FIGURE_FORMATS:
         raise ValueError(f"fmt: must be one of {', '.join(FIGURE_FORMATS)} (got {fmt!r})")
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
     run = _Run(df, max_points=max_points, max_uavs=max_uavs, marks=marks, robust=robust)
-    keys = list(FIGURE_FILES)
+    keys = _keys(run)
     theirs: list[str] = []
     if worker is not None and parquet is not None and worker.submit(
             parquet, out, _WORKER_KEYS, dpi=dpi, title=title, max_points=max_points, max_uavs=max_uavs,
@@ -737,7 +798,7 @@ def save_figures(df: pd.DataFrame, directory: str | Path, dpi: int = 120, *,
 
 def figure_file(key: str, fmt: str = "png") -> str:
     """File name of figure ``key`` in format ``fmt`` (``04_tensions.svg``)."""
-    return str(Path(FIGURE_FILES[key]).with_suffix("." + fmt))
+    return str(Path({**FIGURE_FILES, **RIGID_FIGURE_FILES}[key]).with_suffix("." + fmt))
 
 
 def _save_one(run: _Run, key: str, out: Path, dpi: int, title: str | None, fmt: str = "png") -> None:
