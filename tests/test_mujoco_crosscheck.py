@@ -254,6 +254,88 @@ def test_slungs_pose_controller_flies_the_mujoco_plank_as_it_flies_slungs():
     assert s["position_mm"] < 2e-3 and s["attitude_deg"] < 1e-4 and s["load_attitude_deg"] < 1e-4
 
 
+def _plank_tilted(duration):
+    """``plank`` starting 3 deg pitched and 2 deg rolled (Z-Y-X), each UAV at its cable's length
+    along the level start's direction, so every cable starts taut; the pose law levels it."""
+    from scipy.spatial.transform import Rotation
+
+    from slung.crosscheck._mujoco import _rotmat
+
+    sc = slung.scenarios.get("plank")
+    q = Rotation.from_euler("ZYX", [0.0, 3.0, 2.0], degrees=True).as_quat()[[3, 0, 1, 2]]
+    r, x0 = np.asarray(sc.load.attachments), np.asarray(sc.team.position)
+    d = (x0 - r) / np.linalg.norm(x0 - r, axis=1, keepdims=True)
+    x = r @ _rotmat(q).T + np.asarray(sc.team.cable_length)[:, None] * d
+    return sc.updated(**{"load.quaternion": q.tolist(), "team.position": x.tolist(), "sim.duration": duration})
+
+
+@pytest.mark.slow
+def test_a_tilted_plank_start_agrees_open_and_closed_loop():
+    """3 s of ``plank`` from a 3.6 deg tilt on taut cables (no taut impulse over 1e-12 N s, least
+    tension 2.3 N). Asked: 1 mm and 0.1 deg. Measured: load 5.8e-5 mm, UAV 3.4e-5 mm, load
+    attitude 2.1e-6 deg, open loop and closed loop alike, tension 1.1e-4 N."""
+    r = slung.simulate(_plank_tilted(3.0))
+    assert r.status == "ok" and np.asarray(r.log["impulse"]).max() < 1e-12
+    q_L = np.asarray(r.log["state"].q_L)
+    assert _angle_deg(q_L[:1], np.array([[1.0, 0, 0, 0]]))[0] > 3.5  # it starts tilted
+    for s in (cc.replay(r).summary(), cc.closed_loop(r).summary()):
+        assert s["position_mm"] < 1e-3 and s["load_attitude_deg"] < 3e-5 and s["tension_N"] < 2e-3
+
+
+@pytest.mark.slow
+def test_box_failure_replays_through_its_released_cable():
+    """``box-failure`` open loop over its 16 s: the MuJoCo tendon of cable 1 lets go at the period
+    slung releases it (8 s). Every other cable stays taut (least tension 0.89 N after the release,
+    no taut impulse over 1e-12 N s). Asked: 1 mm and 0.1 deg. Measured: load 5.7e-5 mm, UAV
+    1.7e-4 mm, load attitude 2.2e-5 deg, tension 1.1e-4 N. Without the release in MuJoCo the
+    replay parts by centimetres and degrees, so the check can tell."""
+    r = slung.simulate(slung.scenarios.get("box-failure"))
+    assert r.status == "ok"
+    t, T = np.asarray(r.log["t"]), np.asarray(r.log["T"])
+    assert T[t >= 8.0, 0].max() == 0.0 and T[t < 8.0, 0].min() > 0.5  # cable 1 pulls until it is released
+    d = cc.replay(r)
+    s = d.summary()
+    assert s["horizon_s"] == pytest.approx(15.999)
+    assert s["position_mm"] < 2e-3 and s["load_attitude_deg"] < 3e-4 and s["tension_N"] < 2e-3
+    assert s["stretch_mm"] < 2e-3  # the released cable's own distance is not a stretch
+    kept = cc.MujocoTeam.release
+    try:
+        cc.MujocoTeam.release = lambda self, i: None
+        off = cc.replay(r, horizon=10.0).summary()
+    finally:
+        cc.MujocoTeam.release = kept
+    assert off["position_mm"] > 1.0 and off["load_attitude_deg"] > 0.1
+
+
+@pytest.mark.slow
+def test_a_tilted_plank_dropped_onto_its_cables_agrees_through_its_taut_events():
+    """``plank`` 3 cm above its place and pitched 3 deg, every cable slack: slung's taut events are
+    cables 1 and 4 together at 0.022 s and all four at 0.078 s. Replayed at a 10 us MuJoCo step over
+    1 s, measured: load 2.8e-3 mm, UAV 2.1e-3 mm, load attitude 4.1e-4 deg (at 100 us: 0.038 mm and
+    5.4e-3 deg). Asked: 1 mm and 0.1 deg."""
+    q = [float(np.cos(np.radians(1.5))), 0.0, float(np.sin(np.radians(1.5))), 0.0]
+    sc = slung.scenarios.get("plank").updated(**{"load.quaternion": q, "load.position": [0.0, 0.0, 0.03],
+                                                 "sim.duration": 1.0})
+    r = slung.simulate(sc)
+    assert r.status == "ok"
+    t, imp = np.asarray(r.log["t"]), np.asarray(r.log["impulse"])
+    assert np.allclose(t[imp.max(1) > 1e-12], [0.022, 0.078])
+    s = cc.replay(r, steps_per_period=100).summary()
+    assert s["position_mm"] < 0.03 and s["load_attitude_deg"] < 4e-3
+
+
+@pytest.mark.slow
+def test_the_closed_loop_refuses_faults():
+    with pytest.raises(slung.ConfigError, match=r"^sc: has \[\[faults\]\]; a released cable is cross-checked"):
+        cc.closed_loop(slung.simulate(slung.scenarios.get("box-failure").updated(**{"sim.duration": 0.01})))
+
+
+def test_a_thrust_loss_stays_refused():
+    thrust = _smooth().updated(faults=[{"agent": 1, "time": 0.5, "kind": "thrust-loss", "fraction": 0.5}])
+    with pytest.raises(slung.ConfigError, match=r"^sc: has real-world effects"):
+        cc.mjcf(thrust)
+
+
 def test_first_divergence_is_the_first_row_past_either_bound():
     t = np.array([0.1, 0.2, 0.3, 0.4])
     z = np.zeros(4)

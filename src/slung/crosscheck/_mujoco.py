@@ -86,7 +86,7 @@ def _check(sc: Scenario) -> None:
         raise ConfigError(f"sc: expected a slung.Scenario, got {type(sc).__name__}")
     from .. import world
 
-    if world.enabled(sc):
+    if world.enabled(sc.updated(faults=[])) or any(f.kind != "release" for f in sc.faults):
         raise ConfigError("sc: has real-world effects ([world]), which the MuJoCo model does not have")
     if sc.sim.cables != "pull-only":
         raise ConfigError(f"sim.cables: the MuJoCo model has pull-only cables only (got {sc.sim.cables!r})")
@@ -270,6 +270,13 @@ class MujocoTeam:
         self.data.ctrl[:] = ctrl.ravel()
         self.mj.mj_forward(self.model, self.data)
         return self.tensions()
+
+    def release(self, i: int) -> None:
+        """Let cable i (0-based) go: its tendon's range becomes unreachable (slung gives a released
+        cable a length of 1e9 m, :data:`slung.world.RELEASED_LENGTH`), so it never pulls again."""
+        from ..world._faults import RELEASED_LENGTH
+
+        self.model.tendon_range[i, 1] = RELEASED_LENGTH
 
     def advance(self) -> None:
         """Advance one control period with the inputs held."""
@@ -470,14 +477,33 @@ def replay(result, *, horizon: float | None = None, steps_per_period: int = STEP
         raise ConfigError("result: a replay needs every control period's row (sim.log_every = 1)")
     rows = _rows(result)
     N = _periods(rows, horizon, sc.sim.control_dt)
+    releases = _releases(sc, rows["t"])
     _start(team, rows)
+    for i in releases.get(0, ()):
+        team.release(i)
     team.set_inputs(rows["f"][0], rows["tau"][0])
     got, T_mj = [], []
     for k in range(N):
         team.advance()
         got.append(team.state())
+        for i in releases.get(k + 1, ()):
+            team.release(i)
         T_mj.append(team.set_inputs(rows["f"][k + 1], rows["tau"][k + 1]))
-    return _deviation(rows["t"][1:N + 1], got, rows, T_mj, np.asarray(sc.team.cable_length), N, _attach(team))
+    L = np.tile(np.asarray(sc.team.cable_length, float), (N, 1))  # row k + 1's lengths; a released cable has none
+    for k, cables in releases.items():
+        L[max(k, 0):, cables] = np.inf
+    return _deviation(rows["t"][1:N + 1], got, rows, T_mj, L, N, _attach(team))
+
+
+def _releases(sc: Scenario, t) -> dict[int, list[int]]:
+    """Row k -> the cables (0-based) released from the period that row k starts: slung's rule, the
+    first control step with t >= time - 1e-9 s (:mod:`slung.world._faults`)."""
+    out: dict[int, list[int]] = {}
+    for f in sc.faults:
+        k = int(np.argmax(t >= f.time - 1e-9)) if np.any(t >= f.time - 1e-9) else None
+        if k is not None:
+            out.setdefault(k, []).append(f.agent - 1)
+    return out
 
 
 def closed_loop(result, *, horizon: float | None = None, steps_per_period: int = STEPS_PER_PERIOD,
@@ -508,6 +534,9 @@ def closed_loop(result, *, horizon: float | None = None, steps_per_period: int =
     sc = result.scenario
     if sc.sim.log_every != 1:
         raise ConfigError("result: the comparison needs every control period's row (sim.log_every = 1)")
+    if sc.faults:
+        raise ConfigError("sc: has [[faults]]; a released cable is cross-checked open loop (replay), where the "
+                          "controller's knowledge of it is in the recorded inputs")
     team = MujocoTeam(sc, steps_per_period=steps_per_period, **kw)
     # the run's own plug-ins (a controller or reference passed to simulate), else the scenario's
     b = result.built if result.built is not None else build(sc)
