@@ -161,8 +161,10 @@ def test_momentum_kept_through_an_impulse():
 
 @pytest.mark.slow
 def test_momentum_kept_through_located_taut_events():
-    """Free flight (g = 0, no thrust) through located taut events (more than a hundred in 0.4 s,
-    the cables snapping taut and slack again at the plank's corners): linear momentum to 1e-12
+    """Free flight (g = 0, no thrust) through located taut events (29 in 0.4 s, the cables snapping
+    taut and slack again at the plank's corners; more than a hundred before a cable within 1e-6 of
+    its length counted as taut, the rocking between corner pairs then being a new event each
+    time): impulses in at least 20 steps, linear momentum to 1e-12
     kg m/s and angular momentum about the origin to 1e-11 kg m^2/s (measured 3e-13); no cable
     ever longer than L (1e-9 m). Every crossing is located here (no ``event_limit``): a step with
     more crossings than it resolves projects an unlocated one, which moves the angular momentum
@@ -176,7 +178,7 @@ def test_momentum_kept_through_located_taut_events():
         return s2, (s2, info)
 
     _, (traj, info) = jax.jit(lambda s0: jax.lax.scan(body, s0, None, length=400))(s)
-    assert int(jnp.sum(info.events)) >= 100 and float(jnp.sum(info.impulse)) > 0
+    assert int(jnp.sum(info.events)) >= 20 and int(jnp.sum(jnp.max(info.impulse, -1) > 0)) >= 20
     assert not bool(jnp.any(info.event_limit))
     lin, ang = jax.vmap(lambda x: rb.momentum(x, p))(traj)
     np.testing.assert_allclose(np.asarray(lin), np.broadcast_to(lin0, lin.shape), rtol=0, atol=1e-12)
