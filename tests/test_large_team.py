@@ -165,15 +165,63 @@ def test_closed_loop_disc_of_100_stays_taut_and_apart():
 def test_default_run_fits_the_output_budget(n):
     """`slung run ring --n N` (20 s) is not refused by the default 4 GB output budget: rows every
     ring_log_every(n) steps (1 up to n = 100, 10 at n = 1000, twice 10^k above it, where the
-    control period halves) keep it under about 0.5 GB; n <= 100 keeps every row."""
+    control period halves, four times 10^k above RING_FASTER_N, where it halves again) keep it
+    under about 0.5 GB; n <= 100 keeps every row."""
     from slung.cli import DEFAULT_MAX_OUTPUT, output_bytes
 
     sc = slung.scenarios.get("ring", n)
-    fast = n > S.RING_FAST_N
-    assert sc.sim.control_dt == S.ring_control_dt(n) == (5e-4 if fast else 1e-3)
+    rate = 4 if n > S.RING_FASTER_N else 2 if n > S.RING_FAST_N else 1  # kHz
+    assert sc.sim.control_dt == S.ring_control_dt(n) == 1e-3 / rate
     assert sc.sim.log_every == S.ring_log_every(n) == \
-        (1 if n <= 100 else 10 ** int(np.ceil(np.log10(n / 100))) * (2 if fast else 1))
+        (1 if n <= 100 else 10 ** int(np.ceil(np.log10(n / 100))) * rate)
     # rows keep their rate: one every 10^k ms
     assert sc.sim.log_every * sc.sim.control_dt == pytest.approx(1e-3 * (1 if n <= 100 else
                                                                          10 ** int(np.ceil(np.log10(n / 100)))))
     assert output_bytes(sc) <= min(DEFAULT_MAX_OUTPUT, 0.5e9 * 1.01)
+
+
+def _largest_intermediate(jaxpr) -> int:
+    """Elements of the largest array any equation of ``jaxpr`` (and its sub-jaxprs) makes."""
+    import jax
+
+    big = 0
+    for e in jaxpr.eqns:
+        for v in e.outvars:
+            big = max(big, int(np.prod(getattr(v.aval, "shape", ()))))
+        for p in e.params.values():
+            for s in (p if isinstance(p, (list, tuple)) else [p]):
+                inner = getattr(s, "jaxpr", s)
+                if isinstance(inner, jax.extend.core.Jaxpr):
+                    big = max(big, _largest_intermediate(inner))
+    return big
+
+
+@pytest.mark.parametrize("batched", [False, True])
+def test_a_piece_holds_no_array_of_every_row_of_a_block(batched):
+    """A piece of 2 kept rows with a row every 100 steps: no array of the traced program holds
+    more than 3 rows' floats (the two-row buffer of a block, the piece's own two rows), whatever
+    log_every, so the program's memory is linear in n (ring's log_every grows with n; stacking a
+    block's rows made it O(n^2): 200 rows of 4.3 MB at n = 10^4)."""
+    import jax
+    import jax.extend  # noqa: F401
+    import jax.numpy as jnp
+
+    from slung.sim._build import build, carry0
+    from slung.sim._step import make_chunk
+
+    every = 100
+    for n in (20, 40):
+        sc = S.get("ring", n).updated(**{"sim.duration": 0.5, "sim.log_every": every})
+        b = build(sc)
+        seen = []
+        fn = make_chunk(b, 2 * every, on_row=seen.append, stop_early=not batched, lanes=batched)
+        c, tr = carry0(b), b.trial()
+        if batched:
+            lane = lambda x: jnp.stack([jnp.asarray(x)] * 2)  # noqa: E731
+            c, tr = jax.tree_util.tree_map(lane, c), jax.tree_util.tree_map(lane, tr)
+            fn = jax.vmap(fn, in_axes=(0, 0, None))
+        jx = jax.make_jaxpr(fn)(c, tr, jnp.asarray(0))
+        row = sum(int(np.prod(np.shape(x))) for x in jax.tree_util.tree_leaves(seen[0]))
+        lanes = 2 if batched else 1
+        assert row > 30 * n  # the row is O(n) itself (60 n + 40 floats with the signals)
+        assert _largest_intermediate(jx.jaxpr) <= 3 * lanes * row, (n, _largest_intermediate(jx.jaxpr), row)

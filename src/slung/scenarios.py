@@ -81,6 +81,12 @@ RING_VALIDATE_N = 2000
 #: integration), and at 2 kHz the 20 s run is ok (load error 0.14 mm RMS after 10 s). The
 #: oscillation starts between n = 1400 and 1450 (benchmarks/ring_control_rate.py).
 RING_FAST_N = 1000
+#: Above this many agents the control period is 0.25 ms. Measured at 2 kHz (0.15 s runs): n = 5000
+#: is ok (second difference of the minimum tension 6e-7 N), n = 7000 oscillates (4e-3 N, minimum
+#: tension 0.011 N) and n = 10^4 stops with event_limit at 0.060 s; at 4 kHz n = 10^4 is ok (1.2e-7 N).
+#: The threshold grows like 1 / control_dt^2 (about 1420 at 1 kHz, 5000-7000 at 2 kHz), so expect
+#: 4 kHz to hold up to about 2 x 10^4 agents (benchmarks/ring_control_rate.py).
+RING_FASTER_N = 5000
 
 
 def _ring_capacity(k: int) -> int:
@@ -291,14 +297,15 @@ def _ring_dict(n: int, positions=None) -> dict:
 
 
 def ring_control_dt(n: int) -> float:
-    """The control period of ``ring(n)``, s: 1 ms up to RING_FAST_N agents, 0.5 ms above (see there).
+    """The control period of ``ring(n)``, s: 1 ms up to RING_FAST_N agents, 0.5 ms up to
+    RING_FASTER_N, 0.25 ms above (see there).
 
     Parameters
     ----------
     n : int
         Number of UAVs of the ring.
     """
-    return 1e-3 if n <= RING_FAST_N else 5e-4
+    return 1e-3 if n <= RING_FAST_N else 5e-4 if n <= RING_FASTER_N else 2.5e-4
 
 
 def ring_log_every(n: int) -> int:

@@ -176,9 +176,26 @@ def make_chunk(b: Built, chunk: int, *, rows: bool = True, on_row=None, stop_ear
         if not rows:
             return jax.lax.fori_loop(0, every, lambda j, c_: body(c_, kb + j, tr)[0], c), None
         # One loop over the block's steps, keeping the first row: the step is compiled once
-        # (peeling the row step off the loop compiled it twice, 14 s instead of 6 s).
-        c, (fl, va) = jax.lax.scan(lambda c_, j: body(c_, kb + j, tr), c, jnp.arange(every))
-        return c, (fl[0], va[0])
+        # (peeling the row step off the loop compiled it twice, 14 s instead of 6 s). The loop
+        # carries two rows, the first step's in slot 0 and the others overwritten in slot 1,
+        # instead of stacking all ``every`` rows and keeping one: ring's log_every grows with n,
+        # so the stack was O(n^2) (n = 10^4: 200 rows of 4.3 MB; n = 10^5: 86 GB).
+        step = jax.make_jaxpr(lambda c_, k: body(c_, k, tr), return_shape=True)
+        closed, shapes = step(c, kb)
+        out_tree = jax.tree_util.tree_structure(shapes)
+        flat_shape = shapes[1][0]
+
+        def one_step(st, j):
+            c_, buf, va = st
+            c_, (fl, v) = jax.tree_util.tree_unflatten(
+                out_tree, jax.core.eval_jaxpr(closed.jaxpr, closed.consts, *jax.tree_util.tree_leaves((c_, kb + j))))
+            first = j == 0
+            buf = jax.lax.dynamic_update_index_in_dim(buf, fl, jnp.where(first, 0, 1), 0)
+            return (c_, buf, jnp.where(first, v, va)), None
+
+        init = (c, jnp.zeros((2,) + flat_shape.shape, flat_shape.dtype), jnp.zeros((), bool))
+        (c, buf, va), _ = jax.lax.scan(one_step, init, jnp.arange(every))
+        return c, (buf[0], va)
 
     R = chunk // every  # kept rows (blocks) per piece
 
