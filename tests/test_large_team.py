@@ -225,3 +225,22 @@ def test_a_piece_holds_no_array_of_every_row_of_a_block(batched):
         lanes = 2 if batched else 1
         assert row > 30 * n  # the row is O(n) itself (60 n + 40 floats with the signals)
         assert _largest_intermediate(jx.jaxpr) <= 3 * lanes * row, (n, _largest_intermediate(jx.jaxpr), row)
+
+
+def test_small_pieces_are_written_as_row_groups_of_at_least_group_rows(tmp_path):
+    """Pieces of fewer than GROUP_ROWS rows are joined into one row group (a group costs about
+    40 us per column whatever its rows, and a large team's piece holds few rows): 10 pieces of 20
+    rows make groups of 80, 80 and 40 rows, and the file equals the one written from memory."""
+    import pyarrow.parquet as pq
+
+    from slung.sim._runner import GROUP_ROWS
+
+    assert GROUP_ROWS == 64
+    sc = S.get("paper-smooth").updated(**{"sim.duration": 0.2})
+    r = slung.simulate(sc, out=tmp_path / "s", chunks=10)
+    assert r.log is None and r.status == "ok"
+    full = slung.simulate(sc)
+    full.save(tmp_path / "f", plots=False)
+    f = pq.ParquetFile(tmp_path / "s" / "trajectory.parquet")
+    assert [f.metadata.row_group(i).num_rows for i in range(f.num_row_groups)] == [80, 80, 40]
+    assert f.read().equals(pq.read_table(tmp_path / "f" / "trajectory.parquet"))

@@ -27,6 +27,12 @@ _MIN_CHUNK = 10_000  # a longer run's piece is a multiple of it; a batched piece
 #: The piece lengths that short unbatched runs share: a run of up to 1000 steps compiles the
 #: 1000-step program, one of up to 10 000 the 10 000-step one (see :func:`shared_chunk`).
 SHARED_CHUNKS = (1_000, _MIN_CHUNK)
+#: The fewest rows of a row group that :func:`write_run` writes (the run's last one may hold
+#: fewer): pieces with fewer rows are joined on the host first. Writing a row group costs about
+#: 40 us per column whatever its rows (pyarrow, 10^5 columns: 3.9 s for 2 rows, 6.2 s for 26), a
+#: row has about 60 n columns and a piece about 64 MiB / row bytes rows, so one group per piece
+#: made a run's writing O(n^2) (n = 10^4: 13 rows a piece, some 15 s a group).
+GROUP_ROWS = 64
 
 
 def shared_chunk(n_steps: int) -> int:
@@ -309,7 +315,8 @@ def simulate(sc: Scenario, *, controller=None, allocation=None, reference=None, 
     sink : callable(Log), optional
         Receives each chunk's rows as it finishes (streaming; see :class:`slung.TrajectoryWriter`).
     out : path, optional
-        Stream the rows to ``out/trajectory.parquet`` (one row group per chunk) and write
+        Stream the rows to ``out/trajectory.parquet`` (one row group per chunk, or per several
+        chunks of fewer than :data:`GROUP_ROWS` rows together) and write
         ``metrics.json`` and ``config.toml`` there at the end; rows are then not kept in memory
         unless ``keep_rows=True``. Figures need the rows: ``Result.save`` writes them. The output
         follows the command line's rules (:mod:`slung._output`): it is written into a hidden
@@ -372,17 +379,29 @@ def _check_scenario(sc, argument: str) -> None:
 
 
 def write_run(runner: Runner, outdir, *, progress=None, sink=None, keep_rows: bool = False):
-    """Run ``runner`` and write ``trajectory.parquet`` (streamed, a row group per chunk),
+    """Run ``runner`` and write ``trajectory.parquet`` (streamed, a row group per chunk, pieces of
+    fewer than :data:`GROUP_ROWS` rows joined into one group),
     ``metrics.json`` and ``config.toml`` into the existing directory ``outdir`` (the command line's
     and :func:`simulate`'s staging directory); returns the :class:`slung.Result`."""
     sc = runner.scenario
     outdir = Path(outdir)
     with TrajectoryWriter(outdir / "trajectory.parquet", sc) as writer:
+        held = []  # pieces not yet written: a row group holds at least GROUP_ROWS rows (or the run's rest)
+
+        def flush():
+            if held:
+                writer(held[0] if len(held) == 1 else
+                       jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *held))
+                held.clear()
+
         def both(log):
-            writer(log)
+            held.append(log)
+            if sum(len(h.t) for h in held) >= GROUP_ROWS:
+                flush()
             if sink is not None:
                 sink(log)
 
         result = runner.run(progress=progress, sink=both, keep_rows=bool(keep_rows))
+        flush()
     result.save(outdir, plots=False, trajectory=False)
     return result
