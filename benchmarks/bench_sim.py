@@ -3,6 +3,7 @@
     python benchmarks/bench_sim.py [--out benchmarks/results/sim.json] [--repeats 5] [--rounds 2]
                                    [--sizes 3,30,300,1000,3000] [--cases paper-smooth,paper-smooth-every10,paper]
                                    [--cost] [--baseline no-defaults|no-compile-options]
+    python benchmarks/bench_sim.py --large 3:2,300:1,3000:0.5,10000:0.2 [--duration 0.2] [--repeats 2]
 
 ``--cases`` also takes ``ring<n>``, ``ring<n>-every10`` and ``ring<n>-lean`` (a large team with rows every
 10 steps, or lean rows).
@@ -56,7 +57,8 @@ def _child(case: str):
         size, _, rows = case[4:].partition("-")
         n = int(size)
         extra = {"": {}, "every10": {"sim.log_every": 10}, "lean": {"sim.log_signals": False}}[rows]
-        sc = slung.scenarios.get("ring", n).updated(**{"sim.duration": 2.0 if n < 1000 else 0.5, **extra})
+        dur = float(os.environ.get("BENCH_DURATION") or (2.0 if n < 1000 else 0.5))
+        sc = slung.scenarios.get("ring", n).updated(**{"sim.duration": dur, **extra})
     else:
         name, n, dur, extra = CASES[case]
         sc = slung.scenarios.get(name, n).updated(**{"sim.duration": dur, **extra})
@@ -87,6 +89,9 @@ def _child(case: str):
         "us_per_step_cpu": statistics.median(cpus) / max(done, 1) * 1e6,
         "real_time_factor": (done * sc.sim.control_dt) / statistics.median(walls),
         "taut_events": int(r.acc.events),
+        "us_per_uav_step": statistics.median(walls) / max(done, 1) / sc.team.n * 1e6,
+        "us_per_uav_step_cpu": statistics.median(cpus) / max(done, 1) / sc.team.n * 1e6,
+        "peak_rss_bytes": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         # XLA's static count for the compiled chunk, each loop body counted once: about one step
         "xla_flops": _cost(runner.compiled, "flops"), "xla_bytes_accessed": _cost(runner.compiled, "bytes accessed"),
     }
@@ -132,6 +137,32 @@ def rows_cost(repeats: int) -> dict:
     return out
 
 
+def large_teams(args) -> None:
+    """``--large``: one fresh process per team size (no compilation cache), the run repeated
+    ``--repeats`` times after a warm one; the figures per UAV and control step, and the peak RSS
+    of the process (program, compile, state and the run's rows, which stay in memory here)."""
+    from _machine import machine
+
+    os.environ["BENCH_DURATION"] = str(args.duration)
+    res = {"machine": machine(), "duration_s": args.duration, "repeats": args.repeats,
+           "note": "wall times on a shared machine; CPU times are the process's own", "sizes": {}}
+    print(f"{'n':>6s} {'steps':>6s} {'compile s':>9s} {'ms/step':>8s} {'us/UAV-step':>11s} {'cpu us/UAV-step':>15s} "
+          f"{'peak RSS GB':>11s} {'status':>8s}")
+    for item in (x for x in args.large.split(",") if x):  # n, or n:duration
+        size, _, dur = item.partition(":")
+        n = int(size)
+        os.environ["BENCH_DURATION"] = dur or str(args.duration)
+        r = _spawn(f"ring{n}", True, args.repeats)
+        res["sizes"][str(n)] = r
+        print(f"{n:6d} {r['steps_done']:6d} {r['compile_s']:9.2f} {r['us_per_step'] / 1e3:8.3f} "
+              f"{r['us_per_uav_step']:11.3f} {r['us_per_uav_step_cpu']:15.3f} {r['peak_rss_bytes'] / 1e9:11.2f} "
+              f"{r['status']:>8s}", flush=True)
+    out = Path(args.out).with_name("large_team.json") if args.out == str(Path(__file__).parent / "results" / "sim.json") \
+        else Path(args.out)
+    out.write_text(json.dumps(res, indent=2) + "\n")
+    print(f"wrote {out}")
+
+
 def _cost(compiled, key):
     try:
         ca = compiled.cost_analysis()
@@ -168,10 +199,17 @@ def main():
     ap.add_argument("--baseline", choices=("no-defaults", "no-compile-options"), default="no-defaults",
                     help="what the second process of each round leaves out: all of slung's XLA defaults "
                          "(SLUNG_XLA_DEFAULTS=0), or only its compile options")
+    ap.add_argument("--large", default=None, metavar="SIZES",
+                    help="only: ring<n> for each n of SIZES (e.g. 3:2,300:1,3000:0.5,10000:0.2: n, or n:simulated s), "
+                         "slung's defaults on, --duration s where a size names none, one process each: compile s, us per UAV and control "
+                         "step (wall and CPU), peak RSS; writes benchmarks/results/large_team.json")
+    ap.add_argument("--duration", type=float, default=0.2, help="simulated s per run for --large")
     ap.add_argument("--child", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         return _child(args.child)
+    if args.large:
+        return large_teams(args)
     if args.rows_cost:
         from _machine import machine
 

@@ -233,7 +233,7 @@ def test_small_pieces_are_written_as_row_groups_of_at_least_group_rows(tmp_path)
     rows make groups of 80, 80 and 40 rows, and the file equals the one written from memory."""
     import pyarrow.parquet as pq
 
-    from slung.sim._runner import GROUP_ROWS
+    from slung.sim._writing import GROUP_ROWS
 
     assert GROUP_ROWS == 64
     sc = S.get("paper-smooth").updated(**{"sim.duration": 0.2})

@@ -3,17 +3,24 @@ that refuses one the machine cannot hold.
 
 The model (bytes of peak resident memory of the process)::
 
-    peak = BASE + PER_AGENT * n + PER_AGENT2 * n^2        the program, its compile and its state
-         + 3 * rows_on_device * row_bytes                 a piece's rows: on the device, on the host, written
+    peak = BASE + PER_AGENT * n                          the program, its compile and its state
+         + (rows_on_device + 2 * rows_held) * row_bytes   a piece's rows on the device; a row group's on
+                                                          the host and as written columns
+         + META_BYTES * columns * groups                  what the Parquet writer keeps per column and
+                                                          row group until it closes the file
          + 2 * rows_total * row_bytes   (figures only)     every row kept in memory for the plots
          + 3 * latency * state_bytes                      the sensor ring buffer (in, out, packed carry)
 
 with ``row_bytes = 8 * (60 n + 40)`` (a row with the controller's signals; half without),
-``state_bytes = 8 * (13 n + 6)`` and ``rows_on_device`` the rows of one piece (at most about
-64 MiB of them, or one row when a row is larger). A sweep holds ``lanes`` trials at once
-(``--batch``, rounded up to whole tiles) with the per-agent, row and buffer terms per lane.
+``state_bytes = 8 * (13 n + 6)``, ``rows_on_device`` the rows of one piece (at most about
+64 MiB of them, or one row when a row is larger), ``rows_held`` those of one row group (whole
+pieces, at least GROUP_ROWS rows or the run's rest; see ``slung.sim.write_run``),
+``columns = 30 n + 11`` and ``groups`` the run's row groups. Every term is linear in n for a
+given number of rows (the rows of a piece fall like 1 / n, which is why groups join pieces).
+A sweep holds ``lanes`` trials at once (``--batch``, rounded up to whole tiles) with the
+per-agent, row and buffer terms per lane (its trials write no trajectory).
 
-BASE, PER_AGENT and PER_AGENT2 were fitted to the peak RSS (``/usr/bin/time -f %M``) of
+BASE and PER_AGENT were fitted to the peak RSS (``/usr/bin/time -f %M``) of
 ``slung run ring --n N --duration 0.05 --no-plots`` (no compilation cache) on an AMD EPYC, 2 cores,
 jax CPU; see ``docs/memory.md`` for the measurements and the model's error there.
 
@@ -32,22 +39,26 @@ from ._config import ConfigError
 
 MAX_MEMORY_ENV = "SLUNG_MAX_MEMORY"
 
-#: Peak RSS measured (B) of ``slung run ring --n N --duration D --no-plots``, no compilation cache,
-#: AMD EPYC (2 cores, shared), jax CPU: D = 0.05 s, and 0.01 s at n = 10^4 (20 control steps).
-CALIBRATION = {100: 520460 * 1024, 1000: 647876 * 1024, 3000: 1014768 * 1024, 10_000: 1925368 * 1024}
-#: Measured after the fit, to check its extrapolation (D = 0.002 s, 4 control steps): +4.5 %.
-VALIDATION = {30_000: 4602344 * 1024}
-#: Fitted constants of the model (module docstring; least squares on CALIBRATION), B and B per
-#: agent; no n^2 term is needed (a quadratic through the first three points was off by 70 % at 10^4).
-BASE = 5.42e8
-PER_AGENT = 1.446e5
-PER_AGENT2 = 0.0
-#: The model's largest relative error on CALIBRATION (measured: -5.7 % .. +5.8 %), rounded up.
+#: Peak RSS measured (B) of ``slung run ring --n N --duration 0.05 --no-plots``, no compilation
+#: cache, AMD EPYC (2 cores, shared with other work, load average 7 to 11), jax CPU.
+CALIBRATION = {100: 558848 * 1024, 1000: 658104 * 1024, 3000: 934788 * 1024, 10_000: 1690360 * 1024}
+#: Measured after the fit, to check its extrapolation (D = 0.002 s, 8 control steps): +4.2 %.
+VALIDATION = {30_000: 3834004 * 1024}
+#: Fitted constants of the model (module docstring; least squares on CALIBRATION less the rows,
+#: writer and latency terms), B and B per agent. No n^2 term: every array of the program is O(n).
+BASE = 5.66e8
+PER_AGENT = 9.2e4
+#: The model's largest relative error on CALIBRATION (measured: -4.1 % .. +2.3 %), rounded up.
 MODEL_ERROR = 0.10
 #: Rows held on the device per piece, at most (slung.sim._runner._ROW_BYTES).
 ROW_BYTES_ON_DEVICE = 64 * 2**20
 #: A run's pieces are multiples of this many control steps (slung.sim._runner._MIN_CHUNK).
 MIN_CHUNK = 10_000
+#: The fewest rows of a written row group (slung.sim._writing.GROUP_ROWS).
+GROUP_ROWS = 64
+#: What pyarrow's Parquet writer keeps per column and row group until it closes the file, B
+#: (measured: 35-45 MB more peak RSS per row group of 5 x 10^4 columns, and its footer at close).
+META_BYTES = 800
 
 
 def row_bytes(n: int, signals: bool = True) -> int:
@@ -60,9 +71,16 @@ def state_bytes(n: int) -> int:
     return 8 * (13 * n + 6)
 
 
-def terms(sc, lanes: int = 1, keep_rows: bool = False) -> dict[str, float]:
-    """The model's terms for a scenario, B: ``program`` (base and per agent), ``rows`` (one piece's rows,
-    and every row when ``keep_rows``), ``latency`` (the sensor buffer). ``lanes`` trials at once."""
+def columns(n: int) -> int:
+    """Columns of the trajectory table of n agents (30 per UAV, 11 for the time and the load)."""
+    return 30 * n + 11
+
+
+def terms(sc, lanes: int = 1, keep_rows: bool = False, writes: bool = True) -> dict[str, float]:
+    """The model's terms for a scenario, B: ``program`` (base and per agent), ``rows`` (one piece's
+    rows, a row group's, and every row when ``keep_rows``), ``writer`` (the Parquet writer's
+    metadata; ``writes``: the run writes its trajectory, as ``slung run`` does), ``latency`` (the
+    sensor buffer). ``lanes`` trials at once (a sweep's, which write no trajectory)."""
     n = sc.team.n
     steps = max(1, round(sc.sim.duration / sc.sim.control_dt))
     every = max(1, min(int(sc.sim.log_every), steps))
@@ -70,9 +88,11 @@ def terms(sc, lanes: int = 1, keep_rows: bool = False) -> dict[str, float]:
     total_rows = -(-steps // every)
     piece_rows = min(total_rows, -(-min(steps, MIN_CHUNK) // every) if steps > MIN_CHUNK else total_rows)
     piece_rows = max(1, min(piece_rows, ROW_BYTES_ON_DEVICE // rb))
-    rows = 3 * piece_rows * rb + (2 * total_rows * rb if keep_rows else 0)
+    held = min(total_rows, piece_rows * -(-GROUP_ROWS // piece_rows)) if writes else piece_rows
+    rows = (piece_rows + 2 * held) * rb + (2 * total_rows * rb if keep_rows else 0)
+    writer = META_BYTES * columns(n) * -(-total_rows // held) if writes else 0.0
     latency = 3 * int(sc.sensors.latency) * state_bytes(n)
-    return {"program": BASE + lanes * (PER_AGENT * n + PER_AGENT2 * n * n), "rows": lanes * rows,
+    return {"program": BASE + lanes * PER_AGENT * n, "rows": lanes * rows, "writer": writer,
             "latency": lanes * latency}
 
 
@@ -84,7 +104,7 @@ def estimate(sc, lanes: int = 1, keep_rows: bool = False) -> float:
 def estimate_agents(n: int) -> float:
     """A lower bound of any run of n agents, B (the program's term alone): what ``--n`` needs
     before the scenario is even built (building 10^6 agents takes a minute)."""
-    return BASE + PER_AGENT * n + PER_AGENT2 * n * n
+    return BASE + PER_AGENT * n
 
 
 def available() -> tuple[float, str]:
@@ -146,7 +166,7 @@ def _field(t: dict, sc) -> tuple[str, str]:
     big = max(t, key=t.get)
     if big == "latency":
         return "sensors.latency", "shorten sensors.latency"
-    if big == "rows":
+    if big in ("rows", "writer"):
         return "sim.log_every", "raise sim.log_every or shorten sim.duration"
     return "team.n", "use fewer agents"
 
@@ -170,7 +190,7 @@ def check_sweep(spec, lanes: int, max_memory: str | None) -> float:
     tile = max(1, int(spec.tile))
     lanes = max(tile, -(-max(1, int(lanes)) // tile) * tile)
     lanes = min(lanes, -(-spec.n_trials // tile) * tile)
-    t = terms(spec.base, lanes, keep_rows=bool(spec.certify))
+    t = terms(spec.base, lanes, keep_rows=bool(spec.certify), writes=False)
     need = sum(t.values())
     if need > budget:
         field, advice = _field(t, spec.base)

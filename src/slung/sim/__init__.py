@@ -14,7 +14,8 @@ One concept per module, in pipeline order:
 - :mod:`._batching`: the lane-last plant and controller of batched programs;
 - :mod:`._packing`: pytrees packed into single vectors for the compiled program;
 - :mod:`._program`: the compiled programs and their cache;
-- :mod:`._runner`: the host loop (:class:`Runner`, :func:`simulate`).
+- :mod:`._runner`: the host loop (:class:`Runner`, :func:`simulate`);
+- :mod:`._writing`: a run streamed to its output directory (:func:`write_run`).
 
 Static and per-trial parts
 --------------------------
@@ -44,7 +45,8 @@ finite). Rows and metrics only ever see finite values.
 
 from ._build import build, carry0
 from ._packing import Packer, SharedRef, unpack_rows
-from ._runner import SHARED_CHUNKS, Runner, shared_chunk, simulate, write_run
+from ._runner import SHARED_CHUNKS, Runner, shared_chunk, simulate
+from ._writing import write_run
 from ._step import control_period, fold_status, make_chunk, status_code
 from ._types import (DIVERGED, EVENT_LIMIT, LCP_FAILED, OK, STATUS, STATUS_MESSAGES, Acc, Built, Carry, Flags, Log,
                      SimParams, Trial)

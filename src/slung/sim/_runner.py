@@ -14,25 +14,20 @@ import jax
 import numpy as np
 
 from .._config import Scenario
-from .._result import Result, TrajectoryWriter
+from .._result import Result
 from ..errors import ConfigError
 from ._build import build, carry0 as _carry0
 from ._packing import _valid_rows, unpack_rows
 from . import _program
 from ._program import _compiled, _layout_key
 from ._types import OK, STATUS, Built
+from ._writing import GROUP_ROWS, write_run  # noqa: F401  (GROUP_ROWS: simulate's docstring)
 
 _ROW_BYTES = 64 * 2**20  # rows held on the device per chunk, at most
 _MIN_CHUNK = 10_000  # a longer run's piece is a multiple of it; a batched piece has at least as many (or the whole run)
 #: The piece lengths that short unbatched runs share: a run of up to 1000 steps compiles the
 #: 1000-step program, one of up to 10 000 the 10 000-step one (see :func:`shared_chunk`).
 SHARED_CHUNKS = (1_000, _MIN_CHUNK)
-#: The fewest rows of a row group that :func:`write_run` writes (the run's last one may hold
-#: fewer): pieces with fewer rows are joined on the host first. Writing a row group costs about
-#: 40 us per column whatever its rows (pyarrow, 10^5 columns: 3.9 s for 2 rows, 6.2 s for 26), a
-#: row has about 60 n columns and a piece about 64 MiB / row bytes rows, so one group per piece
-#: made a run's writing O(n^2) (n = 10^4: 13 rows a piece, some 15 s a group).
-GROUP_ROWS = 64
 
 
 def shared_chunk(n_steps: int) -> int:
@@ -376,32 +371,3 @@ def _check_scenario(sc, argument: str) -> None:
     if not isinstance(sc, Scenario):
         hint = f" (slung.run({sc!r}) takes a name or a file)" if isinstance(sc, (str, os.PathLike)) else ""
         raise ConfigError(f"{argument}: expected a slung.Scenario, got {type(sc).__name__}{hint}")
-
-
-def write_run(runner: Runner, outdir, *, progress=None, sink=None, keep_rows: bool = False):
-    """Run ``runner`` and write ``trajectory.parquet`` (streamed, a row group per chunk, pieces of
-    fewer than :data:`GROUP_ROWS` rows joined into one group),
-    ``metrics.json`` and ``config.toml`` into the existing directory ``outdir`` (the command line's
-    and :func:`simulate`'s staging directory); returns the :class:`slung.Result`."""
-    sc = runner.scenario
-    outdir = Path(outdir)
-    with TrajectoryWriter(outdir / "trajectory.parquet", sc) as writer:
-        held = []  # pieces not yet written: a row group holds at least GROUP_ROWS rows (or the run's rest)
-
-        def flush():
-            if held:
-                writer(held[0] if len(held) == 1 else
-                       jax.tree_util.tree_map(lambda *xs: np.concatenate(xs), *held))
-                held.clear()
-
-        def both(log):
-            held.append(log)
-            if sum(len(h.t) for h in held) >= GROUP_ROWS:
-                flush()
-            if sink is not None:
-                sink(log)
-
-        result = runner.run(progress=progress, sink=both, keep_rows=bool(keep_rows))
-        flush()
-    result.save(outdir, plots=False, trajectory=False)
-    return result
