@@ -50,3 +50,13 @@ def _scaled(sc, n):
 
     team = types.SimpleNamespace(n=n)
     return types.SimpleNamespace(team=team, sim=sc.sim, sensors=sc.sensors)
+
+
+def test_the_model_holds_for_the_default_20_s_run_of_ten_thousand_agents():
+    """The measured peak RSS of `slung run ring --n 10000 --no-plots` (20 s, 4 row groups of
+    3 x 10^5 columns) is within the model's error; without the writer's and the row group's terms
+    the model gave 2.2 GB (-30 %)."""
+    for n, rss in _memory.VALIDATION_FULL.items():
+        sc = slung.scenarios.get("ring", n)
+        assert sc.sim.duration == 20.0
+        assert abs(_memory.estimate(sc) - rss) <= _memory.MODEL_ERROR * rss, (_memory.estimate(sc), rss)

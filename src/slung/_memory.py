@@ -44,6 +44,9 @@ MAX_MEMORY_ENV = "SLUNG_MAX_MEMORY"
 CALIBRATION = {100: 558848 * 1024, 1000: 658104 * 1024, 3000: 934788 * 1024, 10_000: 1690360 * 1024}
 #: Measured after the fit, to check its extrapolation (D = 0.002 s, 8 control steps): +4.2 %.
 VALIDATION = {30_000: 3834004 * 1024}
+#: The default 20 s run, measured after the fit (``slung run ring --n 10000 --no-plots``: 80 000
+#: control steps, 200 rows in 4 row groups): +1.0 %.
+VALIDATION_FULL = {10_000: 3031332 * 1024}
 #: Fitted constants of the model (module docstring; least squares on CALIBRATION less the rows,
 #: writer and latency terms), B and B per agent. No n^2 term: every array of the program is O(n).
 BASE = 5.66e8
