@@ -255,6 +255,8 @@ def ring(n: int = 12) -> Scenario:
       agent type whatever n (:mod:`slung.certify`; the formation does not enter its error
       dynamics, only the disturbance bounds).
     * Above 100 agents the trajectory keeps a row every :func:`ring_log_every` steps.
+    * The control period is :func:`ring_control_dt`'s: 1 ms, 0.5 ms above RING_FAST_N agents and
+      0.25 ms above RING_FASTER_N, where a slower loop starts a period-two tension oscillation.
 
     Parameters
     ----------
