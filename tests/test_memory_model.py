@@ -60,3 +60,17 @@ def test_the_model_holds_for_the_default_20_s_run_of_ten_thousand_agents():
         sc = slung.scenarios.get("ring", n)
         assert sc.sim.duration == 20.0
         assert abs(_memory.estimate(sc) - rss) <= _memory.MODEL_ERROR * rss, (_memory.estimate(sc), rss)
+
+
+def test_the_model_holds_at_a_hundred_thousand_agents():
+    """`slung run ring --n 100000 --duration 0.001 --no-plots` ran (status ok) at the measured peak
+    RSS, within the model's error; the scenario is described, not built (building takes seconds)."""
+    import types
+
+    from slung import scenarios as S
+
+    for n, rss in _memory.VALIDATION_LARGE.items():
+        sim = types.SimpleNamespace(duration=0.001, control_dt=S.ring_control_dt(n), log_every=S.ring_log_every(n),
+                                    log_signals=True)
+        sc = types.SimpleNamespace(team=types.SimpleNamespace(n=n), sim=sim, sensors=types.SimpleNamespace(latency=0))
+        assert abs(_memory.estimate(sc) - rss) <= _memory.MODEL_ERROR * rss, (_memory.estimate(sc), rss)

@@ -47,6 +47,9 @@ VALIDATION = {30_000: 3834004 * 1024}
 #: The default 20 s run, measured after the fit (``slung run ring --n 10000 --no-plots``: 80 000
 #: control steps, 200 rows in 4 row groups): +1.0 %.
 VALIDATION_FULL = {10_000: 3031332 * 1024}
+#: ``slung run ring --n 100000 --duration 0.001 --no-plots`` (4 control steps, one row of 3 x 10^6
+#: columns), measured after the fit: +5.8 %.
+VALIDATION_LARGE = {100_000: 11364544 * 1024}
 #: Fitted constants of the model (module docstring; least squares on CALIBRATION less the rows,
 #: writer and latency terms), B and B per agent. No n^2 term: every array of the program is O(n).
 BASE = 5.66e8
