@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import jax
@@ -43,6 +44,8 @@ def write_run(runner, outdir, *, progress=None, sink=None, keep_rows: bool = Fal
                 sink(log)
 
         result = runner.run(progress=progress, sink=both, keep_rows=bool(keep_rows))
+        t0 = time.perf_counter()
         flush()
+        result.wall_time += time.perf_counter() - t0  # the run's time includes its rows' writing, as streamed
     result.save(outdir, plots=False, trajectory=False)
     return result
