@@ -14,13 +14,14 @@ import jax
 import numpy as np
 
 from .._config import Scenario
-from .._result import Result, TrajectoryWriter
+from .._result import Result
 from ..errors import ConfigError
 from ._build import build, carry0 as _carry0
 from ._packing import _valid_rows, unpack_rows
 from . import _program
 from ._program import _compiled, _layout_key
 from ._types import OK, STATUS, Built
+from ._writing import GROUP_ROWS, write_run  # noqa: F401  (GROUP_ROWS: simulate's docstring)
 
 _ROW_BYTES = 64 * 2**20  # rows held on the device per chunk, at most
 _MIN_CHUNK = 10_000  # a longer run's piece is a multiple of it; a batched piece has at least as many (or the whole run)
@@ -309,7 +310,8 @@ def simulate(sc: Scenario, *, controller=None, allocation=None, reference=None, 
     sink : callable(Log), optional
         Receives each chunk's rows as it finishes (streaming; see :class:`slung.TrajectoryWriter`).
     out : path, optional
-        Stream the rows to ``out/trajectory.parquet`` (one row group per chunk) and write
+        Stream the rows to ``out/trajectory.parquet`` (one row group per chunk, or per several
+        chunks of fewer than :data:`GROUP_ROWS` rows together) and write
         ``metrics.json`` and ``config.toml`` there at the end; rows are then not kept in memory
         unless ``keep_rows=True``. Figures need the rows: ``Result.save`` writes them. The output
         follows the command line's rules (:mod:`slung._output`): it is written into a hidden
@@ -369,20 +371,3 @@ def _check_scenario(sc, argument: str) -> None:
     if not isinstance(sc, Scenario):
         hint = f" (slung.run({sc!r}) takes a name or a file)" if isinstance(sc, (str, os.PathLike)) else ""
         raise ConfigError(f"{argument}: expected a slung.Scenario, got {type(sc).__name__}{hint}")
-
-
-def write_run(runner: Runner, outdir, *, progress=None, sink=None, keep_rows: bool = False):
-    """Run ``runner`` and write ``trajectory.parquet`` (streamed, a row group per chunk),
-    ``metrics.json`` and ``config.toml`` into the existing directory ``outdir`` (the command line's
-    and :func:`simulate`'s staging directory); returns the :class:`slung.Result`."""
-    sc = runner.scenario
-    outdir = Path(outdir)
-    with TrajectoryWriter(outdir / "trajectory.parquet", sc) as writer:
-        def both(log):
-            writer(log)
-            if sink is not None:
-                sink(log)
-
-        result = runner.run(progress=progress, sink=both, keep_rows=bool(keep_rows))
-    result.save(outdir, plots=False, trajectory=False)
-    return result
