@@ -156,6 +156,9 @@ class Pose(Controller):
         The UAVs' attitude law; default ``gains.attitude.law``.
     alpha_rate_term : bool
         Keep the -k_d L_i dalpha_id term of the UAV law (``gains.uav.alpha_rate_term``).
+    feedforward : str
+        The UAV law's acceleration feed-forward (``gains.uav.feedforward``, see
+        :func:`slung.control.uav_law`).
     wrench : str
         ``"min-norm"`` (the wrench split through the grasp matrix) or ``"qp"`` (the wrench QP
         with tension, cone, thrust and separation rows, :func:`slung.allocation.wrench_qp`),
@@ -165,6 +168,7 @@ class Pose(Controller):
 
     attitude: Any = None
     alpha_rate_term: bool = True
+    feedforward: str = "load"
     wrench: str = "min-norm"
 
     def specialise(self, sc, allocate=None, attitude=None) -> "Pose":
@@ -179,7 +183,8 @@ class Pose(Controller):
                                   f'("paper", "min-norm"), not "{allocate.objective}"')
             wrench = "qp"
         return dataclasses.replace(self, attitude=adapt(self.attitude or attitude, AttitudeLaw, "attitude"),
-                                   alpha_rate_term=bool(resolve(sc).gains.uav.alpha_rate_term), wrench=wrench)
+                                   alpha_rate_term=bool(resolve(sc).gains.uav.alpha_rate_term),
+                                   feedforward=resolve(sc).gains.uav.feedforward, wrench=wrench)
 
     def init(self, sc, plant):
         from ..errors import ConfigError
@@ -283,7 +288,7 @@ class Pose(Controller):
         # each UAV's reference: its desired attachment point p_id = x_Ld + R_d(psi(t)) r_i and derivatives
         offs = _derivs(lambda tt: pp.r @ _rz(yaw_profile(tt, pp.yaw)).T, jnp.asarray(t, float), 3)
         ref_i = jnp.stack([ref[k][None, :] + offs[k] for k in range(4)] + [jnp.broadcast_to(ref[4], (n, 3))])
-        uo = uav_law(ref_i, s, p, mem, al, None, alpha_rate_term=self.alpha_rate_term)
+        uo = uav_law(ref_i, s, p, mem, al, None, alpha_rate_term=self.alpha_rate_term, feedforward=self.feedforward)
 
         f_d, q_d, w_d, tau = thrust_and_attitude(self.attitude, uo, s, p)
 
