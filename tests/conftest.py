@@ -173,11 +173,49 @@ SLOW_TESTS = frozenset({
 })
 
 
+#: Modules whose tests ``--dist loadgroup`` may hand to different processes one by one: their tests
+#: share no module fixture (tests that share a run say so with an ``xdist_group`` mark of their own).
+#: Every other module is one unit of work, run in one process in file order, as its module fixtures
+#: and its order-dependent tests (the documentation's runnable blocks) need.
+SPLIT_MODULES = ("test_examples.py",)
+
+#: The longest units of work of the slow, browser and docs tiers, longest first (seconds measured on
+#: this project's 2-core machine, ``pytest -m "slow or browser or docs" -n 2 --durations=0``, with
+#: both processes busy). ``--dist loadgroup --no-loadscope-reorder`` hands units out in collection
+#: order, so these start first and the short ones fill in around them (longest processing time
+#: first): no long unit is left to run alone at the end while the other process idles.
+LONG_UNITS = (
+    "robustness-sweep",
+    "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study_qp.toml]",
+    "test_docs.py",
+    "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study.toml]",
+    "test_qp_allocation.py",
+)
+
+
+def _unit(item) -> str:
+    """The unit of work of ``--dist loadgroup`` that an item belongs to (its ``xdist_group``)."""
+    mark = item.get_closest_marker("xdist_group")
+    if mark is not None:
+        return str(mark.args[0] if mark.args else mark.kwargs.get("name"))
+    if item.path.name in SPLIT_MODULES:
+        return f"{item.path.name}::{item.name}"
+    return item.path.name
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
-    """Tier markers for whole modules (before ``-m`` deselects)."""
+    """Tier markers for whole modules (before ``-m`` deselects); under ``--dist loadgroup`` each
+    item's unit of work (an ``xdist_group``), the longest units first."""
     for item in items:
         if item.path.name in DOCS_MODULES:
             item.add_marker(pytest.mark.docs)
         if f"{item.path.name}::{getattr(item, 'originalname', item.name)}" in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
+    if getattr(config.option, "dist", "no") != "loadgroup":
+        return
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None and item.path.name not in SPLIT_MODULES:
+            item.add_marker(pytest.mark.xdist_group(item.path.name))
+    rank = {unit: i for i, unit in enumerate(LONG_UNITS)}
+    items.sort(key=lambda item: rank.get(_unit(item), len(rank)))  # stable: file order otherwise

@@ -93,13 +93,34 @@ def _reduced(path):
     return data
 
 
+#: The reduced robustness sweep is run once and read by two tests, which therefore run in one
+#: process under ``--dist loadgroup`` (tests/conftest.py).
+SHARED_RUN = pytest.mark.xdist_group("robustness-sweep")
+
+
+@pytest.fixture(scope="module")
+def reduced_run(tmp_path_factory):
+    """``reduced_run(path)``: (the reduced spec, its table, its output folder), the sweep run once
+    per process and module, and shared by every test that asks for the same spec."""
+    runs = {}
+
+    def run(path):
+        if path.name not in runs:
+            data = _reduced(path)
+            out = tmp_path_factory.mktemp(path.stem) / "out"
+            runs[path.name] = (data, slung.sweep(data, out), out)
+        return runs[path.name]
+
+    return run
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("path", SWEEPS, ids=[p.name for p in SWEEPS])
-def test_sweep_spec_runs_at_reduced_size(path, tmp_path):
+@pytest.mark.parametrize("path", [pytest.param(p, marks=SHARED_RUN) if p.name == "robustness.toml" else p
+                                  for p in SWEEPS], ids=[p.name for p in SWEEPS])
+def test_sweep_spec_runs_at_reduced_size(path, reduced_run):
     """The spec with 2 trials per grid point over 1 s: every trial has a status and the success
     metric the spec names, and every trial of the reduced study flies (status ok)."""
-    data = _reduced(path)
-    table = slung.sweep(data, tmp_path / "out")
+    data, table, _ = reduced_run(path)
     points = int(np.prod([len(v) for v in data.get("grid", {}).values()]))
     assert len(table) == 2 * points
     if path.name in SHOWS_FAILURES:  # rows of printed gains, which fail by design in that world
@@ -120,13 +141,15 @@ def test_scenario_examples_fly():
 
 
 @pytest.mark.slow
-def test_robustness_table_reads_a_sweep(tmp_path, capsys):
-    """examples/robustness_table.py prints a Markdown table from the reduced robustness sweep."""
+@SHARED_RUN
+def test_robustness_table_reads_a_sweep(reduced_run, capsys):
+    """examples/robustness_table.py prints a Markdown table from the reduced robustness sweep (the
+    run test_sweep_spec_runs_at_reduced_size checks, made once)."""
     import sys
 
     spec = next(p for p in SWEEPS if p.name == "robustness.toml")
-    out = tmp_path / "out"
-    slung.sweep(_reduced(spec), out)
+    data, _, out = reduced_run(spec)
+    capsys.readouterr()  # what the sweep printed, if this test ran it
     argv = sys.argv
     try:
         sys.argv = ["robustness_table.py", str(out)]
@@ -135,3 +158,5 @@ def test_robustness_table_reads_a_sweep(tmp_path, capsys):
         sys.argv = argv
     text = capsys.readouterr().out
     assert "|" in text and "---" in text, text[:500]
+    rows = [line for line in text.splitlines() if line.startswith("| ") and not line.startswith("| controller")]
+    assert len(rows) == int(np.prod([len(v) for v in data["grid"].values()])), text[:500]  # a row per point
