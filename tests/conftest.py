@@ -187,6 +187,7 @@ SPLIT_MODULES = ("test_examples.py",)
 LONG_UNITS = (
     "robustness-sweep",
     "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study_qp.toml]",
+    "mkdocs-build",
     "test_docs.py",
     "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study.toml]",
     "test_qp_allocation.py",
@@ -212,7 +213,8 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.docs)
         if f"{item.path.name}::{getattr(item, 'originalname', item.name)}" in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
-    if getattr(config.option, "dist", "no") != "loadgroup":
+    # an xdist worker runs with dist "no" and loadgroup set (xdist.remote)
+    if not (getattr(config.option, "loadgroup", False) or getattr(config.option, "dist", "no") == "loadgroup"):
         return
     for item in items:
         if item.get_closest_marker("xdist_group") is None and item.path.name not in SPLIT_MODULES:

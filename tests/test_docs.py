@@ -178,6 +178,7 @@ def _check_gallery(site):
     assert re.search(r"slung run paper-smooth \(exit 0\): ok", text)
 
 
+@pytest.mark.xdist_group("mkdocs-build")  # shares nothing with the blocks: its own unit of work in CI
 def test_mkdocs_build_strict(tmp_path):
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
     p = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(tmp_path / "site")],
