@@ -177,20 +177,24 @@ SLOW_TESTS = frozenset({
 #: share no module fixture (tests that share a run say so with an ``xdist_group`` mark of their own).
 #: Every other module is one unit of work, run in one process in file order, as its module fixtures
 #: and its order-dependent tests (the documentation's runnable blocks) need.
-SPLIT_MODULES = ("test_examples.py",)
+SPLIT_MODULES = ("test_examples.py", "test_qp_allocation.py")
 
-#: The longest units of work of the slow, browser and docs tiers, longest first (seconds measured on
-#: this project's 2-core machine, ``pytest -m "slow or browser or docs" -n 2 --durations=0``, with
-#: both processes busy). ``--dist loadgroup --no-loadscope-reorder`` hands units out in collection
-#: order, so these start first and the short ones fill in around them (longest processing time
-#: first): no long unit is left to run alone at the end while the other process idles.
+#: The longest units of work of the slow, browser and docs tiers, longest first. Measured
+#: 2026-12-25 with ``pytest -m "slow or browser or docs" -n 2 --dist loadgroup --no-loadscope-reorder``
+#: on this project's 2-core machine while other work loaded it (load average 8; the three sweeps took
+#: 3.4 to 3.8 times as long as in the previous CI log): the robustness sweep 1103 s, test_qp_allocation.py 842 s of its
+#: 15 tests (its cvxpy oracle 325 s, the ring of 12 in closed loop 206 s), the runnable blocks of test_docs.py over 550 s, the two wind studies 441 s and 407 s; the
+#: mkdocs build took 170 s in CI. ``--dist loadgroup --no-loadscope-reorder`` hands units out in
+#: collection order, so these start first and the short ones fill in around them (longest
+#: processing time first): no long unit is left to run alone at the end while the other process idles.
 LONG_UNITS = (
     "robustness-sweep",
-    "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study_qp.toml]",
-    "mkdocs-build",
     "test_docs.py",
+    "test_qp_allocation.py::test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances",
+    "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study_qp.toml]",
     "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study.toml]",
-    "test_qp_allocation.py",
+    "test_qp_allocation.py::test_closed_loop_ring_12_keeps_tension_bounds_and_separation",
+    "mkdocs-build",
 )
 
 
