@@ -173,11 +173,55 @@ SLOW_TESTS = frozenset({
 })
 
 
+#: Modules whose tests ``--dist loadgroup`` may hand to different processes one by one: their tests
+#: share no module fixture (tests that share a run say so with an ``xdist_group`` mark of their own).
+#: Every other module is one unit of work, run in one process in file order, as its module fixtures
+#: and its order-dependent tests (the documentation's runnable blocks) need.
+SPLIT_MODULES = ("test_examples.py", "test_qp_allocation.py")
+
+#: The longest units of work of the slow, browser and docs tiers, longest first. Measured
+#: 2026-12-25 with ``pytest -m "slow or browser or docs" -n 2 --dist loadgroup --no-loadscope-reorder``
+#: on this project's 2-core machine while other work loaded it (load average 8; the three sweeps took
+#: 3.4 to 3.8 times as long as in the previous CI log): the robustness sweep 1103 s, test_qp_allocation.py 842 s of its
+#: 15 tests (its cvxpy oracle 325 s, the ring of 12 in closed loop 206 s), the runnable blocks of test_docs.py over 550 s, the two wind studies 441 s and 407 s; the
+#: mkdocs build took 170 s in CI. ``--dist loadgroup --no-loadscope-reorder`` hands units out in
+#: collection order, so these start first and the short ones fill in around them (longest
+#: processing time first): no long unit is left to run alone at the end while the other process idles.
+LONG_UNITS = (
+    "robustness-sweep",
+    "test_docs.py",
+    "test_qp_allocation.py::test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances",
+    "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study_qp.toml]",
+    "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study.toml]",
+    "test_qp_allocation.py::test_closed_loop_ring_12_keeps_tension_bounds_and_separation",
+    "mkdocs-build",
+)
+
+
+def _unit(item) -> str:
+    """The unit of work of ``--dist loadgroup`` that an item belongs to (its ``xdist_group``)."""
+    mark = item.get_closest_marker("xdist_group")
+    if mark is not None:
+        return str(mark.args[0] if mark.args else mark.kwargs.get("name"))
+    if item.path.name in SPLIT_MODULES:
+        return f"{item.path.name}::{item.name}"
+    return item.path.name
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
-    """Tier markers for whole modules (before ``-m`` deselects)."""
+    """Tier markers for whole modules (before ``-m`` deselects); under ``--dist loadgroup`` each
+    item's unit of work (an ``xdist_group``), the longest units first."""
     for item in items:
         if item.path.name in DOCS_MODULES:
             item.add_marker(pytest.mark.docs)
         if f"{item.path.name}::{getattr(item, 'originalname', item.name)}" in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
+    # an xdist worker runs with dist "no" and loadgroup set (xdist.remote)
+    if not (getattr(config.option, "loadgroup", False) or getattr(config.option, "dist", "no") == "loadgroup"):
+        return
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None and item.path.name not in SPLIT_MODULES:
+            item.add_marker(pytest.mark.xdist_group(item.path.name))
+    rank = {unit: i for i, unit in enumerate(LONG_UNITS)}
+    items.sort(key=lambda item: rank.get(_unit(item), len(rank)))  # stable: file order otherwise
