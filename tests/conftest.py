@@ -177,7 +177,7 @@ SLOW_TESTS = frozenset({
 #: share no module fixture (tests that share a run say so with an ``xdist_group`` mark of their own).
 #: Every other module is one unit of work, run in one process in file order, as its module fixtures
 #: and its order-dependent tests (the documentation's runnable blocks) need.
-SPLIT_MODULES = ("test_examples.py", "test_qp_allocation.py")
+SPLIT_MODULES = ("test_examples.py", "test_qp_allocation.py", "test_grad_reverse.py")
 
 #: The longest units of work of the slow, browser and docs tiers, longest first. Measured
 #: 2026-12-25 with ``pytest -m "slow or browser or docs" -n 2 --dist loadgroup --no-loadscope-reorder``
@@ -188,6 +188,10 @@ SPLIT_MODULES = ("test_examples.py", "test_qp_allocation.py")
 #: collection order, so these start first and the short ones fill in around them (longest
 #: processing time first): no long unit is left to run alone at the end while the other process idles.
 LONG_UNITS = (
+    # reverse mode's oracles compile about 5 minutes each (measured 302-346 s at load average 8)
+    "test_grad_reverse.py::test_reverse_equals_forward_without_events",
+    "test_grad_reverse.py::test_reverse_equals_forward_through_several_taut_events",
+    "test_grad_reverse.py::test_reverse_equals_forward_through_one_taut_event",
     "robustness-sweep",
     "test_docs.py",
     "test_qp_allocation.py::test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances",

@@ -79,7 +79,7 @@ def test_sweep_spec_parses_and_validates(path):
 
 #: Sweep specs whose grid holds configurations that fail by design (the printed gains in the real
 #: world), so that their table shows where the stack stops.
-SHOWS_FAILURES = {"robustness.toml"}
+SHOWS_FAILURES = {"robustness.toml", "robustness_paper.toml"}
 
 
 def _reduced(path):
