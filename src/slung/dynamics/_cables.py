@@ -146,17 +146,7 @@ def pivot_lcp(apply, solve, b, K, max_iter=None):
     """
     if _transposable.on():
         return pivot_lcp_transposable(apply, solve, b, K, max_iter)
-    n = b.shape[0]
-    Kf = K.astype(b.dtype)
-    tol = 1e-12 * (1.0 + jnp.max(jnp.abs(b * Kf)))
-    if max_iter is None:
-        max_iter = _BLOCK_ITERS + 2 * n + 2
-
-    def infeasible(s, z):
-        w = apply(z) - b
-        bad_in = (s > 0) & (z < -tol)
-        bad_out = (s == 0) & K & (w < -tol)
-        return bad_in | bad_out
+    n, Kf, max_iter, infeasible = _pivoting(apply, b, K, max_iter)
 
     # Pass 0 solves on the first guess s0 (the candidates with b > 0); pass j > 0 pivots. The
     # guess is solved inside the loop, so the compiled program holds one copy of the solve.
@@ -188,15 +178,7 @@ def pivot_lcp_transposable(apply, solve, b, K, max_iter=None):
     active set does not change, as forward mode through :func:`pivot_lcp` gives. Same arguments
     and returns as :func:`pivot_lcp`.
     """
-    n = b.shape[0]
-    Kf = K.astype(b.dtype)
-    tol = 1e-12 * (1.0 + jnp.max(jnp.abs(b * Kf)))
-    if max_iter is None:
-        max_iter = _BLOCK_ITERS + 2 * n + 2
-
-    def infeasible(s, z):
-        w = apply(z) - b
-        return ((s > 0) & (z < -tol)) | ((s == 0) & K & (w < -tol))
+    n, Kf, max_iter, infeasible = _pivoting(apply, b, K, max_iter)
 
     s0 = jax.lax.stop_gradient(Kf * (b > 0))
 
@@ -215,6 +197,24 @@ def pivot_lcp_transposable(apply, solve, b, K, max_iter=None):
     s, bad, _ = jax.lax.while_loop(cond, body, (s0, jnp.ones_like(K), 0))
     z = solve(jax.lax.stop_gradient(s))
     return jnp.maximum(z, 0.0) * Kf, ~jnp.any(bad)
+
+
+def _pivoting(apply, b, K, max_iter):
+    """What both forms of the pivoting LCP share: (n, the candidate mask as floats, the pass
+    limit, and ``infeasible(s, z)``, the cables that break the complementarity conditions)."""
+    n = b.shape[0]
+    Kf = K.astype(b.dtype)
+    tol = 1e-12 * (1.0 + jnp.max(jnp.abs(b * Kf)))
+    if max_iter is None:
+        max_iter = _BLOCK_ITERS + 2 * n + 2
+
+    def infeasible(s, z):
+        w = apply(z) - b
+        bad_in = (s > 0) & (z < -tol)
+        bad_out = (s == 0) & K & (w < -tol)
+        return bad_in | bad_out
+
+    return n, Kf, max_iter, infeasible
 
 
 class CableModel:
