@@ -126,12 +126,14 @@ def test_batch_of_one_equals_simulate():
     ref = slung.simulate(scs[1], keep_rows=False)  # a sweep keeps no rows, so no row-derived metrics
     want = {"status": ref.status, "t_fail": ref.t_fail, **flatten(ref.metrics)}
     assert run_group([scs[1]], tile=1)[0] == want  # exact: the unbatched program on the same inputs
-    # in a 4-lane vmap-ed program XLA rounds differently, within 1e-12 relative (measured ~1e-14)
+    # in a 4-lane vmap-ed program XLA rounds differently: within 1e-11 relative. Measured ~1e-14 on
+    # most metrics; on an AMD EPYC host torque.steady.max differs by 1.5e-12 relative, since the
+    # steady torque is a small difference of attitude terms about a hundred times larger.
     got = run_group(scs, tile=4)[1]
     assert got["status"] == "ok" and got.keys() == want.keys()
     for k, v in want.items():
         if isinstance(v, float):
-            assert got[k] == pytest.approx(v, rel=1e-12, abs=1e-15), k  # abs: roundoff-level metrics (m, N s)
+            assert got[k] == pytest.approx(v, rel=1e-11, abs=1e-15), k  # abs: roundoff-level metrics (m, N s)
         else:
             assert got[k] == v, k
 
