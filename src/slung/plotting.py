@@ -434,6 +434,22 @@ def _clip_legends(axes, clipped: dict) -> None:
         axes[k].legend(handles=[h], loc="upper right", fontsize="small")
 
 
+def _finish_value_and_error(fig: Figure, run: _Run, ax_v, ax_e) -> None:
+    """Time axes, legends and the events' figure legend of a two-panel value-and-error figure.
+
+    The value panel's legend sits upper left, the error panel's upper right; a clipped panel's
+    legend also says what was clipped.
+    """
+    events, clipped = _finish_time_axes(run, (ax_v, ax_e))
+    for k, (ax, loc) in enumerate(((ax_v, "upper left"), (ax_e, "upper right"))):
+        h, lab = ax.get_legend_handles_labels()
+        if k in clipped:
+            h, lab = h + [clipped[k]], lab + [clipped[k].get_label()]
+        ax.legend(h, lab, loc=loc, fontsize="small", ncols=3)
+    if events:
+        _figure_legend(fig, events)
+
+
 # --------------------------------------------------------------------------------------------
 # The six figures
 # --------------------------------------------------------------------------------------------
@@ -451,14 +467,7 @@ def _fig_load_position(run: _Run, title: str | None) -> Figure:
                   label=f"$x_{{e,{a}}}$")
     _style_axes(ax_p, "load position $x_L$ (m)")
     _style_axes(ax_e, "load error $x_e$ (m)")
-    events, clipped = _finish_time_axes(run, (ax_p, ax_e))
-    for k, (ax, loc) in enumerate(((ax_p, "upper left"), (ax_e, "upper right"))):
-        h, lab = ax.get_legend_handles_labels()
-        if k in clipped:
-            h, lab = h + [clipped[k]], lab + [clipped[k].get_label()]
-        ax.legend(h, lab, loc=loc, fontsize="small", ncols=3)
-    if events:
-        _figure_legend(fig, events)
+    _finish_value_and_error(fig, run, ax_p, ax_e)
     return fig
 
 
@@ -655,14 +664,7 @@ def _fig_load_attitude(run: _Run, title: str | None) -> Figure:
               gid="att_error")
     _style_axes(ax_a, "load attitude (deg)")
     _style_axes(ax_e, "attitude error (deg)")
-    events, clipped = _finish_time_axes(run, (ax_a, ax_e))
-    for k, (ax, loc) in enumerate(((ax_a, "upper left"), (ax_e, "upper right"))):
-        h, lab = ax.get_legend_handles_labels()
-        if k in clipped:
-            h, lab = h + [clipped[k]], lab + [clipped[k].get_label()]
-        ax.legend(h, lab, loc=loc, fontsize="small", ncols=3)
-    if events:
-        _figure_legend(fig, events)
+    _finish_value_and_error(fig, run, ax_a, ax_e)
     return fig
 
 
