@@ -220,6 +220,10 @@ class Fault(_Strict):
     After ``detect_delay`` the controller knows and the allocation hands the agent's share to the
     others over ``handover`` seconds along a smooth step (default 3 s, see ``docs/faults.md``; 0 moves
     it in one step); without ``detect_delay`` (the default) the controller never learns.
+    ``jettison`` (needs ``detect_delay``): once the controller knows, it releases the agent's cable
+    (a release hook on the team). A dead UAV (``thrust-loss``) left on its cable falls past the load
+    and snatches it; released at detection it leaves the team as a released cable does (see
+    ``docs/faults.md``).
     """
 
     agent: int = Field(description="agent number, 1..n")
@@ -229,6 +233,8 @@ class Fault(_Strict):
     detect_delay: float | None = Field(None, description="delay before the controller knows, s (default never)")
     handover: float = Field(3.0, description="time to hand the agent's share to the others once known, along a "
                             "smooth step, s (0 = at once)")
+    jettison: bool = Field(False, description="release the agent's cable once the controller knows (needs "
+                           "detect_delay)")
 
     _t = field_validator("time")(lambda cls, v: _nonneg(v))
     _dd = field_validator("detect_delay")(lambda cls, v: None if v is None else _nonneg(v))
@@ -248,6 +254,12 @@ class Fault(_Strict):
             raise ValueError("agents are numbered from 1")
         return v
 
+    @model_validator(mode="after")
+    def _jettison(self):
+        if self.jettison and self.detect_delay is None:
+            raise ValueError("jettison: the cable is released when the controller knows, so it needs detect_delay")
+        return self
+
 
 def check_world(sc) -> None:
     """Cross-section checks that need the team (raise ValueError with the dotted field)."""
@@ -263,6 +275,8 @@ def check_world(sc) -> None:
             raise ValueError(f"faults[{k}].agent: is {f.agent} but the team has {n} agents")
         if f.kind == "release" and sc.sim.cables == "rigid":
             raise ValueError(f"faults[{k}].kind: a rigid rod cannot be released (use sim.cables = 'pull-only')")
+        if f.jettison and sc.sim.cables == "rigid":
+            raise ValueError(f"faults[{k}].jettison: a rigid rod cannot be released (use sim.cables = 'pull-only')")
 
 
 def tables_apart(data: dict) -> tuple[dict, str]:

@@ -2,7 +2,9 @@
 
 A fault list becomes arrays of length F (agent index, time, kind, remaining fraction, time
 at which the controller knows). At control time t:
-* ``attached`` (n,) bool: cable i is attached (no ``release`` fault on i has happened);
+* ``attached`` (n,) bool: cable i is attached (no ``release`` fault on i has happened, and no
+  fault on i with ``jettison`` is known to the controller: a jettisoned cable is released at the
+  first control step with t >= t_known - 1e-9 s);
 * ``thrust_scale`` (n,): the product of the remaining fractions of the ``thrust-loss`` faults
   on i that have happened (it scales thrust and body torques: the rotors all lose the same share);
 * ``live`` (n,): the agent's weight in the allocation, 1 until the controller is told of a fault on
@@ -62,6 +64,8 @@ class FaultParams(NamedTuple):
         (F,) time the controller knows, s (inf = never)
     handover : jax.Array
         (F,) time over which the allocation hands the agent's share over, s
+    jettison : jax.Array
+        (F,) bool: the agent's cable is released once the controller knows
     """
 
     agent: jax.Array  # (F,) int, 0-based agent index
@@ -70,6 +74,7 @@ class FaultParams(NamedTuple):
     fraction: jax.Array  # (F,) remaining thrust fraction (thrust-loss)
     known: jax.Array  # (F,) time the controller knows, s (inf = never)
     handover: jax.Array  # (F,) time over which the allocation hands the agent's share over, s
+    jettison: jax.Array  # (F,) bool: the cable is released once the controller knows
 
 
 def fault_params(faults) -> FaultParams:
@@ -88,6 +93,7 @@ def fault_params(faults) -> FaultParams:
         f([x.fraction if x.kind == "thrust-loss" else 1.0 for x in faults]),
         f([x.time + x.detect_delay if x.detect_delay is not None else np.inf for x in faults]),
         f([x.handover for x in faults]),
+        f([bool(getattr(x, "jettison", False)) for x in faults], bool),
     )
 
 
@@ -107,7 +113,8 @@ def masks(t, p: FaultParams, n: int):
     """
     mine = p.agent[None, :] == jnp.arange(n)[:, None]  # (n, F)
     on = mine & (t >= p.time - _EPS_T)[None, :]
-    attached = ~jnp.any(on & p.release[None, :], axis=1)
+    known = mine & (t >= p.known - _EPS_T)[None, :]
+    attached = ~jnp.any((on & p.release[None, :]) | (known & p.jettison[None, :]), axis=1)
     scale = jnp.prod(jnp.where(on & ~p.release[None, :], p.fraction[None, :], 1.0), axis=1)
     ramp = jnp.where(p.handover > 0, 1.0 - smooth_step((t - p.known) / jnp.where(p.handover > 0, p.handover, 1.0)),
                      jnp.where(t >= p.known - _EPS_T, 0.0, 1.0))

@@ -117,7 +117,7 @@ class World:
         self.noisy = sc.sensors.noisy
         self.latency = int(sc.sensors.latency)
         self.has_faults = bool(sc.faults)
-        self.has_release = any(f.kind == "release" for f in sc.faults)
+        self.has_release = any(f.kind == "release" or f.jettison for f in sc.faults)
         self.n_faults = len(sc.faults)
         self.seed = int(sc.sim.seed)
         f = lambda x: jnp.asarray(np.asarray(x, float))
