@@ -254,11 +254,12 @@ class Fault(_Strict):
             raise ValueError("agents are numbered from 1")
         return v
 
-    @model_validator(mode="after")
-    def _jettison(self):
-        if self.jettison and self.detect_delay is None:
-            raise ValueError("jettison: the cable is released when the controller knows, so it needs detect_delay")
-        return self
+    @field_validator("jettison")
+    @classmethod
+    def _jettison(cls, v, info):
+        if v and info.data.get("detect_delay") is None:
+            raise ValueError("the cable is released when the controller knows, so it needs detect_delay")
+        return v
 
 
 def check_world(sc) -> None:
