@@ -14,6 +14,7 @@
   5 cm with every survivor's thrust near hover.
 """
 
+import jax
 import numpy as np
 import pytest
 
@@ -23,29 +24,30 @@ from slung import world as W
 
 
 def test_jettison_detaches_the_cable_once_the_fault_is_known():
+    masks = jax.jit(W.masks, static_argnums=2)  # one small program instead of op-by-op dispatch
     p = W.fault_params([W.Fault(agent=2, time=1.0, kind="thrust-loss", fraction=0.0, detect_delay=0.1,
                                 jettison=True),
                         W.Fault(agent=3, time=1.0, kind="thrust-loss", fraction=0.0, detect_delay=0.1)])
     for t, attached in ((0.5, [True, True, True]), (1.0, [True, True, True]), (1.099, [True, True, True]),
                         (1.1, [True, False, True]), (5.0, [True, False, True])):
-        att, scale, _ = (np.asarray(a) for a in W.masks(t, p, 3))
+        att, scale, _ = (np.asarray(a) for a in masks(t, p, 3))
         np.testing.assert_array_equal(att, attached, err_msg=str(t))
         np.testing.assert_array_equal(scale, [1.0, 0.0, 0.0] if t >= 1.0 else [1.0, 1.0, 1.0])
     # the same fault list without jettison: the dead UAVs stay on their cables
     q = W.fault_params([W.Fault(agent=2, time=1.0, kind="thrust-loss", fraction=0.0, detect_delay=0.1)])
-    assert np.asarray(W.masks(5.0, q, 3)[0]).all()
+    assert np.asarray(masks(5.0, q, 3)[0]).all()
 
 
-@pytest.mark.parametrize("changes, start", [
-    ({"faults": [{"agent": 1, "time": 1.0, "kind": "thrust-loss", "jettison": True}]}, "faults[0].jettison"),
+@pytest.mark.parametrize("changes, why", [
+    ({"faults": [{"agent": 1, "time": 1.0, "kind": "thrust-loss", "jettison": True}]}, "needs detect_delay"),
     ({"sim.cables": "rigid", "faults": [{"agent": 1, "time": 1.0, "kind": "thrust-loss", "jettison": True,
-                                         "detect_delay": 0.1}]}, "faults[0].jettison"),
+                                         "detect_delay": 0.1}]}, "a rigid rod cannot be released"),
 ])
-def test_jettison_needs_detection_and_a_releasable_cable(changes, start):
+def test_jettison_needs_detection_and_a_releasable_cable(changes, why):
     with pytest.raises(ConfigError) as err:
         slung.scenarios.get("paper-smooth").updated(**changes)
     msg = str(err.value)
-    assert "\n" not in msg and msg.startswith(start), msg
+    assert "\n" not in msg and msg.startswith("faults[0].jettison: ") and why in msg, msg
 
 
 def _dead(jettison):
