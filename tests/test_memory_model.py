@@ -74,3 +74,66 @@ def test_the_model_holds_at_a_hundred_thousand_agents():
                                     log_signals=True)
         sc = types.SimpleNamespace(team=types.SimpleNamespace(n=n), sim=sim, sensors=types.SimpleNamespace(latency=0))
         assert abs(_memory.estimate(sc) - rss) <= _memory.MODEL_ERROR * rss, (_memory.estimate(sc), rss)
+
+
+# -- the check against the process's own limit, and the model against live peaks -----------------
+
+def _cli_under_limit(args, cwd, as_bytes: int, timeout: float = 300):
+    """``python -m slung.cli ARGS`` in a fresh process under ``ulimit -v`` (RLIMIT_AS) of as_bytes,
+    without SLUNG_MAX_MEMORY, killed after ``timeout`` s: (exit code, stdout + stderr, peak RSS B,
+    wall s)."""
+    import os
+    import resource
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (as_bytes, as_bytes))
+
+    env = {k: v for k, v in os.environ.items() if k != _memory.MAX_MEMORY_ENV}
+    log = cwd / "cli.log"
+    t0 = time.perf_counter()
+    with open(log, "w") as fh:
+        p = subprocess.Popen([sys.executable, "-m", "slung.cli", *map(str, args)], stdout=fh, stderr=subprocess.STDOUT,
+                             env=env, cwd=cwd, preexec_fn=limit)
+        timer = threading.Timer(timeout, p.kill)
+        timer.start()
+        _, status, usage = os.wait4(p.pid, 0)  # this child's own peak RSS (RUSAGE_CHILDREN mixes all)
+        timer.cancel()
+    p.returncode = os.waitstatus_to_exitcode(status)
+    text = log.read_text()
+    log.unlink()
+    return p.returncode, text, usage.ru_maxrss * 1024, time.perf_counter() - t0
+
+
+@pytest.mark.parametrize("n", [100_000, 1_000_000])
+def test_a_team_beyond_the_process_limit_is_refused_in_one_line(n, tmp_path):
+    """Under ``ulimit -v 4 GB`` ring --n 100000 passed every check (the machine had 22 GB available)
+    and then compiled for minutes towards XLA's std::bad_alloc; now the limit, less the address
+    space a jax process maps without using, is the budget: one line naming --n, exit 2, nothing
+    written, in seconds (nothing is built or compiled)."""
+    rc, text, _, wall = _cli_under_limit(["run", "ring", "--n", n, "--duration", "0.2", "--no-plots", "--out",
+                                          tmp_path / "r"], tmp_path, 4 * 10**9, timeout=60)
+    lines = text.strip().splitlines()
+    assert rc == 2 and len(lines) == 1, text
+    assert lines[0].startswith("error: --n: ") and "this process's limit (ulimit -v)" in lines[0], lines[0]
+    assert f"more than the {(4e9 - _memory.UNRESIDENT) / 1e9:.3g} GB" in lines[0], lines[0]
+    assert wall < 30 and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_the_estimate_bounds_the_measured_peak_at_two_sizes_and_a_run_that_fits_runs(tmp_path):
+    """Peak RSS of ``slung run ring --n N --duration 0.05 --no-plots --no-cache`` at n = 500 and
+    2000, each in a fresh process under ``ulimit -v 4 GB`` (which both fit, so neither is refused
+    and both end ok): the estimate is at least 0.9 and at most 1.35 times the measured peak
+    (measured on the 2-core development host: 0.51 GB and 0.70 GB, estimates +23 % and +15 %; the
+    model's fixed part was fitted to peaks about 60 MB higher, so it errs on the safe side)."""
+    for n in (500, 2000):
+        rc, text, peak, _ = _cli_under_limit(["run", "ring", "--n", n, "--duration", "0.05", "--no-plots", "--no-cache",
+                                              "--quiet", "--out", tmp_path / f"r{n}"], tmp_path, 4 * 10**9)
+        assert rc == 0, text
+        assert (tmp_path / f"r{n}" / "trajectory.parquet").exists()
+        est = _memory.estimate(slung.scenarios.get("ring", n).updated(**{"sim.duration": 0.05}))
+        assert 0.9 * peak <= est <= 1.35 * peak, (n, est, peak)

@@ -25,7 +25,8 @@ BASE and PER_AGENT were fitted to the peak RSS (``/usr/bin/time -f %M``) of
 jax CPU; see ``docs/memory.md`` for the measurements and the model's error there.
 
 The check compares the estimate with the memory available now (``MemAvailable`` of
-``/proc/meminfo``, and the cgroup's limit when one is set). ``--max-memory SIZE`` or
+``/proc/meminfo``, the cgroup's limit when one is set, and the process's own ``ulimit -v`` /
+``ulimit -d`` less what it has mapped but not resident). ``--max-memory SIZE`` or
 ``$SLUNG_MAX_MEMORY`` replaces that figure (``inf`` turns the check off).
 """
 
@@ -56,6 +57,10 @@ BASE = 5.66e8
 PER_AGENT = 9.2e4
 #: The model's largest relative error on CALIBRATION (measured: -4.1 % .. +2.3 %), rounded up.
 MODEL_ERROR = 0.10
+#: Address space a jax process maps but does not touch, B (VmSize - VmRSS, measured on 2 cores:
+#: 1.29 GB once its CPU client has started, 1.30 GB while compiling ring --n 100000); a
+#: ``ulimit -v`` counts it, the estimate (resident memory) does not.
+UNRESIDENT = 1.3e9
 #: Rows held on the device per piece, at most (slung.sim._runner._ROW_BYTES).
 ROW_BYTES_ON_DEVICE = 64 * 2**20
 #: A run's pieces are multiples of this many control steps (slung.sim._runner._MIN_CHUNK).
@@ -135,7 +140,40 @@ def available() -> tuple[float, str]:
             avail = float(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
         except (ValueError, OSError, AttributeError):
             pass
+    room, what = _rlimit_room()
+    if room < avail:
+        avail, src = room, what
     return avail, src
+
+
+def _rlimit_room() -> tuple[float, str]:
+    """(the resident memory this process's own limits leave, B, their name): ``ulimit -v``
+    (RLIMIT_AS, the address space) and ``ulimit -d`` (RLIMIT_DATA). The estimate is of resident
+    memory, so the part of the address space mapped but not resident now (thread stacks, the
+    reserved heaps of the XLA runtime: UNRESIDENT at least, or what is unresident now if more)
+    is taken off the limit; beyond a limit an allocation fails, and XLA then aborts
+    (``std::bad_alloc``, exit 134)."""
+    try:
+        import resource
+    except ImportError:  # not POSIX
+        return math.inf, ""
+    size = rss = 0.0
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmSize:"):
+                size = float(line.split()[1]) * 1024
+            elif line.startswith("VmRSS:"):
+                rss = float(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    room, what = math.inf, ""
+    for res, name in ((resource.RLIMIT_AS, "ulimit -v"), (getattr(resource, "RLIMIT_DATA", None), "ulimit -d")):
+        if res is None:
+            continue
+        soft = resource.getrlimit(res)[0]
+        if soft != resource.RLIM_INFINITY and soft - max(UNRESIDENT, size - rss) < room:
+            room, what = soft - max(UNRESIDENT, size - rss), f"this process's limit ({name})"
+    return room, what
 
 
 def limit(max_memory: str | None) -> tuple[float, str]:
