@@ -253,8 +253,11 @@ def test_geometric_gains_are_validated():
 def test_geometric_law_with_a_constrained_allocation_solves_one_qp_per_period():
     """The geometric law differentiates its split up to three times; with ``qp`` the active set
     is found once per period (``Allocation.freeze``) and every derivative holds it fixed, so the
-    lowered control step holds the dual active-set method's two loops once, plus the polishes'
-    Cholesky loops: 47 ``while`` ops in all, against 84 when each derivative ran the method."""
+    lowered control step holds the dual active-set method's two loops once, plus the Cholesky
+    loops of the polishes that choose the set: 19 ``while`` ops in all. The held polish that is
+    differentiated solves with LAPACK (``_spd_solve_held``); with the loop Cholesky there too, its
+    three derivative orders made 47 (and 84 when each derivative ran the method), and the 0.2 s
+    run's program took 129 s of CPU to compile instead of 29 s."""
     import re
 
     sc = slung.scenarios.get("paper-smooth").updated(**{"controller.law": "geometric", "allocation.method": "qp",
@@ -262,4 +265,4 @@ def test_geometric_law_with_a_constrained_allocation_solves_one_qp_per_period():
     b = build(sc)
     f = lambda s, p, m: b.controller(jnp.asarray(0.0), s, jnp.zeros((5, 3)), p, m)  # noqa: E731
     text = jax.jit(f).lower(b.state0, b.control, b.memory0).as_text()
-    assert len(re.findall("stablehlo.while", text)) <= 50
+    assert len(re.findall("stablehlo.while", text)) <= 20

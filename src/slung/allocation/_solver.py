@@ -157,6 +157,20 @@ def _spd_solve(S, r):
     return jnp.stack(x)
 
 
+def _spd_solve_held(S, r):
+    """S^-1 r for the polish at held active sets (:func:`solve_at`), which a controller
+    differentiates to third order in forward mode: above SMALL_SOLVE rows one LAPACK solve
+    (``jnp.linalg.solve``), whose derivatives of every order are further solves with its LU factors,
+    instead of :func:`_chol_solve`'s ``fori_loop`` Cholesky, whose derivatives differentiate the
+    factorisation's loops. Those loops, three derivative orders of them, were most of the compile
+    of the geometric law with ``qp`` (XLA's small-while-loop option compiles each into the
+    surrounding kernel); a LAPACK call costs a few microseconds per solve at run time instead.
+    The same solution to rounding."""
+    if S.shape[0] <= SMALL_SOLVE:
+        return _spd_solve(S, r)
+    return jnp.linalg.solve(S, r)
+
+
 def _eq_only(H, c, A, b):
     """argmin 1/2 x' diag(H) x + c' x subject to A x = b (A full row rank).
 
@@ -173,13 +187,15 @@ def _project_eq(H, A, b, x):
     return x + Hi * _atv(A, _spd_solve(_schur(A, Hi), b - _av(A, x)))
 
 
-def _kkt(H, c, A, b, G, h, idx, used):
+def _kkt(H, c, A, b, G, h, idx, used, solve=_spd_solve):
     """The KKT solution with the rows ``idx[used]`` of G held as equalities (the polish).
 
     ``idx`` (K,) names K = N - M slots, ``used`` (K,) which of them hold an active row; an
     unused slot is replaced by the identity on its multiplier, so the system has the fixed size
     N whatever P is. The rows must be independent (the dual active-set method keeps them so).
-    The equalities are restored exactly by one final projection. Returns (x, lam (K,))."""
+    The equalities are restored exactly by one final projection. ``solve(S, r)`` solves the
+    N x N system (:func:`_spd_solve_held` where the polish is differentiated). Returns
+    (x, lam (K,))."""
     M = A.shape[0]
     act = used.astype(G.dtype)
     C = jnp.concatenate([A, G[idx] * act[:, None]])
@@ -187,7 +203,7 @@ def _kkt(H, c, A, b, G, h, idx, used):
     Hi = 1.0 / H
     keep = jnp.concatenate([jnp.ones(M, G.dtype), act])
     S = _schur(C, Hi) + jnp.diag(1.0 - keep)
-    lam = _spd_solve(S, -_av(C, Hi * c) - d)
+    lam = solve(S, -_av(C, Hi * c) - d)
     x = -Hi * (c + _atv(C, lam))
     return _project_eq(H, A, b, x), jnp.where(used, lam[M:], 0.0)
 
@@ -459,7 +475,8 @@ def working_sets(build, args, check=None) -> WorkingSets:
 def solve_at(build, args, sets: WorkingSets, check=None) -> QPSolution:
     """:func:`solve_built`'s solution of ``build(args)`` with the choices ``sets`` (from
     :func:`working_sets`) held fixed: the same values at the point the sets were found, and the
-    polish's implicit derivatives there (see the module docstring), with no loop to trace."""
+    polish's implicit derivatives there (see the module docstring), with no loop to trace: its
+    N x N solves are :func:`_spd_solve_held`'s, equal to :func:`solve_built`'s to rounding."""
     sg = jax.lax.stop_gradient
     H, c, A, b, G, h = map(jnp.asarray, build(args))
     P, N = G.shape
@@ -473,11 +490,12 @@ def solve_at(build, args, sets: WorkingSets, check=None) -> QPSolution:
     def hard(args):
         H, c, A, b, G, h = map(jnp.asarray, build(args))
         x0 = _eq_only(H, c, A, b)
-        xp, _lam = _kkt(H, c, A, b, G, h, sets.idx, sets.used)
+        xp, _lam = _kkt(H, c, A, b, G, h, sets.idx, sets.used, solve=_spd_solve_held)
         act = _members(sets.idx, sets.used, P)
 
         def fallback(_):
-            xa, _ = _kkt(*_elastic_problem(H, c, A, b, G, h), sets.elastic_idx, sets.elastic_used)
+            xa, _ = _kkt(*_elastic_problem(H, c, A, b, G, h), sets.elastic_idx, sets.elastic_used,
+                         solve=_spd_solve_held)
             xe = xa[:N]
             return jnp.where(jnp.all(jnp.isfinite(xe)), xe, x0), act, sets.status
 
