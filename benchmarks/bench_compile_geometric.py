@@ -21,8 +21,10 @@ import sys
 import time
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
+os.environ["SLUNG_NO_CACHE"] = "1"  # every figure is a fresh compile, never jax's or slung's cache
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -32,7 +34,6 @@ from slung.sim import build  # noqa: E402
 
 def run_program(sc, method: str) -> None:
     """The whole run's program: Runner(sc) with no compilation cache."""
-    os.environ["SLUNG_NO_CACHE"] = "1"
     from slung.sim import Runner
 
     t0, c0 = time.perf_counter(), time.process_time()
