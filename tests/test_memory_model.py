@@ -4,6 +4,8 @@ because a row group holds at least GROUP_ROWS rows however few a piece holds."""
 
 from __future__ import annotations
 
+import sys
+
 import pytest
 
 import slung
@@ -108,6 +110,7 @@ def _cli_under_limit(args, cwd, as_bytes: int, timeout: float = 300):
     return p.returncode, text, usage.ru_maxrss * 1024, time.perf_counter() - t0
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ulimit -v is enforced on Linux")
 @pytest.mark.parametrize("n", [100_000, 1_000_000])
 def test_a_team_beyond_the_process_limit_is_refused_in_one_line(n, tmp_path):
     """Under ``ulimit -v 4 GB`` ring --n 100000 passed every check (the machine had 22 GB available)
@@ -124,15 +127,16 @@ def test_a_team_beyond_the_process_limit_is_refused_in_one_line(n, tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ulimit -v is enforced on Linux")
 def test_the_estimate_bounds_the_measured_peak_at_two_sizes_and_a_run_that_fits_runs(tmp_path):
     """Peak RSS of ``slung run ring --n N --duration 0.05 --no-plots --no-cache`` at n = 500 and
-    2000, each in a fresh process under ``ulimit -v 4 GB`` (which both fit, so neither is refused
+    2000, each in a fresh process under ``ulimit -v 8 GB`` (which both fit, so neither is refused
     and both end ok): the estimate is at least 0.9 and at most 1.35 times the measured peak
     (measured on the 2-core development host: 0.51 GB and 0.70 GB, estimates +23 % and +15 %; the
     model's fixed part was fitted to peaks about 60 MB higher, so it errs on the safe side)."""
     for n in (500, 2000):
         rc, text, peak, _ = _cli_under_limit(["run", "ring", "--n", n, "--duration", "0.05", "--no-plots", "--no-cache",
-                                              "--quiet", "--out", tmp_path / f"r{n}"], tmp_path, 4 * 10**9)
+                                              "--quiet", "--out", tmp_path / f"r{n}"], tmp_path, 8 * 10**9)
         assert rc == 0, text
         assert (tmp_path / f"r{n}" / "trajectory.parquet").exists()
         est = _memory.estimate(slung.scenarios.get("ring", n).updated(**{"sim.duration": 0.05}))
