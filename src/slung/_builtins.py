@@ -9,7 +9,8 @@ from .plugins import Allocation, AttitudeLaw, CableModel, Controller, adapt, dis
 
 BUILTINS = (
     (CABLE_MODELS, CableModel, {"pull-only": dynamics.PULL_ONLY, "rigid": dynamics.RIGID}),
-    (CONTROLLERS, Controller, {"paper": control.PAPER, "geometric": control.GEOMETRIC, "pose": control.POSE}),
+    (CONTROLLERS, Controller, {"paper": control.PAPER, "geometric": control.GEOMETRIC, "pose": control.POSE,
+                               "geometric-rigid": control.RIGID_GEOMETRIC}),
     (ATTITUDE_LAWS, AttitudeLaw, {"quaternion": control.QUATERNION, "so3": control.SO3}),
     (ALLOCATIONS, Allocation, {**allocation.METHODS, "qp": allocation.QP, "min-thrust": allocation.MIN_THRUST}),
 )

@@ -336,6 +336,31 @@ class GeometricConfig(_Strict):
     )
 
 
+class GeometricRigidConfig(_Strict):
+    """Gains of the geometric controller for a rigid-body load (``controller.law = "geometric-rigid"``,
+    Lee 2018). All are closed-loop rates: load gains per unit load mass (position) or per unit of the
+    inertia's diagonal (attitude), cable gains per unit m_i l_i. Defaults: the load's position and
+    attitude loops critically damped at 4 rad/s, the cable loop at 10 rad/s (2.5 x faster), the
+    UAVs' attitude those of the point-mass geometric controller (about 150 rad/s)."""
+
+    k_x: list[float] = Field([16.0] * 3, description="load position gain k_x, 1/s^2 (times m_L)")
+    k_v: list[float] = Field([8.0] * 3, description="load velocity gain k_v, 1/s (times m_L)")
+    k_i: list[float] = Field([0.0] * 3, description="load integral gain k_i, 1/s^3 (times m_L)")
+    k_R: list[float] = Field([16.0] * 3, description="load attitude gain k_R, 1/s^2 (times the inertia's diagonal)")
+    k_W: list[float] = Field([8.0] * 3, description="load body-rate gain k_W, 1/s (times the inertia's diagonal)")
+    k_q: float = Field(100.0, description="cable direction gain k_q, 1/s^2 (times m_i l_i)")
+    k_w: float = Field(20.0, description="cable angular-rate gain k_w, 1/s (times m_i l_i)")
+    uav_k_R: GainVec = Field([500.0] * 3, description="UAV attitude gain k_R diagonal, N m/rad")
+    uav_k_W: GainVec = Field([6.0] * 3, description="UAV attitude rate gain k_W diagonal, N m s/rad")
+    feedforward: Literal["rate", "full", "none"] = Field(
+        "rate", description="UAV attitude feed-forward: rate (W_d), full (W_d and dW_d) or none"
+    )
+    spread: Literal["allocation", "min-norm"] = Field(
+        "allocation", description="cable-force spread: allocation (the point-mass split plus the grasp matrix's "
+                                  "least correction) or min-norm (the paper's)"
+    )
+
+
 class GainsConfig(_Strict):
     """The controllers' gains, and which named set a run flies with (``set``): ``printed`` (these
     values as they are; the paper's Table by default), ``hardware`` (derived from the actuators,
@@ -348,6 +373,7 @@ class GainsConfig(_Strict):
     uav: UavPID = UavPID(kp=[40.0, 40.0, 60.0], kd=[10.0, 10.0, 12.0], ki=[2.0, 2.0, 4.0])
     attitude: Attitude = Attitude()
     geometric: GeometricConfig = GeometricConfig()
+    geometric_rigid: GeometricRigidConfig = GeometricRigidConfig()
 
 
 class ReferenceConfig(_Strict):
@@ -693,6 +719,7 @@ class Scenario(_Strict):
             ("gains.uav", self.gains.uav, ("kp", "kd", "ki")),
             ("gains.attitude", self.gains.attitude, ("rho", "kd", "beta", "gamma", "k_R", "k_W")),
             ("gains.geometric", self.gains.geometric, ("k_R", "k_W")),
+            ("gains.geometric_rigid", self.gains.geometric_rigid, ("uav_k_R", "uav_k_W")),
         ):
             for k in keys:
                 _per_agent_vec(f"{group}.{k}", getattr(obj, k), n)
@@ -703,6 +730,13 @@ class Scenario(_Strict):
             _check_gain(f"gains.geometric.{k}", getattr(geo, k))
         for k in ("k_q", "k_w"):
             _check_gain(f"gains.geometric.{k}", [getattr(geo, k)])
+        geo = self.gains.geometric_rigid
+        for k in ("k_x", "k_v", "k_i", "k_R", "k_W"):
+            if len(getattr(geo, k)) != 3:
+                raise ValueError(f"gains.geometric_rigid.{k}: must be a 3-vector")
+            _check_gain(f"gains.geometric_rigid.{k}", getattr(geo, k))
+        for k in ("k_q", "k_w"):
+            _check_gain(f"gains.geometric_rigid.{k}", [getattr(geo, k)])
         if self.allocation.directions is not None:
             d = self.allocation.directions
             if len(d) != n:

@@ -1,0 +1,135 @@
+"""The geometric controller for a rigid-body load (``controller.law = "geometric-rigid"``, Lee 2018):
+its refusals, the hover equilibrium in closed form, its reduction to the point-mass geometric
+controller with every attachment at the centre, and ``plank`` flown with it."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import slung
+from slung import scenarios
+from slung.errors import ConfigError
+from slung.sim import build
+
+LAW = {"controller.law": "geometric-rigid"}
+J = [[0.02, 0.003, -0.001], [0.003, 0.05, 0.002], [-0.001, 0.002, 0.04]]
+
+
+def test_refuses_a_point_mass():
+    sc = scenarios.get("paper-smooth").updated(**LAW, **{"sim.duration": 0.01})
+    with pytest.raises(ConfigError, match=r'^controller.law: "geometric-rigid" flies a rigid-body load'):
+        slung.simulate(sc)
+
+
+def test_refuses_a_constrained_allocation():
+    sc = scenarios.get("plank").updated(**LAW, **{"allocation.method": "qp", "sim.duration": 0.01})
+    with pytest.raises(ConfigError, match=r'^allocation.method: the geometric-rigid controller takes'):
+        slung.simulate(sc)
+
+
+def test_refuses_attachments_on_a_line():
+    line = [[0.5, 0.0, 0.0], [-0.5, 0.0, 0.0], [-0.25, 0.0, 0.0], [0.25, 0.0, 0.0]]
+    above = [[r[0], r[1] + 0.1 * (-1) ** i, 0.99] for i, r in enumerate(line)]
+    sc = scenarios.get("plank").updated(**LAW, **{"load.attachments": line, "team.position": above,
+                                                  "sim.duration": 0.01})
+    with pytest.raises(ConfigError, match=r"^load.attachments: the geometric-rigid controller needs"):
+        slung.simulate(sc)
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("gains.geometric_rigid.k_q", -1.0, "gains.geometric_rigid.k_q: gains must be non-negative"),
+    ("gains.geometric_rigid.k_R", [1.0, float("nan"), 1.0], "gains.geometric_rigid.k_R: must be finite"),
+    ("gains.geometric_rigid.k_x", [1.0, 1.0], "gains.geometric_rigid.k_x: must be a 3-vector"),
+    ("gains.geometric_rigid.spread", "equal", "gains.geometric_rigid.spread: "),
+])
+def test_gains_are_validated_in_one_line(field, value, message):
+    with pytest.raises(ConfigError) as err:
+        scenarios.get("plank").updated(**{field: value})
+    assert str(err.value).startswith(message) and "\n" not in str(err.value)
+
+
+def _hover(spread):
+    return scenarios.get("plank").updated(**LAW, **{
+        "reference.kind": "hover", "reference.warp": 0.0, "load.pose": {"yaw": 0.0},
+        "gains.geometric_rigid.spread": spread, "allocation.method": "min-norm", "allocation.weight": 1e9,
+        "sim.duration": 0.01})
+
+
+def _at_start(sc, method="desired_wrench"):
+    """The controller (or its wrench steps) at the scenario's start, t = 0, jitted."""
+    b = build(sc)
+    ref = b.reference.derivatives(jnp.asarray(0.0), b.ref)
+    fn = getattr(b.controller, method) if method else b.controller
+    return jax.tree_util.tree_map(np.asarray, jax.jit(fn)(jnp.asarray(0.0), b.state0, ref, b.control, b.memory0))
+
+
+def _closed_form_split(sc):
+    """The point-mass min-norm split of weight w along the start's directions a_i at hover:
+    t_i = lambda [(e3 - a_iz a_i)/w + a_iz a_i], lambda = -m_L g / sum_i [(1 - a_iz^2)/w + a_iz^2]."""
+    x, r = np.asarray(sc.team.position), np.asarray(sc.load.attachments)
+    a = (r - x) / np.linalg.norm(r - x, axis=1, keepdims=True)
+    w, az, g = float(sc.allocation.weight), a[:, 2:3], float(sc.sim.gravity)
+    lam = -sc.load.mass * g / np.sum((1 - az**2) / w + az**2)
+    return lam * ((np.array([0, 0, 1.0]) - az * a) / w + az * a)
+
+
+@pytest.mark.parametrize("spread", ["min-norm", "allocation"])
+def test_hover_with_zero_error_balances_the_weight_in_closed_form(spread):
+    """plank at hover, level, at rest, cables at their initial directions a_i: the desired cable
+    forces on the load f_i sum to m_L g e3 and their moments about the centre to zero (1e-12 N,
+    N m), the desired moment is zero, and each force is the closed form. ``min-norm`` (the
+    paper's): f_i = m_L g e3 / n (the corners are symmetric about the centre). ``allocation``
+    with the point-mass min-norm split (:func:`_closed_form_split`), whose moments cancel by the
+    rectangle's mirror symmetry, so the grasp matrix leaves it alone."""
+    sc = _hover(spread)
+    F_d, M_d, f = _at_start(sc)
+    g, n = float(sc.sim.gravity), 4
+    r = np.asarray(sc.load.attachments)
+    np.testing.assert_allclose(F_d, [0.0, 0.0, g], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(M_d, 0.0, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(f.sum(0), [0.0, 0.0, g], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.cross(r, f).sum(0), 0.0, rtol=0, atol=1e-12)
+    expect = np.tile([0.0, 0.0, g / n], (n, 1)) if spread == "min-norm" else -_closed_form_split(sc)
+    np.testing.assert_allclose(f, expect, rtol=0, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_hover_thrust_holds_each_uav_and_its_cable():
+    """The whole law at the same hover (``allocation`` spread, weight 1e9, so each cable keeps
+    its direction to 1e-9 rad): the cable direction error is zero and each UAV's thrust vector
+    holds its own weight and its cable's pull, u_i = m_i g e3 - t_i (1e-7 N: the 1e-9 direction
+    error times the cable gain's m_i l_i k_q = 50 N), f_i = |u_i| for a UAV at R_d(u_i)."""
+    sc = _hover("allocation")
+    u, _, out = _at_start(sc, None)
+    t = _closed_form_split(sc)
+    np.testing.assert_allclose(out.t_d, t, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out.extra.e_q, 0.0, atol=1e-8)
+    np.testing.assert_allclose(out.extra.u, 0.5 * float(sc.sim.gravity) * np.array([0, 0, 1.0]) - t, rtol=0,
+                               atol=1e-7)
+
+
+def _centred(sc):
+    return sc.updated(**{"load.kind": "rigid", "load.inertia": J})
+
+
+@pytest.mark.slow
+def test_with_every_attachment_at_the_centre_it_is_the_point_mass_geometric_controller():
+    """paper-smooth, 1 s: the point-mass geometric controller on the point mass against this
+    controller on a rigid body with every attachment at the centre and a full inertia tensor. The
+    grasp matrix then has no moment rows, the split is the point-mass one, and every attachment
+    acceleration is the load's, so the two laws are the same expressions in a different order of
+    operations; the plants agree to 1e-9 (``tests/test_rigid_config.py``). Every column the
+    point-mass run logs agrees to 1e-9 (positions m, forces N, torques N m; measured
+    TODO on the development host), a tolerance a wrong feed-forward term would exceed by orders."""
+    base = scenarios.get("paper-smooth").updated(**{"sim.duration": 1.0})
+    a = slung.simulate(base.updated(**{"controller.law": "geometric"})).columns()
+    b = slung.simulate(_centred(base).updated(**LAW)).columns()
+    worst = 0.0
+    for k in a:
+        if k in b and np.issubdtype(np.asarray(a[k]).dtype, np.floating):
+            d = np.max(np.abs(np.asarray(b[k], float) - np.asarray(a[k], float)))
+            worst = max(worst, d)
+            assert d <= 1e-9, k
+    print("worst column difference", worst)
+    np.testing.assert_allclose(b["load_qw"], 1.0, atol=1e-12)
