@@ -5,7 +5,8 @@ point mass.
 
 Target: a step of ``plank`` (rigid plant, pose controller) costs at most 2x a step of the 4-UAV
 point-mass team (the plank's UAVs, their cables hung from the load's centre, the paper's
-controller). Both programs are compiled once and timed over complete runs with no rows kept,
+controller). A third row times ``plank`` flown by the rigid-body geometric controller
+(``controller.law = "geometric-rigid"``), whose law nests forward-mode derivatives. Both programs are compiled once and timed over complete runs with no rows kept,
 alternating the two so that machine load affects both alike; the figure is the best of
 ``--repeats`` (wall time over control steps), with the median beside it.
 """
@@ -37,7 +38,8 @@ def main():
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
-    cases = {"point-4": point_team(), "plank": scenarios.get("plank")}
+    cases = {"point-4": point_team(), "plank": scenarios.get("plank"),
+             "plank-geometric-rigid": scenarios.get("plank").updated(**{"controller.law": "geometric-rigid"})}
     runners = {k: Runner(sc) for k, sc in cases.items()}
     per_step = {k: [] for k in cases}
     status = {}
@@ -50,6 +52,7 @@ def main():
     for k, ts in per_step.items():
         out[k] = {"best_us": 1e6 * min(ts), "median_us": 1e6 * statistics.median(ts)}
     out["ratio_best"] = out["plank"]["best_us"] / out["point-4"]["best_us"]
+    out["ratio_geometric_rigid_best"] = out["plank-geometric-rigid"]["best_us"] / out["point-4"]["best_us"]
     text = json.dumps(out, indent=2)
     print(text)
     if args.out:

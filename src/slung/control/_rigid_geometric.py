@@ -85,6 +85,7 @@ Simplifications, stated:
   cable is not modelled by the law, which keeps the geometric direction (p_i - x_i)/|p_i - x_i|;
 * gains are rates: k_x, k_v, k_i per unit m_L, k_R, k_W per unit of the inertia's diagonal,
   k_q, k_w per unit m_i l_i, so one set serves every team and load (``gains.geometric_rigid``);
+* the ``hardware`` gain set (``gains.set``) does not derive these gains: they are used as given;
 * the allocation's null-space term (``spread = "allocation"``, above) is not in the paper; the
   constrained allocations (``qp``, ``min-thrust``) are not offered.
 """
@@ -341,7 +342,12 @@ class RigidGeometric(Controller):
             f0 = jnp.zeros_like(p.r)
         else:
             f0 = -split(-F_b, ref_tau)  # the point-mass split of the force, in the load's body frame
-        f_b = wrench_allocation(F_b, M_d, p.r, f0) if self.moment else f0
+        if self.moment:
+            f_b = wrench_allocation(F_b, M_d, p.r, f0)
+        elif self.spread == "min-norm":  # no moment rows: the minimum-norm split is the equal one
+            f_b = jnp.broadcast_to(F_b / p.r.shape[0], p.r.shape)
+        else:
+            f_b = f0
         return F_d, M_d, f_b @ z.R.T, (e, R_d, e_R)
 
     @staticmethod
