@@ -49,6 +49,28 @@ def test_gains_are_validated_in_one_line(field, value, message):
     assert str(err.value).startswith(message) and "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_grasp_pinv_is_the_min_norm_wrench_split(seed):
+    """f0 + P' (P P')^-1 (W - P f0) with :func:`slung.control.grasp_pinv` is
+    :func:`slung.control.wrench_allocation`'s split (1e-12 N), and P' (P P')^-1 is numpy's
+    pseudo-inverse of the grasp matrix (1e-12)."""
+    from slung.control import grasp_pinv, wrench_allocation
+
+    rng = np.random.default_rng(seed)
+    n = 3 + seed
+    r, f0 = rng.normal(scale=0.5, size=(n, 3)), rng.normal(size=(n, 3))
+    F, M = rng.normal(size=3) * 5, rng.normal(size=3)
+    Pp = grasp_pinv(r)
+    P = np.zeros((6, 3 * n))
+    for i, ri in enumerate(r):
+        P[:3, 3 * i:3 * i + 3] = np.eye(3)
+        P[3:, 3 * i:3 * i + 3] = [[0, -ri[2], ri[1]], [ri[2], 0, -ri[0]], [-ri[1], ri[0], 0]]
+    np.testing.assert_allclose(Pp, np.linalg.pinv(P), rtol=0, atol=1e-12)
+    f = f0 + (Pp @ (np.r_[F, M] - P @ f0.ravel())).reshape(n, 3)
+    ref = np.asarray(jax.jit(wrench_allocation)(jnp.array(F), jnp.array(M), jnp.array(r), jnp.array(f0)))
+    np.testing.assert_allclose(f, ref, rtol=0, atol=1e-12)
+
+
 def _hover(spread):
     return scenarios.get("plank").updated(**LAW, **{
         "reference.kind": "hover", "reference.warp": 0.0, "load.pose": {"yaw": 0.0},

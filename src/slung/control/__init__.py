@@ -30,7 +30,7 @@ from ._hierarchical import (
 )
 from ._geometric import GEOMETRIC, Geometric, GeometricGains, GeometricMemory, GeometricParams, GeometricSignals
 from ._rigid_geometric import (RIGID_GEOMETRIC, RigidGeometric, RigidGeometricGains, RigidGeometricParams,
-                               RigidGeometricSignals, rigid_geometric_params)
+                               RigidGeometricSignals, grasp_pinv, rigid_geometric_params)
 from ._pose import POSE, Pose, PoseParams, PoseSignals, wrench_allocation, yaw_profile
 from ._so3 import SO3, SO3Attitude, SO3Gains, attitude_errors, error_function, so3_torque
 
@@ -40,7 +40,7 @@ __all__ = [
     "desired_attitude", "desired_rate", "load_law", "paper_params", "uav_law", "zero_memory",
     "GEOMETRIC", "Geometric", "GeometricGains", "GeometricMemory", "GeometricParams", "GeometricSignals",
     "RIGID_GEOMETRIC", "RigidGeometric", "RigidGeometricGains", "RigidGeometricParams", "RigidGeometricSignals",
-    "rigid_geometric_params",
+    "grasp_pinv", "rigid_geometric_params",
     "POSE", "Pose", "PoseParams", "PoseSignals", "wrench_allocation", "yaw_profile",
     "SO3", "SO3Attitude", "SO3Gains", "attitude_errors", "error_function", "so3_torque",
 ]

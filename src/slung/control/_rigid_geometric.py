@@ -35,7 +35,9 @@ attachment point's. The controller (Lee's structure):
 2. Desired cable forces on the load, in its body frame, through the grasp matrix
    P = [I ... I; hat(r_1) ... hat(r_n)] (6 x 3n, constant in the body frame):
        f^b = f0 + P' (P P')^-1 ([R_L' F_d; M_d] - P f0),     mu_id = R_L f^b_i,
-   :func:`slung.allocation.wrench_allocation`. ``spread = "min-norm"`` is the paper's minimum-norm
+   the split of :func:`slung.allocation.wrench_allocation` (weights 1), with P' (P P')^-1 computed
+   once (:func:`grasp_pinv`: P is constant in the body frame, which also keeps the nested
+   derivatives below cheap). ``spread = "min-norm"`` is the paper's minimum-norm
    solution (f0 = 0). ``spread = "allocation"`` (the default) adds a null-space component: f0 is
    the scenario's point-mass split (``allocation.method``, ``"paper"`` or ``"min-norm"`` or a
    registered function) of R_L' F_d among the nominal directions in the load's body frame (each
@@ -101,7 +103,6 @@ import numpy as np
 
 from .._quaternion import body_z, rotmat
 from ..allocation import Team
-from ..allocation._wrench import wrench_allocation
 from ..dynamics import Inputs
 from ..plugins import Allocation, Controller, adapt
 from ._geometric import GeometricMemory, _taylor, desired_rotation
@@ -163,8 +164,13 @@ class RigidGeometricParams(NamedTuple):
         () load mass, kg
     J_L : jax.Array
         (3, 3) load inertia, body frame, kg m^2
+    J_Linv : jax.Array
+        (3, 3) its inverse, 1/(kg m^2)
     r : jax.Array
         (n, 3) attachment points, body frame, m
+    P_pinv : jax.Array
+        (3n, 6) P' (P P')^-1 of the body-frame grasp matrix P (zero when every attachment is at
+        the centre), 1 and 1/m
     g : jax.Array
         () gravity, m/s^2
     team : Team
@@ -181,7 +187,9 @@ class RigidGeometricParams(NamedTuple):
     L: jax.Array
     m_L: jax.Array
     J_L: jax.Array
+    J_Linv: jax.Array
     r: jax.Array
+    P_pinv: jax.Array
     g: jax.Array
     team: Team
     yaw: jax.Array
@@ -342,8 +350,9 @@ class RigidGeometric(Controller):
             f0 = jnp.zeros_like(p.r)
         else:
             f0 = -split(-F_b, ref_tau)  # the point-mass split of the force, in the load's body frame
-        if self.moment:
-            f_b = wrench_allocation(F_b, M_d, p.r, f0)
+        if self.moment:  # f0 + P' (P P')^-1 (W - P f0), with P and P' (P P')^-1 constant (body frame)
+            res = jnp.concatenate([F_b - jnp.sum(f0, 0), M_d - jnp.sum(jnp.cross(p.r, f0), 0)])
+            f_b = f0 + (p.P_pinv @ res).reshape(p.r.shape)
         elif self.spread == "min-norm":  # no moment rows: the minimum-norm split is the equal one
             f_b = jnp.broadcast_to(F_b / p.r.shape[0], p.r.shape)
         else:
@@ -356,7 +365,7 @@ class RigidGeometric(Controller):
         mu = q * _dot(q, mu_d)
         a_L = jnp.sum(mu, 0) / p.m_L - p.g * E3
         M_b = jnp.sum(jnp.cross(p.r, mu @ z.R), 0)
-        dW = jnp.linalg.solve(p.J_L, M_b - jnp.cross(z.W, p.J_L @ z.W))
+        dW = p.J_Linv @ (M_b - jnp.cross(z.W, p.J_L @ z.W))  # a product, not a LAPACK solve: nested jvp
         Wr = jnp.cross(jnp.broadcast_to(z.W, p.r.shape), p.r)
         acc_b = jnp.cross(jnp.broadcast_to(z.W, p.r.shape), Wr) + jnp.cross(jnp.broadcast_to(dW, p.r.shape), p.r)
         a_i = a_L + p.g * E3 + acc_b @ z.R.T
@@ -477,6 +486,27 @@ class RigidGeometric(Controller):
         return Inputs(f, torque, jnp.zeros((n, 3)), jnp.zeros(3)), new_mem, ControlOut(x_Ld, x_id, t_d, extra)
 
 
+def grasp_pinv(r) -> np.ndarray:
+    """P' (P P')^-1 (3n, 6) of the body-frame grasp matrix P = [I ... I; hat(r_1) ... hat(r_n)],
+    the paper's minimum-norm map from the wrench [F; M] to the cable forces (f_1; ...; f_n); zero
+    when every attachment is at the centre (the moment rows vanish and are not used).
+
+    Parameters
+    ----------
+    r : array_like
+        (n, 3) attachment points, body frame, m.
+    """
+    r = np.asarray(r, float)
+    n = r.shape[0]
+    if not np.any(r != 0):
+        return np.zeros((3 * n, 6))
+    z = np.zeros(n)
+    hat = np.stack([np.stack([z, -r[:, 2], r[:, 1]], -1), np.stack([r[:, 2], z, -r[:, 0]], -1),
+                    np.stack([-r[:, 1], r[:, 0], z], -1)], -2)  # (n, 3, 3): hat(r_i) w = r_i x w
+    P = np.concatenate([np.tile(np.eye(3), (1, n)), np.concatenate(list(hat), 1)], 0)
+    return P.T @ np.linalg.inv(P @ P.T)
+
+
 def rigid_geometric_params(sc, plant) -> RigidGeometricParams:
     """:class:`RigidGeometricParams` for a rigid-load scenario and its plant parameters.
 
@@ -503,7 +533,8 @@ def rigid_geometric_params(sc, plant) -> RigidGeometricParams:
     gains = RigidGeometricGains(f(gg.k_x), f(gg.k_v), f(gg.k_i), f(gg.k_R), f(gg.k_W), f(np.full(n, gg.k_q)),
                                 f(np.full(n, gg.k_w)), SO3Gains(f(per_agent(gg.uav_k_R, n)), f(per_agent(gg.uav_k_W, n))))
     pose = sc.load.pose_gains()
-    return RigidGeometricParams(gains, plant.m, plant.J, plant.L, plant.m_L, f(sc.load.inertia), f(r), plant.g, team,
+    return RigidGeometricParams(gains, plant.m, plant.J, plant.L, plant.m_L, f(sc.load.inertia),
+                                f(np.linalg.inv(np.asarray(sc.load.inertia, float))), f(r), f(grasp_pinv(r)), plant.g, team,
                                 f([np.radians(pose.yaw), pose.yaw_start, pose.yaw_duration]),
                                 jnp.asarray(float(sc.sim.control_dt)))
 
