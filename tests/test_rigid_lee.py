@@ -57,7 +57,7 @@ def test_grasp_pinv_is_the_min_norm_wrench_split(seed):
     from slung.control import grasp_pinv, wrench_allocation
 
     rng = np.random.default_rng(seed)
-    n = 3 + seed
+    n = 5  # one shape: one compiled program for every seed
     r, f0 = rng.normal(scale=0.5, size=(n, 3)), rng.normal(size=(n, 3))
     F, M = rng.normal(size=3) * 5, rng.normal(size=3)
     Pp = grasp_pinv(r)
