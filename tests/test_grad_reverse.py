@@ -5,7 +5,11 @@ central differences in tests/test_grad.py. The two modes do the same arithmetic 
 (reverse mode runs the plant's loops in their transposable forms, see
 slung.dynamics._transposable, and recomputes checkpointed pieces of the run), so they agree to
 rounding: 1e-9 relative to the largest component, on a run with no event, one with one taut
-event (whose derivative holds the located time's implicit-function term) and one with six.
+event (whose derivative holds the located time's implicit-function term) and one with three.
+
+The three runs last 0.2 s and take the derivative in the same parameters, so that they differ only
+in data (the load's start) and share one forward and one reverse program (slung._grad keeps them
+per process): the three tests are one unit of work under ``--dist loadgroup`` (tests/conftest.py).
 """
 
 import jax
@@ -58,22 +62,27 @@ def test_checkpointed_pieces_cover_the_run():
     assert _grad._chunk(20000) == 160 and _grad._chunk(97) == 10  # 97 is prime: pieces of 10 and one of 7
 
 
+#: The parameters of every oracle below: all the gains, the controller's load mass and the UAVs'
+#: masses (about 30 derivatives, each through the same events).
+WRT = ["gains", "load_mass", "mass"]
+
+
 @pytest.mark.slow
 def test_reverse_equals_forward_without_events():
-    # 0.1 s: 100 steps in pieces of 10 (the checkpointed scan), no cable comes taut
-    _agree(_scenario(0.1), ["gains", "load_mass", "mass"], events=0)
+    # 0.2 s: 200 steps in pieces of 20 (the checkpointed scan), no cable comes taut
+    _agree(_scenario(0.2), WRT, events=0)
 
 
 @pytest.mark.slow
 def test_reverse_equals_forward_through_one_taut_event():
     # cable 3 starts slack and comes taut alone at 32 ms: the located time's implicit term is in both
-    _agree(_scenario(0.2, swing=0.05), ["gains.kpL", "gains.kdL", "load_mass"], events=1)
+    _agree(_scenario(0.2, swing=0.05), WRT, events=1)
 
 
 @pytest.mark.slow
 def test_reverse_equals_forward_through_several_taut_events():
-    # the load dropped 2 cm onto its cables: six events in 0.5 s
-    _agree(_scenario(0.5, dz=0.02), ["gains.kpL", "gains.kdL", "load_mass"], events=6)
+    # the load dropped 5 mm onto its cables: three events in 0.2 s, the later ones as it rebounds
+    _agree(_scenario(0.2, dz=0.005), WRT, events=3)
 
 
 
