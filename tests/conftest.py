@@ -67,6 +67,48 @@ def _free_compiled_programs():
     gc.collect()
 
 
+#: ``SLUNG_TEST_COMPILE_LOG=FILE`` appends one JSON line per test to FILE: the seconds this process
+#: spent in XLA compilation during the test (jax's backend compile, a read from jax's persistent
+#: cache included), and jax's persistent cache hits and misses. Compilations in processes a test
+#: starts (sweep workers, ``slung`` commands, the gallery's runs) are not counted; a program slung
+#: loads from its own cache on disk (slung._program_cache) compiles nothing and counts nothing.
+_COMPILE_LOG = os.environ.get("SLUNG_TEST_COMPILE_LOG", "").strip()
+_compiled_now = {"compile_s": 0.0, "cache_hits": 0, "cache_misses": 0}
+if _COMPILE_LOG:
+    from jax import monitoring
+
+    def _on_duration(event, duration, **_):
+        if event == "/jax/core/compile/backend_compile_duration":
+            _compiled_now["compile_s"] += duration
+
+    def _on_event(event, **_):
+        for name in ("cache_hits", "cache_misses"):
+            if event == f"/jax/compilation_cache/{name}":
+                _compiled_now[name] += 1
+
+    monitoring.register_event_duration_secs_listener(_on_duration)
+    monitoring.register_event_listener(_on_event)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """With ``SLUNG_TEST_COMPILE_LOG``, the test's compilation seconds and cache hits (see above)."""
+    if not _COMPILE_LOG:
+        yield
+        return
+    import json
+    import time
+
+    _compiled_now.update(compile_s=0.0, cache_hits=0, cache_misses=0)
+    t0 = time.perf_counter()
+    yield
+    line = {"test": item.nodeid, "wall_s": round(time.perf_counter() - t0, 2), **_compiled_now,
+            "worker": os.environ.get("PYTEST_XDIST_WORKER", "main")}
+    line["compile_s"] = round(line["compile_s"], 2)
+    with open(_COMPILE_LOG, "a") as f:
+        f.write(json.dumps(line) + "\n")
+
+
 def _no_skip():
     return os.environ.get("SLUNG_TEST_NO_SKIP", "").strip().lower() in ("1", "true", "yes", "on")
 
@@ -177,7 +219,7 @@ SLOW_TESTS = frozenset({
 #: share no module fixture (tests that share a run say so with an ``xdist_group`` mark of their own).
 #: Every other module is one unit of work, run in one process in file order, as its module fixtures
 #: and its order-dependent tests (the documentation's runnable blocks) need.
-SPLIT_MODULES = ("test_examples.py", "test_qp_allocation.py", "test_grad_reverse.py")
+SPLIT_MODULES = ("test_examples.py", "test_qp_allocation.py")
 
 #: The longest units of work of the slow, browser and docs tiers, longest first. Measured
 #: 2026-12-25 with ``pytest -m "slow or browser or docs" -n 2 --dist loadgroup --no-loadscope-reorder``
@@ -188,11 +230,8 @@ SPLIT_MODULES = ("test_examples.py", "test_qp_allocation.py", "test_grad_reverse
 #: collection order, so these start first and the short ones fill in around them (longest
 #: processing time first): no long unit is left to run alone at the end while the other process idles.
 LONG_UNITS = (
-    # reverse mode's oracles compile about 5 minutes each (measured 302-346 s at load average 8)
-    "test_grad_reverse.py::test_reverse_equals_forward_without_events",
-    "test_grad_reverse.py::test_reverse_equals_forward_through_several_taut_events",
-    "test_grad_reverse.py::test_reverse_equals_forward_through_one_taut_event",
     "robustness-sweep",
+    "test_grad_reverse.py",
     "test_docs.py",
     "test_qp_allocation.py::test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances",
     "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study_qp.toml]",
