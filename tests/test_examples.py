@@ -1,7 +1,8 @@
 """Every file in ``examples/`` is tested, found by a glob (a new example needs no new test): a
 Python example runs as written (MPLBACKEND=Agg) at a short duration; a sweep spec parses and
 validates (fast tier) and runs at reduced size (slow tier: 2 trials per grid point, 1 s of flight,
-tiles of 2); a scenario file loads and flies 0.5 s. A file of another kind fails the test."""
+tiles of 2, and of each grid axis one value per compiled program it makes, so every program of the
+spec runs); a scenario file loads and flies 0.5 s. A file of another kind fails the test."""
 
 import runpy
 import tomllib
@@ -82,20 +83,48 @@ def test_sweep_spec_parses_and_validates(path):
 SHOWS_FAILURES = {"robustness.toml", "robustness_paper.toml"}
 
 
-def _reduced(path):
-    data = tomllib.loads(path.read_text())
-    data["trials"] = 2
-    data["tile"] = 2
-    data["part_size"] = 4
-    data.setdefault("set", {})
-    data["set"]["sim.duration"] = 1.0
-    data["set"]["sim.settle_time"] = 0.5
+def _programs(data) -> int:
+    """How many compiled programs the spec ``data`` runs: those of the first trial of each grid point."""
+    from slung.sweep import load_spec, program_groups, trial
+
+    spec = load_spec(data)
+    return len(program_groups([trial(spec, k).scenario for k in range(0, spec.n_trials, data["trials"])]))
+
+
+def _short(data):
+    data = {**data, "trials": 2, "tile": 2, "part_size": 4}
+    data["set"] = {**data.get("set", {}), "sim.duration": 1.0, "sim.settle_time": 0.5}
     return data
 
 
+def _reduced(path):
+    """The spec at test size: 2 trials per grid point, 1 s of flight, tiles of 2, and of each grid
+    axis its first value and the last of each set of values that share their programs (holding the
+    other axes at their first value): still air and the strongest wind. Values that differ only in
+    data (a non-zero wind's speed) run the same programs, so every program of the spec, every kind
+    of row, is still run and compiled; the rows only get fewer."""
+    from slung.sweep import load_spec, program_groups, trial
+
+    data = _short(tomllib.loads(path.read_text()))
+    grid = data.get("grid", {})
+    kept = {}
+    for key, values in grid.items():
+        one = {k: [v[0]] for k, v in grid.items()}
+        scs = []
+        for v in values:
+            spec = load_spec({**data, "trials": 1, "grid": {**one, key: [v]}})
+            scs.append(trial(spec, 0).scenario)
+        last = {idx[-1] for idx in program_groups(scs)}
+        kept[key] = [v for i, v in enumerate(values) if i == 0 or i in last]
+    return {**data, "grid": kept}
+
+
 #: The reduced robustness sweep is run once and read by two tests, which therefore run in one
-#: process under ``--dist loadgroup`` (tests/conftest.py).
+#: process under ``--dist loadgroup`` (tests/conftest.py). The paper's robustness spec runs in the
+#: same process: two of its four programs (the paper's law with its own split, both gain sets) are
+#: the robustness spec's, found compiled there.
 SHARED_RUN = pytest.mark.xdist_group("robustness-sweep")
+SHARES_PROGRAMS = {"robustness.toml", "robustness_paper.toml"}
 
 
 @pytest.fixture(scope="module")
@@ -115,14 +144,16 @@ def reduced_run(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("path", [pytest.param(p, marks=SHARED_RUN) if p.name == "robustness.toml" else p
+@pytest.mark.parametrize("path", [pytest.param(p, marks=SHARED_RUN) if p.name in SHARES_PROGRAMS else p
                                   for p in SWEEPS], ids=[p.name for p in SWEEPS])
 def test_sweep_spec_runs_at_reduced_size(path, reduced_run):
-    """The spec with 2 trials per grid point over 1 s: every trial has a status and the success
-    metric the spec names, and every trial of the reduced study flies (status ok)."""
+    """The spec at reduced size (``_reduced``: 2 trials per grid point over 1 s, every program of
+    the spec): every trial has a status and the success metric the spec names, and every trial of
+    the reduced study flies (status ok)."""
     data, table, _ = reduced_run(path)
     points = int(np.prod([len(v) for v in data.get("grid", {}).values()]))
     assert len(table) == 2 * points
+    assert _programs(data) == _programs(_short(tomllib.loads(path.read_text())))  # every program of the spec
     if path.name in SHOWS_FAILURES:  # rows of printed gains, which fail by design in that world
         assert set(table["status"]) <= set(slung.STATUS), table["status"].value_counts().to_dict()
     else:
