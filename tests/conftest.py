@@ -221,23 +221,30 @@ SLOW_TESTS = frozenset({
 #: and its order-dependent tests (the documentation's runnable blocks) need.
 SPLIT_MODULES = ("test_examples.py", "test_qp_allocation.py")
 
-#: The longest units of work of the slow, browser and docs tiers, longest first. Measured
-#: 2026-12-25 with ``pytest -m "slow or browser or docs" -n 2 --dist loadgroup --no-loadscope-reorder``
-#: on this project's 2-core machine while other work loaded it (load average 8; the three sweeps took
-#: 3.4 to 3.8 times as long as in the previous CI log): the robustness sweep 1103 s, test_qp_allocation.py 842 s of its
-#: 15 tests (its cvxpy oracle 325 s, the ring of 12 in closed loop 206 s), the runnable blocks of test_docs.py over 550 s, the two wind studies 441 s and 407 s; the
-#: mkdocs build took 170 s in CI. ``--dist loadgroup --no-loadscope-reorder`` hands units out in
-#: collection order, so these start first and the short ones fill in around them (longest
-#: processing time first): no long unit is left to run alone at the end while the other process idles.
+#: The longest units of work of the slow, browser and docs tiers, longest first, from the last clean
+#: CI log (2026-12-25, ``--durations=50``; seconds with two processes) and, for the units this
+#: ordering changed, from one-process runs of their files on the same 2-core machine at load average
+#: 5 to 7 (about 2.3 times the CI log's seconds): the robustness sweep with the paper's spec beside it
+#: (641 s there: 471, 165 and 5; in CI 181 and 110 s apart), the runnable blocks of test_docs.py, the
+#: module test_sweep.py (its five longest tests 159 s in CI), the reverse-mode oracles (329 s there,
+#: 739 s before they shared their programs; 370 s in CI), the mkdocs build (112 s in CI), the two wind
+#: studies (197 and 149 s there), the cvxpy oracle (59 s in CI) and the ring of 12 in closed loop (45 s).
+#: ``--dist loadgroup --no-loadscope-reorder`` hands units out in collection order, so these start
+#: first and the short ones fill in around them (longest processing time first): no long unit is left
+#: to run alone at the end while the other process idles.
 LONG_UNITS = (
     "robustness-sweep",
-    "test_grad_reverse.py",
     "test_docs.py",
-    "test_qp_allocation.py::test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances",
+    "test_sweep.py",
+    "test_grad_reverse.py",
+    "mkdocs-build",
+    "test_speed_paths.py",
     "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study_qp.toml]",
     "test_examples.py::test_sweep_spec_runs_at_reduced_size[wind_study.toml]",
+    "test_rigid_wrench_qp.py",
+    "test_qp_allocation.py::test_qp_and_min_thrust_match_cvxpy_clarabel_on_1000_random_instances",
+    "test_world.py",
     "test_qp_allocation.py::test_closed_loop_ring_12_keeps_tension_bounds_and_separation",
-    "mkdocs-build",
 )
 
 
