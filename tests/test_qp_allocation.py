@@ -70,15 +70,19 @@ def _sep_rows(p, t_ref):
 
 
 class _Cvx:
-    """One parametrised cvxpy problem per (n, objective), re-solved with Clarabel."""
+    """One parametrised cvxpy problem per (n, objective), re-solved with Clarabel. It is DPP
+    (disciplined parametrised: every parameter enters affinely), so cvxpy canonicalises it once
+    and each solve only maps the new parameter values: the weighted objective is written as
+    sum |sqrt(w_i) t_i - sqrt(w_i) t_ref,i|^2, the same function as sum w_i |t_i - t_ref,i|^2."""
 
     def __init__(self, n, pairs, objective):
         import cvxpy as cp
 
         self.cp = cp
         t = cp.Variable((n, 3))
-        self.F, self.a, self.tref = cp.Parameter(3), cp.Parameter((n, 3)), cp.Parameter((n, 3))
-        self.bff, self.sw = cp.Parameter((n, 3)), cp.Parameter(n, nonneg=True)
+        self.F, self.a = cp.Parameter(3), cp.Parameter((n, 3))
+        # sqrt(w_i) per row and column, and sqrt(w_i) t_ref,i
+        self.bff, self.sw, self.swref = cp.Parameter((n, 3)), cp.Parameter((n, 3), nonneg=True), cp.Parameter((n, 3))
         self.Tmin, self.Tmax, self.tc = cp.Parameter(), cp.Parameter(), cp.Parameter(nonneg=True)
         self.fz, self.fh = cp.Parameter(), cp.Parameter(K)
         P = pairs.shape[0]
@@ -97,7 +101,7 @@ class _Cvx:
             cp.sum(cp.multiply(self.gi, t[i]), axis=1) - cp.sum(cp.multiply(self.gj, t[j]), axis=1) <= self.r,
         ]
         if objective == "qp":
-            obj = cp.sum(cp.multiply(self.sw, cp.sum(cp.square(t - self.tref), axis=1)))
+            obj = cp.sum_squares(cp.multiply(self.sw, t) - self.swref)
         else:
             obj = cp.sum_squares(self.bff - t)
         self.t, self.prob, self.objective = t, cp.Problem(cp.Minimize(obj), cons), objective
@@ -106,7 +110,8 @@ class _Cvx:
         t_ref = _min_norm_np(F, p["a"], p["weight"])
         bff = p["m"][:, None] * (G0 * np.array([0, 0, 1.0]) + a_Ld)
         gi, gj, r = _sep_rows(p, t_ref)
-        for par, v in ((self.F, F), (self.a, p["a"]), (self.tref, t_ref), (self.bff, bff), (self.sw, p["w"]),
+        sw = np.sqrt(p["w"])[:, None] * np.ones((1, 3))
+        for par, v in ((self.F, F), (self.a, p["a"]), (self.bff, bff), (self.sw, sw), (self.swref, sw * t_ref),
                        (self.Tmin, p["T_min"]), (self.Tmax, p["T_max"]),
                        (self.tc, math.tan(p["theta_max"]) * math.cos(math.pi / K)),
                        (self.fz, p["f_max"] * math.cos(p["psi_max"])),
