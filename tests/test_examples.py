@@ -16,7 +16,9 @@ EXAMPLES = Path(__file__).parents[1] / "examples"
 FILES = sorted(p for p in EXAMPLES.iterdir() if p.is_file() and not p.name.startswith("."))
 #: Scripts that read a finished sweep's output instead of running one (test_robustness_table_reads_a_sweep).
 TABLE_SCRIPTS = {"robustness_table.py"}
-PY = [p for p in FILES if p.suffix == ".py" and p.name not in TABLE_SCRIPTS]
+#: Scripts that train a learner instead of flying a scenario, each with its own test file.
+TRAINING_SCRIPTS = {"train_residual.py": "test_train_residual.py"}
+PY = [p for p in FILES if p.suffix == ".py" and p.name not in TABLE_SCRIPTS | set(TRAINING_SCRIPTS)]
 TOML = [p for p in FILES if p.suffix == ".toml"]
 
 
@@ -30,8 +32,9 @@ SCENARIOS = [p for p in TOML if not _is_sweep(p)]
 
 def test_every_example_is_of_a_kind_this_file_tests():
     assert FILES and {p.suffix for p in FILES} <= {".py", ".toml"}, [p.name for p in FILES]
-    assert len(PY) + len(TABLE_SCRIPTS) + len(TOML) == len(FILES) and SWEEPS
-    assert all((EXAMPLES / name).is_file() for name in TABLE_SCRIPTS)
+    assert len(PY) + len(TABLE_SCRIPTS) + len(TRAINING_SCRIPTS) + len(TOML) == len(FILES) and SWEEPS
+    assert all((EXAMPLES / name).is_file() for name in TABLE_SCRIPTS | set(TRAINING_SCRIPTS))
+    assert all((Path(__file__).parent / test).is_file() for test in TRAINING_SCRIPTS.values())
 
 
 # What each Python example must show; an example not listed here must at least run, return
