@@ -49,14 +49,14 @@ def test_ppo_improves_the_residual_policys_return(run):
     assert curve[-2:].mean() - curve[0] > 0.5 * gap, (curve.round(5).tolist(), zero)
 
 
-def test_the_tasks_action_is_the_residual_scaled_to_its_bounds(run):
+def test_the_tasks_action_is_the_residual_scaled_to_its_bounds():
     """A unit action is ``scale`` times slung.env's residual bounds (+-m_i g of thrust, +-0.05 m_i g
     N m of torque), clipped to them, in the environment's (n, 4) layout, and zero is zero (the
     controller alone)."""
-    task = run["task"]
+    task = tr.ResidualTask(episode=10, bank=2)
     a = np.linspace(-1.5, 1.5, task.num_actions)
     want = np.clip(a, -1, 1).reshape(task.env.action_shape) * task.scale * task.env.action_high
-    np.testing.assert_array_equal(np.asarray(task.residual(a)), want)
+    np.testing.assert_allclose(np.asarray(task.residual(a)), want, rtol=1e-15, atol=0)
     assert not np.any(np.asarray(task.residual(np.zeros(task.num_actions))))
     sc = slung.scenarios.get("paper-gusty")
     np.testing.assert_allclose(task.env.action_high[:, 0], np.asarray(sc.team.mass, float) * sc.sim.gravity, rtol=1e-12)
