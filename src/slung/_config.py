@@ -334,6 +334,12 @@ class GeometricConfig(_Strict):
     feedforward: Literal["rate", "full", "none"] = Field(
         "rate", description="attitude feed-forward: rate (W_d), full (W_d and dW_d) or none"
     )
+    k_iq: float = Field(
+        0.0, description="UAV integral gain k_iq, 1/s^3 (times m_i): of each UAV's offset from x_L - l_i q_id"
+    )
+    drag_feedforward: bool = Field(
+        False, description="add the rotor drag at the UAV's desired velocity, R_i D_i R_i' dx_id (controller.uav_drag)"
+    )
 
 
 class GainsConfig(_Strict):

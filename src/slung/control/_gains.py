@@ -42,10 +42,19 @@ The derivation (one axis at a time, linearised about hover; see ``docs/hardware-
    ``aero.uav_drag``). On paper-gusty this takes the steady load error from 9.5 cm to 1.6 cm
    in an ideal world and from 10.5 cm to 1.5 cm in a steady 3 m/s wind with drag
    (``benchmarks/error_budget.py``; see the docs page).
+   The geometric law has no UAV position loop; its hardware set adds what stands for one on
+   each UAV: the rotor drag at the UAV's desired velocity dx_id = dx_Ld - l_i dq_id
+   (``gains.geometric.drag_feedforward = true``), and an integral of the UAV's offset from where
+   its cable should hold it, e_i = l_i (q_id - q_i), with the force -m_i k_iq int e_i dt and
+   k_iq = w_x^2 w_x / INTEGRAL_RATIO (the cable loop's PD at w_x with an integral pole at
+   w_x / INTEGRAL_RATIO), which carries a steady force on the UAV, the wind's, with the UAV's
+   own thrust rather than through the slow load loop.
 5. **Saturation.** The rotor mixer gives roll and pitch priority over collective thrust and
    yaw (:mod:`slung.world._actuators`). Every integrator is clamped (anti-windup) so that its
    term never asks more than INTEGRAL_SHARE of the authority of its loop:
-   |k_i int e| <= INTEGRAL_SHARE dF for the UAVs, INTEGRAL_SHARE m_L g for the load.
+   |k_i int e| <= INTEGRAL_SHARE dF for the UAVs, INTEGRAL_SHARE m_L g for the load
+   (the geometric law: the same for its load integral, and |m_i k_iq int e_i| <= INTEGRAL_SHARE dF_i
+   for its UAV integrals).
 
 :func:`margins` gives the linearised margins of each loop for a design; a test pins them.
 """
@@ -292,7 +301,8 @@ def hardware_gains(sc):
         attitude=base.attitude.model_copy(update=dict(rho=one(rho), kd=one(Kd), beta=[0.0] * 3, gamma=[1.0] * 3,
                                                       k_R=one(kR), k_W=one(Kd))),
         geometric=base.geometric.model_copy(update=dict(k_x=[kx] * 3, k_v=[kv] * 3, k_i=[ki] * 3, k_q=kq, k_w=kw,
-                                                        k_R=one(kR), k_W=one(Kd))),
+                                                        k_R=one(kR), k_W=one(Kd), k_iq=kq * d0.w_uav / INTEGRAL_RATIO,
+                                                        drag_feedforward=True)),
     )
 
 
@@ -339,6 +349,23 @@ def geometric_integral_limit(sc):
         return None
     ki = np.asarray(resolve(sc).gains.geometric.k_i, float)
     return INTEGRAL_SHARE * float(sc.sim.gravity) / np.maximum(ki, 1e-300)
+
+
+def geometric_uav_integral_limit(sc):
+    """Anti-windup bound (n, 3) m s of the geometric controller's UAV integrals for the hardware
+    set (k_iq is per unit UAV mass: |m_i k_iq int e_i| <= INTEGRAL_SHARE dF_i, the UAV's thrust
+    room), or None when the set has no UAV integral."""
+    if chosen(sc) == "printed":
+        return None
+    k = float(resolve(sc).gains.geometric.k_iq)
+    if k <= 0:
+        return None
+    n = sc.team.n
+    g = float(sc.sim.gravity)
+    _, m_all, _, _ = _agent_data(sc)
+    ds = [design(sc, i) for i in range(n)]
+    room = np.array([d.thrust_room if math.isfinite(d.thrust_room) else 4 * m_all[i] * g for i, d in enumerate(ds)])
+    return np.repeat((INTEGRAL_SHARE * room / (m_all * k))[:, None], 3, axis=1)
 
 
 def margins(sc, agent: int = 0) -> dict:

@@ -81,7 +81,7 @@ from .._quaternion import body_z, rotmat
 from ..allocation import Team
 from ..dynamics import Inputs, State
 from ..plugins import Allocation, Controller, adapt
-from ._hierarchical import ControlOut
+from ._hierarchical import ControlOut, rotate_diag
 from ._so3 import SO3Gains, quat_from_rotmat, so3_torque, vee
 
 E1 = np.array([1.0, 0.0, 0.0])
@@ -107,6 +107,9 @@ class GeometricGains(NamedTuple):
         (n,) cable angular-rate gain, 1/s
     attitude : SO3Gains
         k_R (n, 3) N m/rad, k_W (n, 3) N m s/rad
+    k_iq : Any
+        (n,) UAV integral gain, 1/s^3, of each UAV's offset e_i = x_i - (x_L - l_i q_id) = l_i (q_id - q_i)
+        (the force -m_i k_iq int e_i dt); None: no UAV integral (the printed set)
     """
 
     k_x: jax.Array  # (3,) load position gain, 1/s^2
@@ -115,6 +118,7 @@ class GeometricGains(NamedTuple):
     k_q: jax.Array  # (n,) cable direction gain, 1/s^2
     k_w: jax.Array  # (n,) cable angular-rate gain, 1/s
     attitude: SO3Gains  # k_R (n, 3) N m/rad, k_W (n, 3) N m s/rad
+    k_iq: Any = None  # (n,) UAV integral gain, 1/s^3 (None: no UAV integral)
 
 
 class GeometricParams(NamedTuple):
@@ -140,6 +144,11 @@ class GeometricParams(NamedTuple):
         () control period, s (integrator)
     int_limit : Any
         (3,) anti-windup bound of the load integral, m s; None: no clamp (set by the hardware gain set)
+    uav_int_limit : Any
+        (n, 3) anti-windup bound of the UAV integrals, m s; None: no clamp
+    drag : Any
+        (n, 3) body-frame rotor drag diagonals the law compensates at the UAVs' desired velocity,
+        N s/m (``gains.geometric.drag_feedforward``); None: no drag feed-forward
     """
 
     gains: GeometricGains
@@ -151,18 +160,23 @@ class GeometricParams(NamedTuple):
     team: Team  # allocation data
     dt: jax.Array  # () control period, s (integrator)
     int_limit: Any = None  # (3,) anti-windup bound of the load integral, m s (None: no clamp)
+    uav_int_limit: Any = None  # (n, 3) anti-windup bound of the UAV integrals, m s (None: no clamp)
+    drag: Any = None  # (n, 3) rotor drag diagonals compensated, N s/m (None: no drag feed-forward)
 
 
 class GeometricMemory(NamedTuple):
-    """Controller state: the load's position integral.
+    """Controller state: the load's position integral, and the UAVs' (with ``k_iq``).
 
     Attributes
     ----------
     int_eL : jax.Array
         (3,) int e_x dt, m s
+    int_eu : Any
+        (n, 3) int l_i (q_id - q_i) dt, m s; None without a UAV integral
     """
 
     int_eL: jax.Array  # (3,) int e_x dt, m s
+    int_eu: Any = None  # (n, 3) int l_i (q_id - q_i) dt, m s (None: no UAV integral)
 
 
 class GeometricSignals(NamedTuple):
@@ -268,7 +282,8 @@ class Geometric(Controller):
         p = geometric_params(sc, plant)
         if self.allocate is not None:
             p = p._replace(team=adapt(self.allocate, Allocation, "allocation").team(sc, plant, p.team))
-        return p, GeometricMemory(jnp.zeros(3))
+        int_eu = None if p.gains.k_iq is None else jnp.zeros((p.m.shape[0], 3))
+        return p, GeometricMemory(jnp.zeros(3), int_eu)
 
     # -- the law --------------------------------------------------------------------------
     @staticmethod
@@ -320,9 +335,12 @@ class Geometric(Controller):
         flow = Reduced(z.v_L, a - p.g * E3, e, dq, X)
         return u, flow, (t_d, q_d, dq_d, e_q, e, de)
 
-    def _attitude_ref(self, z, tau, ref, p, frozen, law_out=None):
-        """R_d and W_d = vee(R_d' dR_d/dt), dR_d/dt along the closed loop (zero for "none")."""
+    def _attitude_ref(self, z, tau, ref, p, frozen, law_out=None, u_extra=None):
+        """R_d and W_d = vee(R_d' dR_d/dt), dR_d/dt along the closed loop (zero for "none").
+        ``u_extra`` (n, 3) N is added to u_i and held constant (its rate is not fed forward)."""
         u, flow, _ = self._law(z, tau, ref, p, frozen) if law_out is None else law_out
+        if u_extra is not None:
+            u = u + u_extra
         if self.feedforward == "none":
             return desired_rotation(u), jnp.zeros_like(u)
         _, du = jax.jvp(lambda zz, tt: self._law(zz, tt, ref, p, frozen)[0], (z, tau), (flow, jnp.ones_like(tau)))
@@ -338,14 +356,27 @@ class Geometric(Controller):
         frozen = adapt(self.allocate, Allocation, "allocation").freeze(-F_d, p.team, ref_tau)
         law_out = self._law(z, tau0, ref, p, frozen)
         u, flow, (t_d, q_d, dq_d, e_q, e, de) = law_out
+        R = rotmat(s.q)
+        # What acts on each UAV that the taut-cable law does not model (the hardware gain set):
+        # its rotor drag at its desired velocity dx_id = dx_Ld - l_i dq_id, and the integral of its
+        # offset e_i = l_i (q_id - q_i) from where the cable should hold it, which carries a steady
+        # force on the UAV (the wind's) with the UAV's own thrust. Both are held constant in the
+        # attitude feed-forward.
+        u_extra = None
+        if p.drag is not None:
+            u_extra = rotate_diag(R, p.drag, ref[1] - p.L[:, None] * dq_d)
+        if mem.int_eu is not None:
+            u_int = -p.m[:, None] * p.gains.k_iq[:, None] * mem.int_eu
+            u_extra = u_int if u_extra is None else u_extra + u_int
+        if u_extra is not None:
+            u = u + u_extra
         if self.feedforward == "full":
-            (R_d, W_d), (_, dW_d) = jax.jvp(lambda zz, tt: self._attitude_ref(zz, tt, ref, p, frozen), (z, tau0),
-                                            (flow, jnp.ones_like(tau0)))
+            (R_d, W_d), (_, dW_d) = jax.jvp(lambda zz, tt: self._attitude_ref(zz, tt, ref, p, frozen, None, u_extra),
+                                            (z, tau0), (flow, jnp.ones_like(tau0)))
         else:
-            R_d, W_d = self._attitude_ref(z, tau0, ref, p, frozen, law_out)
+            R_d, W_d = self._attitude_ref(z, tau0, ref, p, frozen, law_out, u_extra)
             dW_d = jnp.zeros_like(W_d)
 
-        R = rotmat(s.q)
         f = jnp.sum(u * body_z(s.q), -1)  # f_i = u_i . R_i e3
         k = p.gains.attitude
         torque = so3_torque(R, s.w, R_d, W_d, dW_d, p.J, k.k_R, k.k_W)
@@ -358,6 +389,11 @@ class Geometric(Controller):
         new_mem = GeometricMemory(mem.int_eL + p.dt * e)
         if p.int_limit is not None:  # anti-windup (the hardware gain set)
             new_mem = GeometricMemory(jnp.clip(new_mem.int_eL, -p.int_limit, p.int_limit))
+        if mem.int_eu is not None:
+            int_eu = mem.int_eu + p.dt * p.L[:, None] * (q_d - z.q)
+            if p.uav_int_limit is not None:
+                int_eu = jnp.clip(int_eu, -p.uav_int_limit, p.uav_int_limit)
+            new_mem = new_mem._replace(int_eu=int_eu)
         return Inputs(f, torque, jnp.zeros((n, 3)), jnp.zeros(3)), new_mem, ControlOut(ref[0], x_id, t_d, extra)
 
 
@@ -371,7 +407,8 @@ def geometric_gains(sc) -> GeometricGains:
     f = lambda v: jnp.asarray(np.asarray(v, dtype=float))
     gg = sc.gains.geometric
     return GeometricGains(f(gg.k_x), f(gg.k_v), f(gg.k_i), f(np.full(n, gg.k_q)), f(np.full(n, gg.k_w)),
-                          SO3Gains(f(per_agent(gg.k_R, n)), f(per_agent(gg.k_W, n))))
+                          SO3Gains(f(per_agent(gg.k_R, n)), f(per_agent(gg.k_W, n))),
+                          f(np.full(n, gg.k_iq)) if gg.k_iq else None)
 
 
 def geometric_params(sc, plant) -> GeometricParams:
@@ -382,11 +419,18 @@ def geometric_params(sc, plant) -> GeometricParams:
         a = np.asarray(sc.load.position, float) - np.asarray(sc.team.position, float)
     a = a / np.linalg.norm(a, axis=1, keepdims=True)
     team = Team(jnp.asarray(a), plant.m_L, plant.g, jnp.asarray(float(sc.allocation.weight)))
-    from ._gains import geometric_integral_limit
+    from ._gains import geometric_integral_limit, geometric_uav_integral_limit, resolve
 
     lim = geometric_integral_limit(sc)
+    lim_u = geometric_uav_integral_limit(sc)
+    gg, n = resolve(sc).gains.geometric, sc.team.n
+    drag = None
+    if gg.drag_feedforward:  # the controller's model of the rotor drag (default: the plant's)
+        D = sc.controller.uav_drag if sc.controller.uav_drag is not None else sc.aero.uav_drag
+        drag = jnp.asarray(np.broadcast_to(np.asarray(D, float), (n, 3)))
     return GeometricParams(geometric_gains(sc), plant.m, plant.J, plant.L, plant.m_L, plant.g, team,
-                           jnp.asarray(float(sc.sim.control_dt)), None if lim is None else jnp.asarray(lim))
+                           jnp.asarray(float(sc.sim.control_dt)), None if lim is None else jnp.asarray(lim),
+                           None if lim_u is None else jnp.asarray(lim_u), drag)
 
 
 GEOMETRIC = Geometric()
