@@ -340,6 +340,9 @@ class GeometricConfig(_Strict):
     drag_feedforward: bool = Field(
         False, description="add the rotor drag at the UAV's desired velocity, R_i D_i R_i' dx_id (controller.uav_drag)"
     )
+    observer: float = Field(
+        0.0, ge=0.0, description="bandwidth of the team's external-force observer, rad/s (0: off)"
+    )
 
 
 class GainsConfig(_Strict):

@@ -302,7 +302,7 @@ def hardware_gains(sc):
                                                       k_R=one(kR), k_W=one(Kd))),
         geometric=base.geometric.model_copy(update=dict(k_x=[kx] * 3, k_v=[kv] * 3, k_i=[ki] * 3, k_q=kq, k_w=kw,
                                                         k_R=one(kR), k_W=one(Kd), k_iq=kq * d0.w_uav / INTEGRAL_RATIO,
-                                                        drag_feedforward=True)),
+                                                        drag_feedforward=True, observer=d0.w_uav)),
     )
 
 
@@ -366,6 +366,18 @@ def geometric_uav_integral_limit(sc):
     ds = [design(sc, i) for i in range(n)]
     room = np.array([d.thrust_room if math.isfinite(d.thrust_room) else 4 * m_all[i] * g for i, d in enumerate(ds)])
     return np.repeat((INTEGRAL_SHARE * room / (m_all * k))[:, None], 3, axis=1)
+
+
+def geometric_observer_limit(sc):
+    """Bound (3,) N on the team's external force that the geometric controller's observer feeds
+    forward: INTEGRAL_SHARE of the team's thrust room sum_i dF_i (4 m_i g per UAV without rotor
+    limits)."""
+    n = sc.team.n
+    g = float(sc.sim.gravity)
+    _, m_all, _, _ = _agent_data(sc)
+    ds = [design(sc, i) for i in range(n)]
+    room = sum(d.thrust_room if math.isfinite(d.thrust_room) else 4 * m_all[i] * g for i, d in enumerate(ds))
+    return np.full(3, INTEGRAL_SHARE * room)
 
 
 def margins(sc, agent: int = 0) -> dict:

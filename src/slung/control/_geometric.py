@@ -149,6 +149,10 @@ class GeometricParams(NamedTuple):
     drag : Any
         (n, 3) body-frame rotor drag diagonals the law compensates at the UAVs' desired velocity,
         N s/m (``gains.geometric.drag_feedforward``); None: no drag feed-forward
+    observer : Any
+        () bandwidth w_o of the team's external-force observer, rad/s; None: no observer
+    observer_limit : Any
+        (3,) bound on the observed force fed forward, N
     """
 
     gains: GeometricGains
@@ -162,6 +166,8 @@ class GeometricParams(NamedTuple):
     int_limit: Any = None  # (3,) anti-windup bound of the load integral, m s (None: no clamp)
     uav_int_limit: Any = None  # (n, 3) anti-windup bound of the UAV integrals, m s (None: no clamp)
     drag: Any = None  # (n, 3) rotor drag diagonals compensated, N s/m (None: no drag feed-forward)
+    observer: Any = None  # () bandwidth of the team's external-force observer, rad/s (None: off)
+    observer_limit: Any = None  # (3,) bound on the observed force fed forward, N
 
 
 class GeometricMemory(NamedTuple):
@@ -173,10 +179,16 @@ class GeometricMemory(NamedTuple):
         (3,) int e_x dt, m s
     int_eu : Any
         (n, 3) int l_i (q_id - q_i) dt, m s; None without a UAV integral
+    xi : Any
+        (3,) the observer's integral of sum_i u_i - M g e3 + f_hat, N s; None without the observer
+    started : Any
+        () 1 once the observer's integral has been set to the team's momentum, else 0
     """
 
     int_eL: jax.Array  # (3,) int e_x dt, m s
     int_eu: Any = None  # (n, 3) int l_i (q_id - q_i) dt, m s (None: no UAV integral)
+    xi: Any = None  # (3,) observer integral, N s (None: no observer)
+    started: Any = None  # () 1 once xi holds the team's momentum
 
 
 class GeometricSignals(NamedTuple):
@@ -283,7 +295,8 @@ class Geometric(Controller):
         if self.allocate is not None:
             p = p._replace(team=adapt(self.allocate, Allocation, "allocation").team(sc, plant, p.team))
         int_eu = None if p.gains.k_iq is None else jnp.zeros((p.m.shape[0], 3))
-        return p, GeometricMemory(jnp.zeros(3), int_eu)
+        xi, started = (None, None) if p.observer is None else (jnp.zeros(3), jnp.zeros(()))
+        return p, GeometricMemory(jnp.zeros(3), int_eu, xi, started)
 
     # -- the law --------------------------------------------------------------------------
     @staticmethod
@@ -362,12 +375,29 @@ class Geometric(Controller):
         # offset e_i = l_i (q_id - q_i) from where the cable should hold it, which carries a steady
         # force on the UAV (the wind's) with the UAV's own thrust. Both are held constant in the
         # attitude feed-forward.
-        u_extra = None
+        u_extra = u_drag = None
         if p.drag is not None:
-            u_extra = rotate_diag(R, p.drag, ref[1] - p.L[:, None] * dq_d)
+            u_extra = u_drag = rotate_diag(R, p.drag, ref[1] - p.L[:, None] * dq_d)
         if mem.int_eu is not None:
             u_int = -p.m[:, None] * p.gains.k_iq[:, None] * mem.int_eu
             u_extra = u_int if u_extra is None else u_extra + u_int
+        if p.observer is not None:
+            # The team's external force from its momentum P = sum_i m_i v_i + m_L v_L, in which the
+            # cable tensions cancel: dP/dt = sum_i u_i - M g e3 + f_ext. With the drag the law already
+            # feeds forward taken as known, f_ext = -sum_i u_drag_i + f_r, a first-order observer,
+            # f_hat = w_o (P - xi) with dxi/dt = sum_i (u_i - u_drag_i) - M g e3 + f_hat, gives the rest
+            # f_r low-passed at w_o. The team's thrust then carries -f_hat (clamped to the thrust
+            # room) beyond the drag: the UAV integrals only share it out among the UAVs, and what
+            # they leave, -(f_hat + their sum), goes to each UAV by its share of the UAVs' mass.
+            M = jnp.sum(p.m) + p.m_L
+            P = jnp.sum(p.m[:, None] * s.v, 0) + p.m_L * s.v_L
+            xi = jnp.where(mem.started > 0, mem.xi, P)
+            f_hat = p.observer * (P - xi)
+            rest = jnp.clip(f_hat, -p.observer_limit, p.observer_limit)
+            if mem.int_eu is not None:
+                rest = rest + jnp.sum(u_int, 0)
+            u_obs = -(p.m / jnp.sum(p.m))[:, None] * rest
+            u_extra = u_obs if u_extra is None else u_extra + u_obs
         if u_extra is not None:
             u = u + u_extra
         if self.feedforward == "full":
@@ -389,6 +419,11 @@ class Geometric(Controller):
         new_mem = GeometricMemory(mem.int_eL + p.dt * e)
         if p.int_limit is not None:  # anti-windup (the hardware gain set)
             new_mem = GeometricMemory(jnp.clip(new_mem.int_eL, -p.int_limit, p.int_limit))
+        if p.observer is not None:
+            U = jnp.sum(f[:, None] * body_z(s.q), 0)  # the team's thrust, as commanded
+            if u_drag is not None:
+                U = U - jnp.sum(u_drag, 0)
+            new_mem = new_mem._replace(xi=xi + p.dt * (U - M * p.g * E3 + f_hat), started=jnp.ones_like(mem.started))
         if mem.int_eu is not None:
             int_eu = mem.int_eu + p.dt * p.L[:, None] * (q_d - z.q)
             if p.uav_int_limit is not None:
@@ -428,9 +463,14 @@ def geometric_params(sc, plant) -> GeometricParams:
     if gg.drag_feedforward:  # the controller's model of the rotor drag (default: the plant's)
         D = sc.controller.uav_drag if sc.controller.uav_drag is not None else sc.aero.uav_drag
         drag = jnp.asarray(np.broadcast_to(np.asarray(D, float), (n, 3)))
+    obs, obs_lim = None, None
+    if gg.observer > 0:  # bounded by INTEGRAL_SHARE of the team's thrust room, as its integrals are
+        from ._gains import geometric_observer_limit
+
+        obs, obs_lim = jnp.asarray(float(gg.observer)), jnp.asarray(geometric_observer_limit(sc))
     return GeometricParams(geometric_gains(sc), plant.m, plant.J, plant.L, plant.m_L, plant.g, team,
                            jnp.asarray(float(sc.sim.control_dt)), None if lim is None else jnp.asarray(lim),
-                           None if lim_u is None else jnp.asarray(lim_u), drag)
+                           None if lim_u is None else jnp.asarray(lim_u), drag, obs, obs_lim)
 
 
 GEOMETRIC = Geometric()
