@@ -43,3 +43,16 @@ def test_the_hardware_set_holds_a_steady_wind():
     steady = r.metrics["load_error"]["steady"]
     assert steady["max"] < 1.0
     assert steady["rms"] < 0.4
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("gains.geometric.observer", -1.0, "gains.geometric.observer: gains must be non-negative"),
+    ("gains.geometric.k_iq", float("nan"), "gains.geometric.k_iq: must be finite (got NaN or inf)"),
+    ("gains.geometric.observer", 1000.0, "gains.geometric.observer: 1000 rad/s must be below 1 / sim.control_dt"),
+])
+def test_bad_observer_and_integral_gains_are_refused_in_one_line(key, value, message):
+    from slung._config import ConfigError
+
+    with pytest.raises(ConfigError) as e:
+        slung.scenarios.get("paper-smooth").updated(**{key: value})
+    assert message in str(e.value) and "\n" not in str(e.value)

@@ -341,7 +341,7 @@ class GeometricConfig(_Strict):
         False, description="add the rotor drag at the UAV's desired velocity, R_i D_i R_i' dx_id (controller.uav_drag)"
     )
     observer: float = Field(
-        0.0, ge=0.0, description="bandwidth of the team's external-force observer, rad/s (0: off)"
+        0.0, description="bandwidth of the team's external-force observer, rad/s (0: off)"
     )
 
 
@@ -710,8 +710,11 @@ class Scenario(_Strict):
             if len(getattr(geo, k)) != 3:
                 raise ValueError(f"gains.geometric.{k}: must be a 3-vector")
             _check_gain(f"gains.geometric.{k}", getattr(geo, k))
-        for k in ("k_q", "k_w"):
+        for k in ("k_q", "k_w", "k_iq", "observer"):
             _check_gain(f"gains.geometric.{k}", [getattr(geo, k)])
+        if geo.observer * self.sim.control_dt >= 1.0:  # the discrete observer's pole 1 - w_o dt stays in (0, 1)
+            raise ValueError(f"gains.geometric.observer: {geo.observer:g} rad/s must be below 1 / sim.control_dt "
+                             f"= {1 / self.sim.control_dt:g} rad/s")
         if self.allocation.directions is not None:
             d = self.allocation.directions
             if len(d) != n:
