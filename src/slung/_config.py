@@ -315,6 +315,9 @@ class UavPID(PID):
     drag_feedforward: bool = Field(
         False, description="add the rotor drag at the desired velocity, R_i D_i R_i' dx_id (controller.uav_drag)"
     )
+    observer: float = Field(
+        0.0, description="bandwidth of the team's external-force observer, rad/s (0: off; opt-in)"
+    )
 
 
 class GeometricConfig(_Strict):
@@ -712,6 +715,10 @@ class Scenario(_Strict):
             _check_gain(f"gains.geometric.{k}", getattr(geo, k))
         for k in ("k_q", "k_w", "k_iq", "observer"):
             _check_gain(f"gains.geometric.{k}", [getattr(geo, k)])
+        _check_gain("gains.uav.observer", [self.gains.uav.observer])
+        if self.gains.uav.observer * self.sim.control_dt >= 1.0:
+            raise ValueError(f"gains.uav.observer: {self.gains.uav.observer:g} rad/s must be below 1 / sim.control_dt "
+                             f"= {1 / self.sim.control_dt:g} rad/s")
         if geo.observer * self.sim.control_dt >= 1.0:  # the discrete observer's pole 1 - w_o dt stays in (0, 1)
             raise ValueError(f"gains.geometric.observer: {geo.observer:g} rad/s must be below 1 / sim.control_dt "
                              f"= {1 / self.sim.control_dt:g} rad/s")

@@ -52,7 +52,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._quaternion import qconj, qmul, rotmat
+from .._quaternion import body_z, qconj, qmul, rotmat
 from ..allocation import Team
 from ..dynamics import Inputs, State
 from ..plugins import Allocation, AttitudeLaw, Controller, adapt
@@ -128,6 +128,8 @@ class ControlParams(NamedTuple):
     drag : Any
         (n, 3) body-frame rotor drag diagonals the controller compensates, N s/m
         (``gains.uav.drag_feedforward``); None: no drag feed-forward
+    observer_limit : Any
+        (3,) bound on the force the team force observer feeds forward, N; None without it
     """
 
     gains: Gains
@@ -141,6 +143,7 @@ class ControlParams(NamedTuple):
     attitude: Any = None  # parameters of a custom attitude law (None: the law receives ``gains``)
     int_limits: Any = None  # anti-windup bounds (load (3,), UAVs (n, 3)) of the integrals, m s (None: no clamp)
     drag: Any = None  # (n, 3) body-frame rotor drag diagonals compensated, N s/m (None: no drag feed-forward)
+    observer_limit: Any = None  # (3,) bound on the team force observer's output, N (None: no observer)
 
 
 class Memory(NamedTuple):
@@ -152,10 +155,16 @@ class Memory(NamedTuple):
         (3,) int x_e dt, m s
     int_e : jax.Array
         (n, 3) int x_ei dt, m s
+    xi : Any
+        (3,) the team force observer's integral, N s (``gains.uav.observer``); None without it
+    started : Any
+        () 1 once ``xi`` holds the team's momentum; None without the observer
     """
 
     int_eL: jax.Array  # (3,) int x_e dt, m s
     int_e: jax.Array  # (n, 3) int x_ei dt, m s
+    xi: Any = None  # (3,) observer integral, N s (None: no observer)
+    started: Any = None  # () 1 once xi holds the team's momentum
 
 
 class ControlOut(NamedTuple):
@@ -584,6 +593,7 @@ class Hierarchical(Controller):
     load_sign: str = "consistent"
     alpha_rate_term: bool = True
     feedforward: str = "load"
+    observer: float = 0.0
 
     def specialise(self, sc, allocate=None, attitude=None) -> "Hierarchical":
         """Fill the layers left unset with the ones the scenario (or the simulate keywords) names,
@@ -595,13 +605,19 @@ class Hierarchical(Controller):
         return dataclasses.replace(self, allocate=adapt(self.allocate or allocate, Allocation, "allocation"),
                                    attitude=adapt(self.attitude or attitude, AttitudeLaw, "attitude"),
                                    load_sign=sc.controller.load_sign,
-                                   alpha_rate_term=bool(gu.alpha_rate_term), feedforward=gu.feedforward)
+                                   alpha_rate_term=bool(gu.alpha_rate_term), feedforward=gu.feedforward,
+                                   observer=float(gu.observer))
 
     def init(self, sc, plant):
         """Parameters (:class:`ControlParams`) and memory (:class:`Memory`) for a scenario."""
         p = paper_params(sc, plant)
         if self.allocate is not None:  # it may need more than the nominal directions (Allocation.team)
             p = p._replace(team=adapt(self.allocate, Allocation, "allocation").team(sc, plant, p.team))
+        if self.observer > 0:  # the team force observer (opt-in): its bound and its state
+            from ._gains import geometric_observer_limit
+
+            p = p._replace(observer_limit=np.asarray(geometric_observer_limit(sc)))
+            return p, zero_memory(sc.team.n)._replace(xi=jnp.zeros(3), started=jnp.zeros(()))
         return p, zero_memory(sc.team.n)
 
     def __call__(self, t, s: State, ref, p: ControlParams, mem: Memory, accel: dict | None = None):
@@ -613,6 +629,20 @@ class Hierarchical(Controller):
         al = allocation_layer(self.allocate, ld, p.team, ref)
         ff = {} if self.feedforward == "load" else {"feedforward": self.feedforward}
         uo = self.uav(ref, s, p, mem, al, accel, alpha_rate_term=self.alpha_rate_term, **ff)
+        if self.observer > 0:
+            # The team force observer (opt-in, ``gains.uav.observer``): the team's external force from
+            # its momentum P = sum_i m_i v_i + m_L v_L, in which the cable tensions cancel,
+            # dP/dt = sum_i u_i - M g e3 + f_ext. With the drag fed forward taken as known,
+            # f_hat = w_o (P - xi), dxi/dt = sum_i (u_i - u_drag,i) - M g e3 + f_hat, is the rest of
+            # f_ext low-passed at w_o. The team's thrust carries -f_hat (clamped to the thrust room)
+            # beyond the drag; the UAV integrals only share it out, and what they leave goes to each
+            # UAV by its share of the UAVs' mass.
+            M = jnp.sum(p.m) + p.m_L
+            P = jnp.sum(p.m[:, None] * s.v, 0) + p.m_L * s.v_L
+            xi = jnp.where(mem.started > 0, mem.xi, P)
+            f_hat = self.observer * (P - xi)
+            rest = jnp.clip(f_hat, -p.observer_limit, p.observer_limit)
+            uo = uo._replace(u_i=uo.u_i - (p.m / jnp.sum(p.m))[:, None] * rest)
 
         # Thrust and desired attitude (`ud`, `qdxy`, `omegad`), then the attitude law.
         f_d, q_d, w_d, tau = thrust_and_attitude(self.attitude, uo, s, p)
@@ -624,6 +654,11 @@ class Hierarchical(Controller):
         if p.int_limits is not None:  # anti-windup (the hardware gain set): clamp every integral
             lim_L, lim_u = p.int_limits
             new_mem = Memory(jnp.clip(new_mem.int_eL, -lim_L, lim_L), jnp.clip(new_mem.int_e, -lim_u, lim_u))
+        if self.observer > 0:
+            U = jnp.sum(f_d[:, None] * body_z(s.q), 0)  # the team's thrust, as commanded
+            if p.drag is not None:
+                U = U - jnp.sum(rotate_diag(rotmat(s.q), p.drag, uo.v_id), 0)
+            new_mem = new_mem._replace(xi=xi + p.dt * (U - M * p.g * E3 + f_hat), started=jnp.ones_like(mem.started))
         u = Inputs(f_d, tau, jnp.zeros((n, 3)), jnp.zeros(3))
         extra = PaperSignals(al.dalpha_d, al.ddalpha_d, uo.v_id, uo.u_i, q_d, w_d, chi, al.infeasible)
         return u, new_mem, ControlOut(ref[0], uo.x_id, al.t_d, extra)

@@ -34,7 +34,7 @@ def supports(controller) -> bool:
     """Whether ``controller`` (static, as a run builds it) has the lane-last form here."""
     return (type(controller) is Hierarchical and controller.load is load_law and controller.uav is uav_law
             and _lane_allocation(controller.allocate) is not None
-            and type(controller.attitude) is QuaternionAttitude)
+            and type(controller.attitude) is QuaternionAttitude and not controller.observer)
 
 
 def paper(F, team):
