@@ -37,7 +37,7 @@ def test_the_hardware_set_bounds_them_by_the_thrust_room():
 @pytest.mark.slow
 def test_the_hardware_set_holds_a_steady_wind():
     """paper-gusty's 3 m/s mean wind without turbulence, 20 s, steady window from 10 s. Measured
-    0.77 m steady max and 0.27 m steady RMS (before: 9.98 m and 8.87 m, the load downwind)."""
+    0.58 m steady max and 0.31 m steady RMS (before: 9.98 m and 8.87 m, the load downwind)."""
     r = slung.simulate(_geometric(**{"wind.turbulence": "none"}))
     assert r.status == "ok"
     steady = r.metrics["load_error"]["steady"]

@@ -48,7 +48,10 @@ The derivation (one axis at a time, linearised about hover; see ``docs/hardware-
    its cable should hold it, e_i = l_i (q_id - q_i), with the force -m_i k_iq int e_i dt and
    k_iq = w_x^2 w_x / INTEGRAL_RATIO (the cable loop's PD at w_x with an integral pole at
    w_x / INTEGRAL_RATIO), which carries a steady force on the UAV, the wind's, with the UAV's
-   own thrust rather than through the slow load loop.
+   own thrust rather than through the slow load loop; and the team's external force observed
+   from its momentum at w_x (``gains.geometric.observer``), fed forward on every UAV by its
+   share of the UAVs' mass. The paper's law has the same observer as an opt-in
+   (``gains.uav.observer``, off in both sets).
 5. **Saturation.** The rotor mixer gives roll and pitch priority over collective thrust and
    yaw (:mod:`slung.world._actuators`). Every integrator is clamped (anti-windup) so that its
    term never asks more than INTEGRAL_SHARE of the authority of its loop:

@@ -386,17 +386,14 @@ class Geometric(Controller):
             # cable tensions cancel: dP/dt = sum_i u_i - M g e3 + f_ext. With the drag the law already
             # feeds forward taken as known, f_ext = -sum_i u_drag_i + f_r, a first-order observer,
             # f_hat = w_o (P - xi) with dxi/dt = sum_i (u_i - u_drag_i) - M g e3 + f_hat, gives the rest
-            # f_r low-passed at w_o. The team's thrust then carries -f_hat (clamped to the thrust
-            # room) beyond the drag: the UAV integrals only share it out among the UAVs, and what
-            # they leave, -(f_hat + their sum), goes to each UAV by its share of the UAVs' mass.
+            # f_r low-passed at w_o. Each UAV's thrust carries its share of the UAVs' mass of -f_hat
+            # (clamped to the thrust room), on top of the drag and the UAV integrals, which settle
+            # to what the observer leaves.
             M = jnp.sum(p.m) + p.m_L
             P = jnp.sum(p.m[:, None] * s.v, 0) + p.m_L * s.v_L
             xi = jnp.where(mem.started > 0, mem.xi, P)
             f_hat = p.observer * (P - xi)
-            rest = jnp.clip(f_hat, -p.observer_limit, p.observer_limit)
-            if mem.int_eu is not None:
-                rest = rest + jnp.sum(u_int, 0)
-            u_obs = -(p.m / jnp.sum(p.m))[:, None] * rest
+            u_obs = -(p.m / jnp.sum(p.m))[:, None] * jnp.clip(f_hat, -p.observer_limit, p.observer_limit)
             u_extra = u_obs if u_extra is None else u_extra + u_obs
         if u_extra is not None:
             u = u + u_extra

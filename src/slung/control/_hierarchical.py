@@ -634,15 +634,15 @@ class Hierarchical(Controller):
             # its momentum P = sum_i m_i v_i + m_L v_L, in which the cable tensions cancel,
             # dP/dt = sum_i u_i - M g e3 + f_ext. With the drag fed forward taken as known,
             # f_hat = w_o (P - xi), dxi/dt = sum_i (u_i - u_drag,i) - M g e3 + f_hat, is the rest of
-            # f_ext low-passed at w_o. The team's thrust carries -f_hat (clamped to the thrust room)
-            # beyond the drag; the UAV integrals only share it out, and what they leave goes to each
-            # UAV by its share of the UAVs' mass.
+            # f_ext low-passed at w_o. Each UAV's thrust carries its share of the UAVs' mass of -f_hat
+            # (clamped to the thrust room), on top of the drag and the UAV integrals, which settle to
+            # what the observer leaves.
             M = jnp.sum(p.m) + p.m_L
             P = jnp.sum(p.m[:, None] * s.v, 0) + p.m_L * s.v_L
             xi = jnp.where(mem.started > 0, mem.xi, P)
             f_hat = self.observer * (P - xi)
-            rest = jnp.clip(f_hat, -p.observer_limit, p.observer_limit)
-            uo = uo._replace(u_i=uo.u_i - (p.m / jnp.sum(p.m))[:, None] * rest)
+            uo = uo._replace(u_i=uo.u_i - (p.m / jnp.sum(p.m))[:, None] * jnp.clip(f_hat, -p.observer_limit,
+                                                                                       p.observer_limit))
 
         # Thrust and desired attitude (`ud`, `qdxy`, `omegad`), then the attitude law.
         f_d, q_d, w_d, tau = thrust_and_attitude(self.attitude, uo, s, p)
