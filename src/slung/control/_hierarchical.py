@@ -584,6 +584,10 @@ class Hierarchical(Controller):
         The UAV layer's acceleration feed-forward, ``"load"`` (as printed) or ``"uav"``
         (``gains.uav.feedforward``; see :func:`uav_law`). A UAV layer of your own receives it as
         the keyword ``feedforward`` only when it is not ``"load"``.
+    observer : float
+        Bandwidth of the team force observer, rad/s (``gains.uav.observer``; 0: off, the default).
+        With it on, each UAV's thrust also carries its share of the UAVs' mass of the team's
+        external force observed from the team's momentum (see ``docs/hardware-gains.md``).
     """
 
     allocate: Callable | None = None
