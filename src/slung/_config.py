@@ -315,6 +315,9 @@ class UavPID(PID):
     drag_feedforward: bool = Field(
         False, description="add the rotor drag at the desired velocity, R_i D_i R_i' dx_id (controller.uav_drag)"
     )
+    observer: float = Field(
+        0.0, description="bandwidth of the team's external-force observer, rad/s (0: off; opt-in)"
+    )
 
 
 class GeometricConfig(_Strict):
@@ -333,6 +336,15 @@ class GeometricConfig(_Strict):
     k_W: GainVec = Field([6.0] * 3, description="attitude rate gain k_W diagonal, N m s/rad")
     feedforward: Literal["rate", "full", "none"] = Field(
         "rate", description="attitude feed-forward: rate (W_d), full (W_d and dW_d) or none"
+    )
+    k_iq: float = Field(
+        0.0, description="UAV integral gain k_iq, 1/s^3 (times m_i): of each UAV's offset from x_L - l_i q_id"
+    )
+    drag_feedforward: bool = Field(
+        False, description="add the rotor drag at the UAV's desired velocity, R_i D_i R_i' dx_id (controller.uav_drag)"
+    )
+    observer: float = Field(
+        0.0, description="bandwidth of the team's external-force observer, rad/s (0: off)"
     )
 
 
@@ -728,8 +740,15 @@ class Scenario(_Strict):
             if len(getattr(geo, k)) != 3:
                 raise ValueError(f"gains.geometric.{k}: must be a 3-vector")
             _check_gain(f"gains.geometric.{k}", getattr(geo, k))
-        for k in ("k_q", "k_w"):
+        for k in ("k_q", "k_w", "k_iq", "observer"):
             _check_gain(f"gains.geometric.{k}", [getattr(geo, k)])
+        _check_gain("gains.uav.observer", [self.gains.uav.observer])
+        if self.gains.uav.observer * self.sim.control_dt >= 1.0:
+            raise ValueError(f"gains.uav.observer: {self.gains.uav.observer:g} rad/s must be below 1 / sim.control_dt "
+                             f"= {1 / self.sim.control_dt:g} rad/s")
+        if geo.observer * self.sim.control_dt >= 1.0:  # the discrete observer's pole 1 - w_o dt stays in (0, 1)
+            raise ValueError(f"gains.geometric.observer: {geo.observer:g} rad/s must be below 1 / sim.control_dt "
+                             f"= {1 / self.sim.control_dt:g} rad/s")
         geo = self.gains.geometric_rigid
         for k in ("k_x", "k_v", "k_i", "k_R", "k_W"):
             if len(getattr(geo, k)) != 3:
