@@ -85,21 +85,22 @@ def _cli_under_limit(args, cwd, as_bytes: int, timeout: float = 300):
     without SLUNG_MAX_MEMORY, killed after ``timeout`` s: (exit code, stdout + stderr, peak RSS B,
     wall s)."""
     import os
-    import resource
     import subprocess
     import sys
     import threading
     import time
 
-    def limit():
-        resource.setrlimit(resource.RLIMIT_AS, (as_bytes, as_bytes))
-
     env = {k: v for k, v in os.environ.items() if k != _memory.MAX_MEMORY_ENV}
     log = cwd / "cli.log"
     t0 = time.perf_counter()
     with open(log, "w") as fh:
-        p = subprocess.Popen([sys.executable, "-m", "slung.cli", *map(str, args)], stdout=fh, stderr=subprocess.STDOUT,
-                             env=env, cwd=cwd, preexec_fn=limit)
+        # The limit is set by the child's interpreter before it imports slung (and so jax), not by a
+        # preexec_fn: forking this multithreaded (jax) process to run Python code can deadlock.
+        boot = ("import resource, runpy, sys; "
+                f"resource.setrlimit(resource.RLIMIT_AS, ({as_bytes}, {as_bytes})); "
+                "sys.argv = ['slung'] + sys.argv[1:]; runpy.run_module('slung.cli', run_name='__main__')")
+        p = subprocess.Popen([sys.executable, "-c", boot, *map(str, args)], stdout=fh, stderr=subprocess.STDOUT,
+                             env=env, cwd=cwd)
         timer = threading.Timer(timeout, p.kill)
         timer.start()
         _, status, usage = os.wait4(p.pid, 0)  # this child's own peak RSS (RUSAGE_CHILDREN mixes all)
