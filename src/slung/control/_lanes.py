@@ -1,12 +1,13 @@
 """The paper's hierarchical controller for a batch of trials laid out with the lane index last.
 
 The layers of :mod:`._hierarchical` (load law, allocation with its two forward-mode
-derivatives, UAV law, desired attitude and rate, the quaternion attitude law), line for line,
-on arrays whose last axis is the lane: ``state.x`` (n, 3, B), ``ref`` (5, 3, B), gains (3, B)
-and (n, 3, B), masses (n, B) and (B,). Batched programs run it through the batching rule of
-:func:`lane_last` (see ``slung.sim._batching``), because ``vmap`` puts the lanes first, where
-XLA's CPU code does not vectorise across them. Each lane equals the ``vmap``-ed controller to
-rounding (``tests/test_lanes.py``).
+derivatives, UAV law, the opt-in team force observer, desired attitude and rate, the quaternion
+attitude law), line for line, on arrays whose last axis is the lane: ``state.x`` (n, 3, B),
+``ref`` (5, 3, B), gains (3, B) and (n, 3, B), masses (n, B) and (B,), the observer's state
+(3, B) and (B,). Batched programs run it through the batching rule of :func:`lane_last` (see
+``slung.sim._batching``), because ``vmap`` puts the lanes first, where XLA's CPU code does not
+vectorise across them. Each lane equals the ``vmap``-ed controller to rounding
+(``tests/test_lanes.py``, ``tests/test_lanes_observer.py``).
 
 Only the built-in composition has this form (:func:`supports`): :class:`Hierarchical` with
 its own load and UAV layers, the ``paper`` or ``min-norm`` allocation on every agent, and the
@@ -34,7 +35,7 @@ def supports(controller) -> bool:
     """Whether ``controller`` (static, as a run builds it) has the lane-last form here."""
     return (type(controller) is Hierarchical and controller.load is load_law and controller.uav is uav_law
             and _lane_allocation(controller.allocate) is not None
-            and type(controller.attitude) is QuaternionAttitude and not controller.observer)
+            and type(controller.attitude) is QuaternionAttitude)
 
 
 def paper(F, team):
@@ -143,6 +144,12 @@ def control(ctrl: Hierarchical, t, s, ref, p, mem: Memory, *, finite: bool = Fal
     else:
         dde_i = nu_i / m
     du_i = du_ff - dt_d - g.kp * de_i - g.kd * dde_i - g.ki * e_i
+    if ctrl.observer > 0:  # the team force observer (Hierarchical.__call__): f_hat = w_o (P - xi)
+        M = jnp.sum(p.m, axis=0) + p.m_L
+        P = jnp.sum(m * s.v, axis=0) + p.m_L * s.v_L
+        xi = jnp.where(mem.started > 0, mem.xi, P)
+        f_hat = ctrl.observer * (P - xi)
+        u_i = u_i - (p.m / jnp.sum(p.m, axis=0))[:, None] * jnp.clip(f_hat, -p.observer_limit, p.observer_limit)
 
     # Thrust, desired attitude and rate, the attitude law (Hierarchical.__call__, attitude_torque)
     f_d = jnp.sqrt(jnp.sum(u_i * u_i, axis=1))
@@ -168,6 +175,12 @@ def control(ctrl: Hierarchical, t, s, ref, p, mem: Memory, *, finite: bool = Fal
     if p.int_limits is not None:  # anti-windup (the hardware gain set), as in Hierarchical.__call__
         lim_L, lim_u = p.int_limits
         new_mem = Memory(jnp.clip(new_mem.int_eL, -lim_L, lim_L), jnp.clip(new_mem.int_e, -lim_u, lim_u))
+    if ctrl.observer > 0:  # dxi/dt = sum_i (u_i - u_drag,i) - M g e3 + f_hat, with the thrust as commanded
+        R = _rotmat(s.q)
+        U = jnp.sum(f_d[:, None] * R[:, :, 2], axis=0)
+        if p.drag is not None:
+            U = U - jnp.sum(jnp.einsum("nijb,njb,nkjb,nkb->nib", R, p.drag, R, v_id), axis=0)
+        new_mem = new_mem._replace(xi=xi + p.dt * (U - M * p.g * E3 + f_hat), started=jnp.ones_like(mem.started))
     u = Inputs(f_d, tau, jnp.zeros((n, 3) + B), jnp.zeros((3,) + B))
     extra = PaperSignals(dalpha_d, ddalpha_d, v_id, u_i, q_d, w_d, chi, jnp.zeros(B))
     res = u, new_mem, ControlOut(x_Ld, x_id, t_d, extra)
