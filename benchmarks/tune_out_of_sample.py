@@ -2,7 +2,7 @@
 
     python benchmarks/tune_out_of_sample.py [--trials 1000] [--seed 5000] [--duration 20] [--settle 10]
                                             [--sets start,gradient-0.05,gradient-0.2,cma-es,nelder-mead]
-                                            [--out benchmarks/results/tune_out_of_sample.json]
+                                            [--out benchmarks/results/tune_out_of_sample.json] [--add]
 
 The gain sets are those of ``benchmarks/bench_tune.py``'s recorded runs: the start (the scenario's
 hardware-fitted gains, flown as a printed set, as the tuning flew them) and the best log-gain
@@ -83,6 +83,8 @@ def main(argv=None):
     ap.add_argument("--tile", type=int, default=64)
     ap.add_argument("--sets", default="start," + ",".join(SOURCES))
     ap.add_argument("--out", default=None)
+    ap.add_argument("--add", action="store_true",
+                    help="keep the sets already in --out (same settings) and add these to them")
     a = ap.parse_args(argv)
 
     import numpy as np
@@ -101,6 +103,13 @@ def main(argv=None):
            "sources": {k: list(v) for k, v in SOURCES.items() if k in names},
            "host": {"cpus": os.cpu_count(), "machine": platform.machine(), "processor": platform.processor()},
            "sets": {}}
+    if a.add and a.out and Path(a.out).exists():
+        old = json.loads(Path(a.out).read_text())
+        same = ("scenario", "duration_s", "settle_s", "trials", "seed", "mass_error", "tile")
+        if any(old.get(k) != out[k] for k in same):
+            raise SystemExit(f"--add: {a.out} has other settings ({', '.join(same)})")
+        out["sets"] = old["sets"]
+        out["sources"] = {**old.get("sources", {}), **out["sources"]}
 
     def clean(x):
         if isinstance(x, dict):
