@@ -13,14 +13,14 @@ from slung.control._hierarchical import QUATERNION, Hierarchical
 HOVER = {"reference.radius": 1e-9, "reference.climb_rate": 0.0}
 
 
-def test_off_by_default_and_the_lane_form_only_without_it():
+def test_off_by_default_and_the_lane_form_with_it_or_without():
     sc = slung.scenarios.get("paper-gusty")
     assert sc.gains.uav.observer == 0.0
     build = lambda s: Hierarchical().specialise(s, allocate=paper, attitude=QUATERNION)
     assert build(sc).observer == 0.0
     on = build(sc.updated(**{"gains.uav.observer": 2.5}))
     assert on.observer == 2.5
-    assert _lanes.supports(build(sc)) and not _lanes.supports(on)
+    assert _lanes.supports(build(sc)) and _lanes.supports(on)  # both take the lane-last batched path
 
 
 @pytest.mark.parametrize("value, message", [
