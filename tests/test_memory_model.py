@@ -91,24 +91,29 @@ def _cli_under_limit(args, cwd, as_bytes: int, timeout: float = 300):
     import time
 
     env = {k: v for k, v in os.environ.items() if k != _memory.MAX_MEMORY_ENV}
-    log = cwd / "cli.log"
+    log, hwm = cwd / "cli.log", cwd / "cli.hwm"
     t0 = time.perf_counter()
     with open(log, "w") as fh:
         # The limit is set by the child's interpreter before it imports slung (and so jax), not by a
         # preexec_fn: forking this multithreaded (jax) process to run Python code can deadlock.
-        boot = ("import resource, runpy, sys; "
+        # The peak is the child's own VmHWM, written at its exit: getrusage's ru_maxrss of a child
+        # also holds the RSS of the (large, jax-loaded) test process it was started from.
+        boot = ("import atexit, resource, runpy, sys; "
                 f"resource.setrlimit(resource.RLIMIT_AS, ({as_bytes}, {as_bytes})); "
+                "atexit.register(lambda: open(" + repr(str(hwm)) + ", 'w').write(next(l.split()[1] for l in "
+                "open('/proc/self/status') if l.startswith('VmHWM:')))); "
                 "sys.argv = ['slung'] + sys.argv[1:]; runpy.run_module('slung.cli', run_name='__main__')")
         p = subprocess.Popen([sys.executable, "-c", boot, *map(str, args)], stdout=fh, stderr=subprocess.STDOUT,
                              env=env, cwd=cwd)
         timer = threading.Timer(timeout, p.kill)
         timer.start()
-        _, status, usage = os.wait4(p.pid, 0)  # this child's own peak RSS (RUSAGE_CHILDREN mixes all)
+        p.wait()
         timer.cancel()
-    p.returncode = os.waitstatus_to_exitcode(status)
     text = log.read_text()
     log.unlink()
-    return p.returncode, text, usage.ru_maxrss * 1024, time.perf_counter() - t0
+    peak = int(hwm.read_text()) * 1024 if hwm.exists() else float("nan")  # kB; none when killed
+    hwm.unlink(missing_ok=True)
+    return p.returncode, text, peak, time.perf_counter() - t0
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="ulimit -v is enforced on Linux")
