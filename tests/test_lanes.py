@@ -58,6 +58,16 @@ def test_lane_last_step_equals_the_vmapped_step(paper_rows, cables):
         assert int(np.sum(np.asarray(want[1].events))) >= 10
 
 
+def assert_same_outputs(want, got):
+    """The lane-last controller's outputs ``got`` equal the vmap-ed controller's ``want``: the same
+    tree and shapes, every leaf within 1e-12 of its largest value (rounding)."""
+    assert jax.tree_util.tree_structure(want) == jax.tree_util.tree_structure(got)
+    for a, c in zip(jax.tree_util.tree_leaves(want), jax.tree_util.tree_leaves(got)):
+        a, c = np.asarray(a), np.asarray(c)
+        assert a.shape == c.shape
+        np.testing.assert_allclose(c, a, rtol=0, atol=1e-12 * max(1.0, float(np.max(np.abs(a)))))
+
+
 def _traced_lane_steps(monkeypatch, run):
     calls = []
     real = _lanes.step
@@ -137,11 +147,7 @@ def test_lane_last_controller_equals_the_vmapped_one(changes):
     want = jax.jit(jax.vmap(b.controller))(t, S, ref, cp, mem)
     got = jax.jit(lambda *a: _lanes.from_lanes(lanes_control.control(b.controller, *_lanes.to_lanes(a))))(
         t, S, ref, cp, mem)
-    assert jax.tree_util.tree_structure(want) == jax.tree_util.tree_structure(got)
-    for a, c in zip(jax.tree_util.tree_leaves(want), jax.tree_util.tree_leaves(got)):
-        a, c = np.asarray(a), np.asarray(c)
-        assert a.shape == c.shape
-        np.testing.assert_allclose(c, a, rtol=0, atol=1e-12 * max(1.0, float(np.max(np.abs(a)))))
+    assert_same_outputs(want, got)
 
     # The finiteness flag of the logged signals, per lane: a NaN integrator memory in lane 4 reaches
     # them (through the error state chi), an infinite body rate in lane 7 only the torque.

@@ -15,7 +15,7 @@ import pytest
 import slung
 from slung.control import _lanes as lanes_control
 from slung.dynamics import _lanes
-from test_lanes import _traced_lane_steps
+from test_lanes import _traced_lane_steps, assert_same_outputs
 
 # The hardware set (drag feed-forward, UAV integrals with anti-windup) with the observer, in a 2 m/s wind.
 CHANGES = {"sim.duration": 0.3, "gains.set": "hardware", "gains.uav.observer": 2.5177,
@@ -53,11 +53,7 @@ def test_lane_last_controller_with_the_observer_equals_the_vmapped_one(observed)
     want = jax.jit(jax.vmap(b.controller))(t, S, ref, cp, mem)
     got = jax.jit(lambda *a: _lanes.from_lanes(lanes_control.control(b.controller, *_lanes.to_lanes(a))))(
         t, S, ref, cp, mem)
-    assert jax.tree_util.tree_structure(want) == jax.tree_util.tree_structure(got)
-    for a, c in zip(jax.tree_util.tree_leaves(want), jax.tree_util.tree_leaves(got)):
-        a, c = np.asarray(a), np.asarray(c)
-        assert a.shape == c.shape
-        np.testing.assert_allclose(c, a, rtol=0, atol=1e-12 * max(1.0, float(np.max(np.abs(a)))))
+    assert_same_outputs(want, got)
     # the observer acts: its integral moved, and started lanes feed a force the others do not
     assert np.all(np.asarray(got[1].started) == 1)
     assert not np.allclose(np.asarray(got[1].xi), mem.xi)
